@@ -1,0 +1,106 @@
+"""Kinematics of the rigid (pinned) mechanism: the offset slider-crank, vectorised over crank angle.
+
+See ``docs/derivation.md`` §2. Symbols: crank angle φ (from +x about +z), crank radius e,
+rod length L, piston offset Δy, rod angle β (rod axis from +x about +z),
+λ-free exact formulas (no series expansion).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .parameters import CompressorParams
+
+
+def rot_x(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def skew(v):
+    """Matrix S with S @ w = v x w."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+@dataclass(frozen=True)
+class SliderCrank:
+    """Rigid-mechanism kinematics at crank angles ``phi`` (any shape), derivation §2.
+
+    Attributes are arrays of the shape of ``phi``: rod angle ``beta`` and its rates,
+    piston-CG position ``x`` along the cylinder axis and its rates (inertial x).
+    """
+
+    phi: np.ndarray
+    omega: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    beta_d: np.ndarray
+    beta_dd: np.ndarray
+    x: np.ndarray
+    x_d: np.ndarray
+    x_dd: np.ndarray
+
+
+def slider_crank(p: CompressorParams, phi, omega=None, alpha=0.0) -> SliderCrank:
+    """Exact offset slider-crank kinematics (derivation eqs. 2.1-2.4).
+
+    Parameters
+    ----------
+    phi : crank angle φ [rad]; omega : φ' [rad/s] (default: the nominal speed);
+    alpha : φ'' [rad/s²].
+    """
+    phi = np.asarray(phi, dtype=float)
+    omega = p.speed if omega is None else omega
+    omega = np.broadcast_to(np.asarray(omega, dtype=float), phi.shape)
+    alpha = np.broadcast_to(np.asarray(alpha, dtype=float), phi.shape)
+    e, L = p.crank_radius, p.rod.length
+    # The pin runs on the line y = Δy + r4p_y (the piston CG is on the cylinder axis).
+    y_pin = p.cylinder.offset + p.piston.pin[1]
+    c, s = np.cos(phi), np.sin(phi)
+    sb = (y_pin - e * s) / L  # (2.1)
+    cb = np.sqrt(1.0 - sb * sb)
+    beta = np.arctan2(sb, cb)
+    beta_d = -e * c * omega / (L * cb)  # (2.2)
+    beta_dd = (e * s * omega**2 - e * c * alpha + L * sb * beta_d**2) / (L * cb)  # (2.3)
+    x_pin = e * c + L * cb
+    x_pin_d = -e * s * omega - L * sb * beta_d
+    x_pin_dd = -e * c * omega**2 - e * s * alpha - L * cb * beta_d**2 - L * sb * beta_dd  # (2.4)
+    return SliderCrank(phi, omega, alpha, beta, beta_d, beta_dd, x_pin - p.piston.pin[0], x_pin_d, x_pin_dd)
+
+
+def dead_centres(p: CompressorParams):
+    """Crank angles [rad] and piston-CG positions [m] of top and bottom dead centre.
+
+    TDC: crank and rod aligned (φ = asin(Δy'/(L+e))); BDC: folded (φ = π + asin(Δy'/(L-e))),
+    where Δy' is the pin line offset.
+    """
+    e, L = p.crank_radius, p.rod.length
+    y_pin = p.cylinder.offset + p.piston.pin[1]
+    phi_tdc = np.arcsin(y_pin / (L + e))
+    phi_bdc = np.pi + np.arcsin(y_pin / (L - e))
+    x_tdc = np.sqrt((L + e) ** 2 - y_pin**2) - p.piston.pin[0]
+    x_bdc = np.sqrt((L - e) ** 2 - y_pin**2) - p.piston.pin[0]
+    return float(phi_tdc), float(phi_bdc), float(x_tdc), float(x_bdc)
+
+
+def cylinder_volume(p: CompressorParams, x):
+    """Cylinder volume V [m³] for piston-CG position ``x`` [m] (derivation eq. 2.5).
+
+    V = V_c + A (x_TDC - x), with the clearance volume V_c = clearance_fraction · A · stroke.
+    """
+    _, _, x_tdc, x_bdc = dead_centres(p)
+    A = p.cylinder.area
+    v_clear = p.cycle.clearance_fraction * A * (x_tdc - x_bdc)
+    return v_clear + A * (x_tdc - np.asarray(x, dtype=float))
