@@ -185,6 +185,15 @@ class Bearing:
         cs = 0.5 * (self.damping + self.damping.T)
         if np.linalg.eigvalsh(cs).min() < -1e-9 * max(1.0, np.abs(cs).max()):
             raise ValueError(f"{p}.damping must have a positive semidefinite symmetric part (it would create energy)")
+        # A journal bearing carries no axial (z) load; a piston support none along the bore (x).
+        free = {"primary": 2, "secondary": 2, "eccentric": 2, "piston_skirt": 0, "piston_top": 0}.get(self.name)
+        if free is not None:
+            for kind, m in (("stiffness", self.stiffness), ("damping", self.damping)):
+                if np.any(m[free, :] != 0) or np.any(m[:, free] != 0):
+                    raise ValueError(
+                        f"{p}.{kind} must have a zero {_AXES[free]} row and column "
+                        f"(the bearing carries no {_AXES[free]} load)"
+                    )
         ks = 0.5 * (self.stiffness + self.stiffness.T)
         if np.any(np.diag(ks) < 0):
             raise ValueError(f"{p}.stiffness must have non-negative direct terms, got diagonal {np.diag(self.stiffness).tolist()}")
