@@ -1,0 +1,341 @@
+"""Base class of every FMU facade of the project (pythonfmu 0.7, FMI 2.0 CS).
+
+A facade subclasses :class:`Facade`, declares its variables in ``__init__``
+with :meth:`Facade.declare` and implements :meth:`Facade.initialize` and
+:meth:`Facade.step`. The base class provides
+
+* a complete modelDescription.xml (units, bounds, ModelStructure),
+* FMU state get/set/serialize of the whole simulation state (deep copies,
+  pickle bytes),
+* guarded FMI callbacks: no Python exception reaches pythonfmu unannounced,
+  the message is logged in ``logStatusError`` and the state is left as it
+  was before the failing call,
+* a requirements check at instantiation.
+"""
+from __future__ import annotations
+
+import copy
+import ctypes
+import importlib
+import math
+import pickle
+import re
+import sys
+import traceback
+from abc import abstractmethod
+from pathlib import Path
+from typing import Any, Dict, List, Optional
+
+from pythonfmu import Fmi2Slave
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Status
+
+from . import model_description
+from .variables import VarSpec
+
+INSTANTIATED, INITIALIZING, STEPPING, TERMINATED = (
+    "instantiated", "initialization mode", "step mode", "terminated")
+
+
+class FmuError(Exception):
+    """An error detected by a facade; its message is what the importer sees."""
+
+
+def _prepay_wrapper_decref(*objs: Any) -> None:
+    # When a Python exception escapes, pythonfmu 0.7's C wrapper
+    # (handle_py_exception -> cleanPyObject) Py_DECREFs the instance, its class
+    # and its log list, yet keeps using them and DECREFs them again in
+    # fmi2FreeInstance. Without this extra reference the instance is freed as
+    # soon as the garbage collector runs and the process segfaults later.
+    for obj in objs:
+        ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+
+
+class Facade(Fmi2Slave):
+    """FMI 2.0 co-simulation facade base class.
+
+    Class attributes a facade may override: ``description``, ``author``,
+    ``version``, ``default_experiment`` (pythonfmu ``DefaultExperiment``) and
+    ``import_names`` (requirement name -> module name when they differ,
+    e.g. ``{"pyyaml": "yaml"}``).
+
+    Attributes
+    ----------
+    values : dict
+        Current value of every declared variable, by FMI name.
+    specs : dict
+        :class:`VarSpec` of every declared variable, by FMI name.
+    state : object
+        The facade's simulation state (any deep-copyable, picklable object).
+        Everything that evolves in time must live in ``state`` or ``values``:
+        nothing else is saved by fmi2GetFMUstate.
+    time : float
+        Current communication time.
+    """
+
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
+    import_names: Dict[str, str] = {}
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.values: Dict[str, Any] = {}
+        self.specs: Dict[str, VarSpec] = {}
+        self._by_vr: Dict[int, VarSpec] = {}
+        self.state: Any = None
+        self.time = 0.0
+        self.phase = INSTANTIATED
+        if self.resources:
+            self._check_requirements(Path(self.resources))
+            self._warn_shared_packages(Path(self.resources))
+
+    # ------------------------------------------------------------------ declaration
+    def declare(self, name: str, causality: str, start: Any, unit: Optional[str],
+                description: str, **options: Any) -> None:
+        """Declare one FMI variable (see :class:`VarSpec` for ``options``).
+
+        Examples
+        --------
+        >>> self.declare("mass", "parameter", 1.0, "kg", "Moving mass", min=0.0, strict=True)
+        >>> self.declare("bearing.primary.force.x", "output", 0.0, "N", "Bearing force x",
+        ...              depends_on=())
+        """
+        spec = VarSpec(name, causality, start, unit, description, **options)
+        if name in self.specs:
+            raise ValueError(f"variable {name!r} declared twice")
+        self.specs[name] = spec
+        self.values[name] = spec.start
+        var = spec.pythonfmu_variable(getter=lambda: self.values[name],
+                                      setter=lambda v: self.values.__setitem__(name, v))
+        self.register_variable(var, nested=False)
+        self._by_vr[var.value_reference] = spec
+
+    def to_xml(self, model_options: Optional[Dict[str, Any]] = None):
+        """pythonfmu's XML plus units, bounds, UnitDefinitions, ModelStructure."""
+        options = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True,
+                   **(model_options or {})}
+        return model_description.complete(super().to_xml(options), self.specs)
+
+    # ------------------------------------------------------------------ facade hooks
+    @abstractmethod
+    def initialize(self) -> None:
+        """Build ``self.state`` from the (validated) parameters and set outputs."""
+
+    @abstractmethod
+    def step(self, t: float, dt: float) -> None:
+        """Advance ``self.state`` from ``t`` to ``t + dt`` and set outputs.
+
+        Raise :class:`FmuError` (or any exception) to reject the step; the base
+        class then restores the state from before the call.
+        """
+
+    def validate(self) -> None:
+        """Extra cross-variable checks; raise :class:`FmuError` on violation."""
+
+    # ------------------------------------------------------------------ error plumbing
+    def _report(self, where: str, exc: BaseException) -> str:
+        if isinstance(exc, FmuError):
+            msg = f"{where}: {exc}"
+        else:  # unexpected: keep the origin so the bug can be found from the log alone
+            origin = traceback.extract_tb(exc.__traceback__)[-1]
+            msg = (f"{where}: {type(exc).__name__}: {exc} "
+                   f"({Path(origin.filename).name}:{origin.lineno})")
+        self.log(msg, Fmi2Status.error)  # category logStatusError
+        return msg
+
+    def _fail(self, where: str, exc: BaseException):
+        """Log, then make the FMI call fail without killing the instance."""
+        msg = self._report(where, exc)
+        _prepay_wrapper_decref(self, type(self), self.log_queue)
+        # pythonfmu turns any escaping exception into fmi2Fatal: it cannot return fmi2Error
+        raise FmuError(msg) from None
+
+    def _snapshot(self) -> dict:
+        return {"values": dict(self.values), "state": copy.deepcopy(self.state),
+                "phase": self.phase, "time": self.time}
+
+    def _restore(self, snap: dict) -> None:
+        self.values = dict(snap["values"])
+        self.state = copy.deepcopy(snap["state"])
+        self.phase, self.time = snap["phase"], snap["time"]
+
+    def _check_values(self, causalities) -> None:
+        problems = [p for s in self.specs.values() if s.causality in causalities
+                    for p in [s.check_value(self.values[s.name])] if p]
+        if problems:
+            raise FmuError("; ".join(problems))
+
+    def _expect_phase(self, *phases: str) -> None:
+        if self.phase not in phases:
+            raise FmuError(f"not allowed in {self.phase} (expected {' or '.join(phases)})")
+
+    # ------------------------------------------------------------------ FMI callbacks
+    def setup_experiment(self, start_time: float, stop_time: Optional[float] = None,
+                         tolerance: Optional[float] = None) -> None:
+        try:
+            self._expect_phase(INSTANTIATED)
+            self.time = float(start_time)
+        except Exception as exc:
+            self._fail("fmi2SetupExperiment", exc)
+
+    def enter_initialization_mode(self) -> None:
+        try:
+            self._expect_phase(INSTANTIATED)
+            self.phase = INITIALIZING
+        except Exception as exc:
+            self._fail("fmi2EnterInitializationMode", exc)
+
+    def exit_initialization_mode(self) -> None:
+        snap = self._snapshot()
+        try:
+            self._expect_phase(INITIALIZING)
+            self._check_values(("parameter", "input"))
+            self.validate()
+            self.initialize()
+            self._check_values(("output", "calculatedParameter"))
+            self.phase = STEPPING
+        except Exception as exc:
+            self._restore(snap)
+            self._fail("fmi2ExitInitializationMode", exc)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        # Failures return False (fmi2Discard): the only non-fatal failure status
+        # pythonfmu 0.7 can produce, and the instance stays usable.
+        snap = self._snapshot()
+        try:
+            self._expect_phase(STEPPING)
+            if not (math.isfinite(step_size) and step_size > 0.0):
+                raise FmuError(f"communication step size must be > 0, got {step_size!r}")
+            self._check_values(("parameter", "input"))
+            self.validate()
+            self.step(current_time, step_size)
+            self._check_values(("output",))
+            self.time = current_time + step_size
+            return True
+        except Exception as exc:
+            self._restore(snap)
+            self._report(f"fmi2DoStep(t={current_time!r}, h={step_size!r})", exc)
+            return False
+
+    def terminate(self) -> None:
+        try:
+            self._expect_phase(STEPPING, INITIALIZING, INSTANTIATED)
+            self.phase = TERMINATED
+        except Exception as exc:
+            self._fail("fmi2Terminate", exc)
+
+    def _settable(self, spec: VarSpec) -> Optional[str]:
+        if spec.causality in ("output", "local", "calculatedParameter"):
+            return f"{spec.name} has causality {spec.causality} and cannot be set"
+        if self.phase == TERMINATED:
+            return f"{spec.name} cannot be set after fmi2Terminate"
+        if self.phase == STEPPING and not (spec.causality == "input" or spec.variability == "tunable"):
+            return f"{spec.name} is a {spec.variability} {spec.causality} and cannot be set after initialization"
+        return None
+
+    def _set(self, kind: str, vrs: List[int], values: List[Any]) -> None:
+        try:
+            problems = []
+            for vr, value in zip(vrs, values):  # validate everything before assigning anything
+                spec = self._by_vr.get(vr)
+                if spec is None:
+                    raise FmuError(f"unknown value reference {vr}")
+                # bounds are checked at exit_initialization / do_step (values may be
+                # set in any order); NaN/inf are never valid and are rejected here
+                if spec.is_real and not math.isfinite(value):
+                    problems.append(f"{spec.name} must be finite, got {value!r}")
+                problems.append(self._settable(spec))
+            problems = [p for p in problems if p]
+            if problems:
+                raise FmuError("; ".join(problems))
+            getattr(super(), f"set_{kind}")(vrs, values)
+        except Exception as exc:
+            self._fail(f"fmi2Set{kind.capitalize()}", exc)
+
+    def set_real(self, vrs, values):
+        self._set("real", vrs, values)
+
+    def set_integer(self, vrs, values):
+        self._set("integer", vrs, values)
+
+    def set_boolean(self, vrs, values):
+        self._set("boolean", vrs, values)
+
+    def set_string(self, vrs, values):
+        self._set("string", vrs, values)
+
+    def _get(self, kind: str, vrs: List[int]) -> list:
+        try:
+            return getattr(super(), f"get_{kind}")(vrs)
+        except Exception as exc:
+            self._fail(f"fmi2Get{kind.capitalize()}", exc)
+
+    def get_real(self, vrs):
+        return self._get("real", vrs)
+
+    def get_integer(self, vrs):
+        return self._get("integer", vrs)
+
+    def get_boolean(self, vrs):
+        return self._get("boolean", vrs)
+
+    def get_string(self, vrs):
+        return self._get("string", vrs)
+
+    # ------------------------------------------------------------------ FMU state
+    # pythonfmu calls _get_fmu_state/_set_fmu_state on the instance and keeps the
+    # returned object as the fmi2FMUstate; it calls _fmu_state_to_bytes /
+    # _fmu_state_from_bytes on the class, hence the static methods.
+    def _get_fmu_state(self) -> dict:
+        try:
+            return self._snapshot()
+        except Exception as exc:
+            self._fail("fmi2GetFMUstate", exc)
+
+    def _set_fmu_state(self, state: dict) -> None:
+        try:
+            self._restore(state)  # deep copy: the same saved state may be set again
+        except Exception as exc:
+            self._fail("fmi2SetFMUstate", exc)
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict) -> bytes:
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> dict:
+        return pickle.loads(data)
+
+    # ------------------------------------------------------------------ environment checks
+    def _check_requirements(self, resources: Path) -> None:
+        """Import every module listed in resources/requirements.txt.
+
+        Raises ImportError naming the module; pythonfmu then fails
+        fmi2Instantiate and logs the message (fmi2Fatal).
+        """
+        req = resources / "requirements.txt"
+        if not req.is_file():
+            return
+        for line in req.read_text().splitlines():
+            line = line.split("#")[0].strip()
+            if not line or line.startswith("-"):
+                continue
+            dist = re.split(r"[\s<>=!~;\[@]", line, maxsplit=1)[0]
+            module = self.import_names.get(dist, dist.replace("-", "_"))
+            try:
+                importlib.import_module(module)
+            except ImportError as exc:
+                raise ImportError(
+                    f"{type(self).__name__}: required Python module {module!r} "
+                    f"(requirements.txt: {line!r}) cannot be imported in {sys.executable}: "
+                    f"{exc}. Install the FMU's requirements into the importing Python: "
+                    f"pip install -r {req}") from None
+
+    def _warn_shared_packages(self, resources: Path) -> None:
+        # pythonfmu FMUs share one interpreter: a package already imported by another
+        # FMU (or the host) is reused instead of this FMU's copy in resources/.
+        for pkg in resources.iterdir():
+            mod = sys.modules.get(pkg.name)
+            if (pkg / "__init__.py").is_file() and mod is not None and getattr(mod, "__file__", None):
+                if Path(mod.__file__).resolve().parent != pkg.resolve():
+                    self.log(f"package {pkg.name!r} is used from {Path(mod.__file__).parent}, "
+                             f"not from this FMU's resources ({pkg})", Fmi2Status.warning)
