@@ -602,9 +602,11 @@ def load(path, base: str | None = DEFAULT_PRESET) -> CompressorParams:
         raise ValueError(f"{path}: the top level must be a table of parameters")
     data = dict(data)
     base = data.pop("preset", base)
-    flat = _flatten(data)
-    merged = preset(base).to_flat() if base is not None else {}
     try:
+        if base is not None and not isinstance(base, str):
+            raise ValueError(f"preset must be a preset name (a string), got {base!r}")
+        flat = _flatten(data)
+        merged = preset(base).to_flat() if base is not None else {}
         for k in flat:
             if k not in _INFO_BY_NAME:
                 raise ValueError(f"unknown parameter {k!r}{_suggest(k, _INFO_BY_NAME)}")
@@ -618,10 +620,11 @@ def _flatten(d: dict, prefix: str = "") -> dict:
     out = {}
     for k, v in d.items():
         key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flatten(v, key + "."))
-        else:
-            out[key] = v
+        items = _flatten(v, key + ".") if isinstance(v, dict) else {key: v}
+        for kk, vv in items.items():
+            if kk in out:  # e.g. "rotor.mass" and [rotor] mass: which one was meant?
+                raise ValueError(f"parameter {kk!r} is given twice")
+            out[kk] = vv
     return out
 
 
