@@ -49,16 +49,33 @@ def _files(folder: Path) -> list[Path]:
                   if p.is_file() and "__pycache__" not in p.parts and p.suffix != ".pyc")
 
 
+def item_digests(script: Path, resources: Iterable[Path]) -> dict[str, str]:
+    """SHA-256 of the script and of each shipped folder, by their name in resources/.
+
+    Stored in the FMU so that ``fmu_support`` can tell, at instantiation, when
+    another FMU already loaded different code under the same module name.
+    """
+    def digest(pairs) -> str:
+        h = hashlib.sha256()
+        for path, arc in pairs:
+            h.update(arc.encode() + b"\0" + path.read_bytes() + b"\0")
+        return h.hexdigest()
+
+    script = Path(script)
+    items = {script.stem: digest([(script, script.name)])}
+    for d in _resource_dirs(resources):
+        items[d.name] = digest((f, f.relative_to(d).as_posix()) for f in _files(d))
+    return items
+
+
 def source_digest(script: Path, resources: Iterable[Path]) -> str:
     """SHA-256 of the script, the shipped folders, this builder and pythonfmu's version."""
     import pythonfmu
 
-    h = hashlib.sha256()
-    h.update(f"pythonfmu {pythonfmu.__version__}\n".encode())
-    for path, arc in [(Path(script), Path(script).name), (Path(__file__), "fmu_build.py")] + [
-            (f, f"{d.name}/{f.relative_to(d).as_posix()}")
-            for d in _resource_dirs(resources) for f in _files(d)]:
-        h.update(arc.encode() + b"\0" + path.read_bytes() + b"\0")
+    h = hashlib.sha256(f"pythonfmu {pythonfmu.__version__}\n".encode())
+    h.update(Path(__file__).read_bytes())
+    for name, item in sorted(item_digests(script, resources).items()):
+        h.update(f"{name} {item}\n".encode())
     return h.hexdigest()
 
 
@@ -99,14 +116,17 @@ def build_fmu(script: Path, out_dir: Path, resources: list[Path], requirements: 
             raise RuntimeError(f"pythonfmu failed to build {script.name}:\n{run.stdout}\n{run.stderr}")
         built = Path(run.stdout.strip().splitlines()[-1])
         target = out_dir / built.name
-        _postprocess(built, target, requirements, source_digest(script, resources))
+        _postprocess(built, target, requirements, {
+            "sources_sha256": source_digest(script, resources),
+            "modules_sha256": item_digests(script, resources),
+            "requirements": list(requirements)})
     problems = _validate(target)
     if problems:
         raise RuntimeError(f"{target.name} does not validate:\n" + "\n".join(problems))
     return target
 
 
-def _postprocess(src: Path, dst: Path, requirements: list[str], digest: str) -> None:
+def _postprocess(src: Path, dst: Path, requirements: list[str], info: dict) -> None:
     """Copy the FMU, adding requirements, build info and model description stamps."""
     import pythonfmu
 
@@ -120,9 +140,7 @@ def _postprocess(src: Path, dst: Path, requirements: list[str], digest: str) -> 
                 continue
             zout.writestr(item, data)
         zout.writestr("resources/requirements.txt", "".join(f"{r}\n" for r in requirements))
-        zout.writestr(BUILD_INFO, json.dumps({"sources_sha256": digest,
-                                              "requirements": list(requirements),
-                                              "pythonfmu": pythonfmu.__version__}, indent=1))
+        zout.writestr(BUILD_INFO, json.dumps({**info, "pythonfmu": pythonfmu.__version__}, indent=1))
     shutil.move(tmp, dst)
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import copy
 import ctypes
 import importlib
+import json
 import math
 import pickle
 import re
@@ -35,6 +36,10 @@ from .variables import VarSpec
 
 INSTANTIATED, INITIALIZING, STEPPING, TERMINATED = (
     "instantiated", "initialization mode", "step mode", "terminated")
+
+
+# module name -> (sources digest, resources folder) of the first FMU that loaded it
+_LOADED_CODE: Dict[str, tuple] = {}
 
 
 class FmuError(Exception):
@@ -57,7 +62,7 @@ class Facade(Fmi2Slave):
     Class attributes a facade may override: ``description``, ``author``,
     ``version``, ``default_experiment`` (pythonfmu ``DefaultExperiment``) and
     ``import_names`` (requirement name -> module name when they differ,
-    e.g. ``{"pyyaml": "yaml"}``).
+    e.g. ``{"pyyaml": "yaml"}``) and ``echo_errors``.
 
     Attributes
     ----------
@@ -75,6 +80,7 @@ class Facade(Fmi2Slave):
 
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
     import_names: Dict[str, str] = {}
+    echo_errors = True  # also print error messages to stderr
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -86,7 +92,7 @@ class Facade(Fmi2Slave):
         self.phase = INSTANTIATED
         if self.resources:
             self._check_requirements(Path(self.resources))
-            self._warn_shared_packages(Path(self.resources))
+            self._warn_shared_code(Path(self.resources))
 
     # ------------------------------------------------------------------ declaration
     def declare(self, name: str, causality: str, start: Any, unit: Optional[str],
@@ -140,6 +146,10 @@ class Facade(Fmi2Slave):
             msg = (f"{where}: {type(exc).__name__}: {exc} "
                    f"({Path(origin.filename).name}:{origin.lineno})")
         self.log(msg, Fmi2Status.error)  # category logStatusError
+        if self.echo_errors:
+            # pythonfmu drops every log message when the importer instantiated with
+            # loggingOn=false (libcosim does by default): keep errors visible anyway
+            print(f"[{self.instance_name}] ERROR {msg}", file=sys.stderr, flush=True)
         return msg
 
     def _fail(self, where: str, exc: BaseException):
@@ -330,12 +340,16 @@ class Facade(Fmi2Slave):
                     f"{exc}. Install the FMU's requirements into the importing Python: "
                     f"pip install -r {req}") from None
 
-    def _warn_shared_packages(self, resources: Path) -> None:
-        # pythonfmu FMUs share one interpreter: a package already imported by another
-        # FMU (or the host) is reused instead of this FMU's copy in resources/.
-        for pkg in resources.iterdir():
-            mod = sys.modules.get(pkg.name)
-            if (pkg / "__init__.py").is_file() and mod is not None and getattr(mod, "__file__", None):
-                if Path(mod.__file__).resolve().parent != pkg.resolve():
-                    self.log(f"package {pkg.name!r} is used from {Path(mod.__file__).parent}, "
-                             f"not from this FMU's resources ({pkg})", Fmi2Status.warning)
+    def _warn_shared_code(self, resources: Path) -> None:
+        # All pythonfmu FMUs of a process share one interpreter: a module name
+        # (script or shipped package) imported by a first FMU is reused by every
+        # later one. Warn when a later FMU was built from different sources.
+        try:
+            modules = json.loads((resources / "fmu_build.json").read_text())["modules_sha256"]
+        except (OSError, ValueError, KeyError):
+            return  # not built by harness.fmu_build (e.g. the builder's own instantiation)
+        for name, digest in modules.items():
+            first = _LOADED_CODE.setdefault(name, (digest, resources))
+            if first[0] != digest:
+                self.log(f"module {name!r} of this FMU differs from the one already loaded "
+                         f"in this process from {first[1]}; that one is used", Fmi2Status.warning)
