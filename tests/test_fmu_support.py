@@ -1,0 +1,436 @@
+"""Tests of the shared FMU infrastructure (fmu_support + harness.fmu_build +
+harness.cosim_libcosim), proven on the ToyOscillator and ToyGain toy FMUs.
+
+pythonfmu FMUs run inside this process: the test process must not import
+fmu_support or the toy scripts itself, or the FMUs would use those copies.
+"""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import textwrap
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+from fmpy import calloc, extract, free, read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.validation import validate_fmu
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+from harness.fmu_build import build_fmu, fmu_up_to_date  # noqa: E402
+
+TOY = REPO / "fmu_src" / "ToyOscillator.py"
+TOY_GAIN_SRC = textwrap.dedent('''\
+    """Second toy FMU: y = gain * u (direct feedthrough)."""
+    from fmu_support import DefaultExperiment, Facade
+
+
+    class ToyGain(Facade):
+        description = "Static gain (test model of fmu_support)"
+        default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=0.1)
+
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.declare("gain", "parameter", 2.0, "1", "Gain factor")
+            self.declare("sig.in.u", "input", 0.0, "V", "Input signal")
+            self.declare("sig.out.y", "output", 0.0, "V", "gain * u", depends_on=("sig.in.u",),
+                         initial_depends_on=("gain", "sig.in.u"))
+
+        def initialize(self):
+            self.step(self.time, 0.0)
+
+        def step(self, t, dt):
+            self.values["sig.out.y"] = self.values["gain"] * self.values["sig.in.u"]
+    ''')
+FMI_ERROR_STATUSES = (2, 3, 4)  # discard, error, fatal: every non-ok status pythonfmu can return
+
+
+@pytest.fixture(scope="session")
+def toy_fmu(tmp_path_factory) -> Path:
+    return build_fmu(TOY, tmp_path_factory.mktemp("toy"), [], ["numpy"])
+
+
+@pytest.fixture(scope="session")
+def gain_script(tmp_path_factory) -> Path:
+    script = tmp_path_factory.mktemp("gain_src") / "ToyGain.py"
+    script.write_text(TOY_GAIN_SRC)
+    return script
+
+
+@pytest.fixture(scope="session")
+def gain_fmu(tmp_path_factory, gain_script) -> Path:
+    return build_fmu(gain_script, tmp_path_factory.mktemp("gain"), [], [])
+
+
+class Instance:
+    """An fmpy FMU2Slave with a logger that records (status, category, message)."""
+
+    _extracted: dict = {}
+
+    def __init__(self, fmu: Path, name: str = "inst", logging_on: bool = True, messages=None):
+        self.md = read_model_description(str(fmu))
+        if fmu not in self._extracted:
+            self._extracted[fmu] = extract(str(fmu))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.messages: list[tuple[int, str, str]] = [] if messages is None else messages
+        self._cb = fmi2CallbackFunctions()  # must outlive the instance
+        self._cb.logger = fmi2CallbackLoggerTYPE(self._log)
+        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._extracted[fmu],
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=name)
+        self.fmu.instantiate(loggingOn=logging_on, callbacks=self._cb)
+
+    def _log(self, env, instance, status, category, message):
+        self.messages.append((status, (category or b"").decode(), message.decode()))
+
+    def init(self, **params):
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+        self.set(**params)
+        self.fmu.exitInitializationMode()
+        return self
+
+    def set(self, **values):
+        if values:
+            self.fmu.setReal([self.vr[k] for k in values], [float(v) for v in values.values()])
+
+    def get(self, *names):
+        return self.fmu.getReal([self.vr[n] for n in names])
+
+    def run(self, t0, n, h=0.01, outputs=("x", "v")):
+        rows = []
+        for k in range(n):
+            self.fmu.doStep(t0 + k * h, h)
+            rows.append(self.get(*outputs))
+        return np.array(rows)
+
+    def errors(self):
+        return [m for m in self.messages if m[0] >= 3]
+
+    def close(self):
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+# ---------------------------------------------------------------------- model description
+def test_fmpy_validate_reports_no_problems(toy_fmu, gain_fmu):
+    assert validate_fmu(str(toy_fmu)) == []
+    assert validate_fmu(str(gain_fmu)) == []
+    run = subprocess.run([sys.executable, "-m", "fmpy.cli", "validate", str(toy_fmu)],
+                         capture_output=True, text=True)
+    assert run.returncode == 0 and "No problems found" in run.stdout
+
+
+def test_model_description_is_complete(toy_fmu):
+    with zipfile.ZipFile(toy_fmu) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+        assert z.read("resources/requirements.txt").decode() == "numpy\n"
+        assert "resources/fmu_support/facade.py" in z.namelist()
+    cs = root.find("CoSimulation")
+    assert cs.get("canGetAndSetFMUstate") == "true" and cs.get("canSerializeFMUstate") == "true"
+    units = {u.get("name"): u.find("BaseUnit").attrib for u in root.iter("Unit")}
+    assert units["N"] == {"kg": "1", "m": "1", "s": "-2"}
+    assert units["N.s/m"] == {"kg": "1", "s": "-1"}
+    variables = root.find("ModelVariables")
+    for sv in variables:
+        assert sv.get("description"), sv.get("name")
+        real = sv.find("Real")
+        assert real.get("unit") in units, sv.get("name")
+        if sv.get("causality") == "parameter" and sv.get("name") in ("mass", "stiffness", "damping"):
+            assert real.get("min") == "0"
+    assert root.find("DefaultExperiment").attrib == {"startTime": "0.0", "stopTime": "2.0",
+                                                     "stepSize": "0.01"}
+    names = [sv.get("name") for sv in variables]
+    idx = {n: str(i + 1) for i, n in enumerate(names)}
+    outputs = {u.get("index"): u.get("dependencies") for u in root.find("ModelStructure/Outputs")}
+    assert outputs == {idx["x"]: "", idx["v"]: ""}  # no direct feedthrough of F
+    initial = {u.get("index"): u.get("dependencies")
+               for u in root.find("ModelStructure/InitialUnknowns")}
+    assert initial == {idx["x"]: idx["x0"], idx["v"]: idx["v0"]}
+
+
+def test_structured_names_and_feedthrough(gain_fmu):
+    md = read_model_description(str(gain_fmu), validate_model_structure=True)
+    (out,) = md.outputs
+    assert out.variable.name == "sig.out.y" and [d.name for d in out.dependencies] == ["sig.in.u"]
+    assert {u.name for u in md.unitDefinitions} == {"1", "V"}
+
+
+# ---------------------------------------------------------------------- behaviour
+def test_outputs_valid_after_initialization(toy_fmu):
+    inst = Instance(toy_fmu).init(x0=0.3, v0=-0.2)
+    assert inst.get("x", "v") == [0.3, -0.2]
+    inst.close()
+
+
+def test_simulation_matches_analytic_solution(toy_fmu):
+    m, k, c, x0 = 2.0, 50.0, 1.0, 0.1
+    res = simulate_fmu(str(toy_fmu), stop_time=1.0, output_interval=0.01,
+                       start_values={"mass": m, "stiffness": k, "damping": c, "x0": x0})
+    wd = math.sqrt(k / m - (c / (2 * m)) ** 2)
+    zeta_w = c / (2 * m)
+    t = res["time"]
+    exact = x0 * np.exp(-zeta_w * t) * (np.cos(wd * t) + zeta_w / wd * np.sin(wd * t))
+    assert np.max(np.abs(res["x"] - exact)) < 1e-9
+
+
+def test_get_set_state_reproduces_bit_for_bit(toy_fmu):
+    inst = Instance(toy_fmu).init(mass=1.5)
+    inst.set(F=2.0)
+    inst.run(0.0, 10)
+    saved = inst.get("x", "v")
+    state = inst.fmu.getFMUstate()
+    first = inst.run(0.1, 20)
+    inst.fmu.setFMUstate(state)
+    assert inst.get("x", "v") == saved  # outputs are part of the state
+    second = inst.run(0.1, 20)
+    inst.fmu.setFMUstate(state)  # the saved state must not have been mutated by the replay
+    third = inst.run(0.1, 20)
+    assert np.array_equal(first, second) and np.array_equal(first, third)
+    inst.fmu.freeFMUstate(state)
+    inst.close()
+
+
+def test_state_restores_inputs_and_outputs(toy_fmu):
+    inst = Instance(toy_fmu).init()
+    inst.set(F=1.0)
+    inst.run(0.0, 5)
+    before = inst.get("x", "v", "F")
+    state = inst.fmu.getFMUstate()
+    inst.set(F=-3.0)
+    inst.run(0.05, 5)
+    inst.fmu.setFMUstate(state)
+    assert inst.get("x", "v", "F") == before
+    inst.close()
+
+
+def test_serialized_state_continues_in_fresh_instance(toy_fmu):
+    a = Instance(toy_fmu, "a").init(stiffness=40.0)
+    a.set(F=1.0)
+    a.run(0.0, 15)
+    blob = a.fmu.serializeFMUstate(a.fmu.getFMUstate())
+    expected = a.run(0.15, 25)
+
+    b = Instance(toy_fmu, "b").init()  # default parameters: everything comes from the blob
+    b.fmu.setFMUstate(b.fmu.deSerializeFMUstate(blob))
+    assert np.array_equal(b.run(0.15, 25), expected)
+    a.close()
+    b.close()
+
+
+def test_two_instances_with_different_parameters_are_independent(toy_fmu):
+    def solo(mass):
+        inst = Instance(toy_fmu, f"solo{mass}").init(mass=mass)
+        out = inst.run(0.0, 30)
+        inst.close()
+        return out
+
+    a = Instance(toy_fmu, "a").init(mass=1.0)
+    b = Instance(toy_fmu, "b").init(mass=4.0)
+    rows_a, rows_b = [], []
+    for k in range(30):  # interleaved stepping
+        rows_a.append(a.run(k * 0.01, 1)[0])
+        rows_b.append(b.run(k * 0.01, 1)[0])
+    assert np.array_equal(np.array(rows_a), solo(1.0))
+    assert np.array_equal(np.array(rows_b), solo(4.0))
+    assert not np.allclose(rows_a, rows_b)
+    a.close()
+    b.close()
+
+
+def test_two_different_fmus_in_one_process(toy_fmu, gain_fmu):
+    osc = Instance(toy_fmu, "osc").init()
+    gain = Instance(gain_fmu, "gain")
+    gain.fmu.setupExperiment(startTime=0.0)
+    gain.fmu.enterInitializationMode()
+    gain.set(gain=3.0, **{"sig.in.u": 2.0})
+    gain.fmu.exitInitializationMode()
+    assert gain.get("sig.out.y") == [6.0]  # valid right after initialization
+    for k in range(10):
+        x, _ = osc.run(k * 0.01, 1)[0]
+        gain.set(**{"sig.in.u": x})
+        gain.fmu.doStep(k * 0.01, 0.01)
+        assert gain.get("sig.out.y") == [3.0 * x]
+    osc.close()
+    gain.close()
+
+
+# ---------------------------------------------------------------------- errors
+def _expect_failure(call, *args):
+    with pytest.raises(FMICallException) as info:
+        call(*args)
+    assert info.value.status in FMI_ERROR_STATUSES
+    return info.value.status
+
+
+def test_negative_mass_fails_exit_initialization_with_message(toy_fmu):
+    inst = Instance(toy_fmu)
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.fmu.enterInitializationMode()
+    inst.set(mass=-1.0)
+    status = _expect_failure(inst.fmu.exitInitializationMode)
+    assert status == 4  # pythonfmu 0.7 maps any escaping exception to fmi2Fatal
+    assert (3, "logStatusError", "fmi2ExitInitializationMode: mass must be > 0, got -1") \
+        in inst.messages
+    # the instance survived: fix the parameter and go on
+    inst.set(mass=1.0)
+    inst.fmu.exitInitializationMode()
+    assert inst.get("x") == [0.1]
+    inst.run(0.0, 3)
+    inst.close()
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_non_finite_input_is_rejected_and_state_kept(toy_fmu, bad):
+    ref = Instance(toy_fmu, "ref").init()
+    ref.set(F=1.0)
+    expected = ref.run(0.0, 10)
+    ref.close()
+
+    inst = Instance(toy_fmu).init()
+    inst.set(F=1.0)
+    first = inst.run(0.0, 5)
+    _expect_failure(inst.fmu.setReal, [inst.vr["F"]], [bad])
+    assert any("F must be finite" in m[2] and m[1] == "logStatusError" for m in inst.errors())
+    assert inst.get("F") == [1.0]
+    assert np.array_equal(np.vstack([first, inst.run(0.05, 5)]), expected)
+    inst.close()
+
+
+@pytest.mark.parametrize("h", [0.0, -0.01, float("nan")])
+def test_bad_communication_step_is_discarded(toy_fmu, h):
+    inst = Instance(toy_fmu).init()
+    inst.run(0.0, 3)
+    before = inst.get("x", "v")
+    assert _expect_failure(inst.fmu.doStep, 0.03, h) == 2  # fmi2Discard
+    assert any("communication step size must be > 0" in m[2] for m in inst.errors())
+    assert inst.get("x", "v") == before
+    inst.run(0.03, 3)
+    inst.close()
+
+
+def test_calls_out_of_order_are_rejected(toy_fmu):
+    inst = Instance(toy_fmu)
+    # pythonfmu itself does not guard this: fmi2DoStep before initialization would return OK
+    assert _expect_failure(inst.fmu.doStep, 0.0, 0.01) == 2
+    assert any("not allowed in instantiated" in m[2] for m in inst.errors())
+    _expect_failure(inst.fmu.exitInitializationMode)
+    inst.init()
+    _expect_failure(inst.fmu.setReal, [inst.vr["mass"]], [2.0])  # fixed parameter
+    _expect_failure(inst.fmu.setReal, [inst.vr["x"]], [2.0])  # output
+    assert any("mass is a fixed parameter" in m[2] for m in inst.errors())
+    inst.run(0.0, 2)
+    inst.fmu.terminate()
+    _expect_failure(inst.fmu.doStep, 0.02, 0.01)
+    inst.fmu.freeInstance()
+
+
+def test_errors_do_not_crash_the_process(toy_fmu):
+    # In a child process, so that a crash at garbage collection or interpreter exit
+    # (pythonfmu over-releases objects after an exception) is seen as a return code.
+    code = textwrap.dedent(f"""
+        import gc, sys
+        sys.path.insert(0, {str(Path(__file__).parent)!r})
+        from test_fmu_support import Instance
+        from fmpy.fmi1 import FMICallException
+        from pathlib import Path
+        for i in range(5):
+            inst = Instance(Path({str(toy_fmu)!r}), f"i{{i}}")
+            inst.fmu.setupExperiment(startTime=0.0)
+            inst.fmu.enterInitializationMode()
+            inst.set(mass=-1.0)
+            try:
+                inst.fmu.exitInitializationMode()
+            except FMICallException:
+                pass
+            gc.collect()
+            inst.set(mass=1.0)
+            inst.fmu.exitInitializationMode()
+            try:
+                inst.set(F=float("nan"))
+            except FMICallException:
+                pass
+            gc.collect()
+            inst.run(0.0, 3)
+            inst.close()
+            gc.collect()
+        print("survived")
+        """)
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "survived" in run.stdout
+    assert "mass must be > 0, got -1" in run.stderr  # echoed to stderr as well
+
+
+def test_missing_requirement_fails_instantiation_naming_module(tmp_path):
+    fmu = build_fmu(TOY, tmp_path, [], ["numpy", "nonexistent_module_xyz>=1.0"])
+    messages = []
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        Instance(fmu, "missing", messages=messages)
+    assert any("nonexistent_module_xyz" in m[2] and "cannot be imported" in m[2] for m in messages)
+
+
+def test_failing_physics_step_is_discarded_and_rolled_back(toy_fmu):
+    inst = Instance(toy_fmu).init()
+    inst.run(0.0, 2)
+    before = inst.get("x", "v")
+    inst.set(F=1e308)  # finite, but the state overflows during the step
+    with np.errstate(all="ignore"):
+        assert _expect_failure(inst.fmu.doStep, 0.02, 0.01) == 2
+    assert any("state became non-finite" in m[2] for m in inst.errors())
+    assert inst.get("x", "v") == before
+    inst.set(F=0.0)
+    inst.run(0.02, 2)
+    inst.close()
+
+
+def test_same_script_name_with_other_code_is_reported(toy_fmu, tmp_path):
+    Instance(toy_fmu, "first").close()  # make sure the session's ToyOscillator is loaded
+    script = tmp_path / "src" / "ToyOscillator.py"
+    script.parent.mkdir()
+    script.write_text(TOY.read_text() + "\n# a different version\n")
+    other = Instance(build_fmu(script, tmp_path / "out", [], ["numpy"]), "other")
+    other.init()  # log messages queued at instantiation are delivered with the next call
+    assert any(m[0] == 1 and "module 'ToyOscillator' of this FMU differs" in m[2]
+               for m in other.messages)
+    other.close()
+
+
+# ---------------------------------------------------------------------- build + libcosim
+def test_fmu_up_to_date(toy_fmu, gain_script, gain_fmu, tmp_path):
+    assert fmu_up_to_date(TOY, [], toy_fmu)
+    assert fmu_up_to_date(TOY, [], toy_fmu, requirements=["numpy"])
+    assert not fmu_up_to_date(TOY, [], toy_fmu, requirements=["numpy", "scipy"])
+    assert not fmu_up_to_date(TOY, [], tmp_path / "missing.fmu")
+    extra = tmp_path / "extra_pkg"
+    extra.mkdir()
+    (extra / "__init__.py").write_text("")
+    assert not fmu_up_to_date(TOY, [extra], toy_fmu)
+    copy = tmp_path / "ToyGain.py"  # the digest covers file name and content, not location
+    copy.write_text(gain_script.read_text())
+    assert fmu_up_to_date(copy, [], gain_fmu)
+    copy.write_text(gain_script.read_text() + "\n# edited\n")
+    assert not fmu_up_to_date(copy, [], gain_fmu)
+
+
+def test_libcosim_gives_same_outputs_as_fmpy(toy_fmu):
+    from harness.cosim_libcosim import run_with_libcosim
+
+    start = {"mass": 2.0, "damping": 0.3}
+    lib = run_with_libcosim(toy_fmu, 0.01, 0.5, start, {"F": lambda t: 1.0 + t})
+    times = np.arange(0.0, 0.51, 0.01)
+    signal = np.array(list(zip(times, 1.0 + times)), dtype=[("time", float), ("F", float)])
+    ref = simulate_fmu(str(toy_fmu), stop_time=0.5, output_interval=0.01, start_values=start,
+                       input=signal)
+    assert np.allclose(lib["time"], ref["time"][1:], atol=1e-12)
+    for name in ("x", "v"):
+        assert np.allclose(lib[name], ref[name][1:], rtol=0, atol=1e-12), name
