@@ -1,0 +1,393 @@
+"""Simulation: the pinned and flexible models behind one stepping interface.
+
+A :class:`Simulator` is stateless: it holds the parameters, the model, the drive mode, the
+pressure source and the integrator settings. All that changes in time lives in one
+:class:`SimState` (time, positions, velocities, solver memory), which ``copy()`` clones
+exactly -- the FMU's get/set state and step rejection are a copy. Inputs are held
+constant over each :meth:`Simulator.advance` call (a communication step).
+
+Outputs are one flat float array in the order of :data:`OUTPUT_NAMES` (SI units,
+:data:`OUTPUT_UNITS`), the names the FMU exposes.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import kinematics
+from .flexible import FIXED, FREE, I_PHI, I_XP, NQ, FlexibleModel, Frame
+from .gas import ConstantPressure, PressureSource
+from .parameters import BEARINGS, JOURNALS, CompressorParams
+from .pinned import solve_pinned
+from .stepping import Radau5, StepFailure, StepperState
+
+MODELS = ("pinned", "flexible")
+DRIVES = ("speed", "torque")
+
+
+def _output_table():
+    names, units, desc = [], [], []
+
+    def add(n, u, d):
+        names.append(n)
+        units.append(u)
+        desc.append(d)
+
+    for b in BEARINGS:
+        for a in "xyz":
+            add(f"bearing.{b}.force.{a}", "N", f"force of the {b} bearing on its journal, {a} component (inertial)")
+        axes = "xy" if b in JOURNALS else "yz"
+        for a in axes:
+            add(f"bearing.{b}.orbit.{a}", "m", f"{b} journal-centre displacement from the bearing centre, {a}")
+        add(f"bearing.{b}.eccentricity_ratio", "1", f"{b} |orbit| / radial clearance (above 1: the linear law passed the wall)")
+    for a in "xyz":
+        add(f"pin.force.{a}", "N", f"force on the rod from the piston through the pin, {a}")
+    add("shaft.torque", "N.m", "drive (load) torque the motor applies to the shaft about its axis")
+    add("crank.angle", "rad", "crank angle φ from +x about +z (unwrapped)")
+    add("crank.speed", "rad/s", "shaft speed φ'")
+    add("piston.position", "m", "piston CG position along the cylinder axis x")
+    add("piston.velocity", "m/s", "piston CG velocity along x")
+    add("cylinder.volume", "m3", "cylinder volume above the piston")
+    add("cylinder.pressure", "Pa", "cylinder gas pressure used by the model (absolute)")
+    for a in "xyz":
+        add(f"block.force.{a}", "N", f"force the mechanism exerts on the block, {a} (without the motor reaction)")
+    for a in "xyz":
+        add(f"block.moment.{a}", "N.m", f"moment about the block origin the mechanism exerts on the block, {a}")
+    add("bearing.dissipation", "W", "power the bearings absorb from the mechanism, Σ -F·d'")
+    return tuple(names), tuple(units), tuple(desc)
+
+
+OUTPUT_NAMES, OUTPUT_UNITS, OUTPUT_DESCRIPTIONS = _output_table()
+OUT = {n: i for i, n in enumerate(OUTPUT_NAMES)}
+
+
+@dataclass
+class Inputs:
+    """Values held over one communication step.
+
+    speed [rad/s] (speed-driven); torque [N m] (torque-driven); pressure [Pa, absolute]
+    (used when the simulator has no internal pressure source); frame: block motion.
+    """
+
+    speed: float | None = None
+    torque: float = 0.0
+    pressure: float | None = None
+    frame: Frame = field(default_factory=Frame)
+
+
+@dataclass
+class SimState:
+    """All mutable simulation state: the integrator's (time, y = [q, q'], memory) and the
+    inputs the memory was built for."""
+
+    stepper: StepperState
+    held: tuple = ()
+
+    @property
+    def t(self) -> float:
+        return self.stepper.t
+
+    @property
+    def y(self) -> np.ndarray:
+        return self.stepper.y
+
+    def copy(self) -> "SimState":
+        return copy.deepcopy(self)
+
+
+def _check_finite(name, v, lo=-math.inf, hi=math.inf):
+    if v is None:
+        raise ValueError(f"{name} input is required")
+    v = float(v)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {v}")
+    if not lo <= v <= hi:
+        raise ValueError(f"{name} must be within [{lo:g}, {hi:g}], got {v:g}")
+    return v
+
+
+class Simulator:
+    """Pinned or flexible model, speed- or torque-driven, with a pressure source.
+
+    Parameters
+    ----------
+    params : the compressor; model : "pinned" | "flexible"; drive : "speed" | "torque";
+    pressure : a :class:`~compressor_dynamics.gas.PressureSource` evaluated at the
+        integrator's own crank angle, or None to take ``Inputs.pressure`` held over a step;
+    rtol, atol : integrator tolerances (atol scales with each state's magnitude, see
+        :meth:`_atol`); max_step : [s].
+    """
+
+    def __init__(
+        self,
+        params: CompressorParams,
+        model: str = "flexible",
+        drive: str = "speed",
+        pressure: PressureSource | None = None,
+        rtol: float = 1e-5,
+        atol: float = 1e-3,
+        max_step: float = 1e-3,
+        laws: dict | None = None,
+    ):
+        if model not in MODELS:
+            raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+        if drive not in DRIVES:
+            raise ValueError(f"drive must be one of {DRIVES}, got {drive!r}")
+        if not (0 < rtol < 1):
+            raise ValueError(f"rtol must be within (0, 1), got {rtol}")
+        if not atol > 0:
+            raise ValueError(f"atol must be > 0, got {atol}")
+        self.params = params
+        self.model = model
+        self.drive = drive
+        self.source = pressure
+        self.flex = FlexibleModel(params, laws)
+        self.rtol, self.atol = rtol, atol
+        self.integrator = Radau5(rtol=rtol, atol=self._atol(atol), max_step=max_step, first_step=1e-5)
+        _, _, self._x_tdc, _ = kinematics.dead_centres(params)
+
+    def _atol(self, atol: float):
+        """Absolute tolerances per state, ``atol`` times a natural scale of each component.
+
+        Bearing displacements are µm and their rates mm/s; angles are mrad-scale tilts or
+        full turns. Scaling keeps one dimensionless ``atol`` meaningful for all of them.
+        """
+        if self.model == "pinned":
+            return atol * np.array([1e-3, 1e-1])
+        c = min(b.clearance for b in self.params.bearings.values())
+        L = self.params.rod.length
+        q_scale = np.full(NQ, c)
+        q_scale[[2, 3, 9, 10]] = c / L  # tilts
+        q_scale[[I_PHI, 5]] = c / L  # crank and rod angles: µm at the crank pin
+        q_scale[I_XP] = c
+        v_scale = q_scale * self.params.speed
+        return atol * np.concatenate([q_scale, v_scale])
+
+    # ------------------------------------------------------------------------------------
+    def _pressure(self, phi, inputs: Inputs):
+        if self.source is not None:
+            return self.source.pressure(phi)
+        return inputs.pressure
+
+    def check_inputs(self, inputs: Inputs) -> Inputs:
+        """Validate inputs; raise ValueError naming the bad one."""
+        if self.drive == "speed":
+            _check_finite("speed", inputs.speed, 0.0, 2e3)
+        else:
+            _check_finite("torque", inputs.torque, -1e3, 1e3)
+        if self.source is None:
+            ConstantPressure(inputs.pressure)  # validates
+        fr = inputs.frame
+        for name, vec, lim in (("block acceleration", fr.acceleration, 1e4), ("block angular velocity", fr.omega, 1e3), ("block angular acceleration", fr.alpha, 1e6)):
+            for a, v in zip("xyz", vec):
+                _check_finite(f"{name} {a}", v, -lim, lim)
+        if self.model == "pinned" and not fr.is_fixed:
+            raise ValueError("block motion inputs need the flexible model (the pinned model assumes a fixed housing)")
+        return inputs
+
+    def initial_state(self, inputs: Inputs, t0: float = 0.0, crank_angle: float = 0.0, start: str = "quasi-static") -> SimState:
+        """A consistent start: the rigid mechanism at ``crank_angle`` turning at the input
+        speed (torque mode: the nominal speed), with the bearings deflected quasi-statically
+        under the loads (``start="quasi-static"``) or not at all (``"rigid"``)."""
+        self.check_inputs(inputs)
+        omega = inputs.speed if (self.drive == "speed" and inputs.speed is not None) else self.params.speed
+        _check_finite("crank_angle", crank_angle)
+        if self.model == "pinned":
+            y = np.array([crank_angle, omega])
+        else:
+            q, v, _ = self.flex.rigid_state(crank_angle, omega)
+            if start == "quasi-static":
+                q, v = self._quasi_static(crank_angle, omega, inputs)
+            elif start != "rigid":
+                raise ValueError(f"start must be 'quasi-static' or 'rigid', got {start!r}")
+            y = np.concatenate([q, v])
+        st = SimState(self.integrator.start(t0, y))
+        return st
+
+    def _quasi_static(self, phi, omega, inputs):
+        """Bearing deflections that carry the rigid-mechanism loads at φ (derivation §5.1).
+
+        Solve for the free coordinates such that the speed-driven accelerations equal the
+        rigid ones (a few Newton steps on an exactly linear-in-d problem), then take the
+        deflection rate from a central difference in φ.
+        """
+
+        def deflected(ph):
+            q, v, a = self.flex.rigid_state(ph, omega)
+            p = self._pressure(ph, inputs)
+            for _ in range(4):
+                r, Jr = self._qs_residual(q, v, a, p)
+                dq = np.linalg.solve(Jr, -r)
+                q[FREE] += dq
+                if np.max(np.abs(dq)) < 1e-15:
+                    break
+            return q, v
+
+        q, v = deflected(phi)
+        dphi = 1e-4
+        qp, _ = deflected(phi + dphi)
+        qm, _ = deflected(phi - dphi)
+        q0p, _, _ = self.flex.rigid_state(phi + dphi, omega)
+        q0m, _, _ = self.flex.rigid_state(phi - dphi, omega)
+        v = v + omega * ((qp - q0p) - (qm - q0m)) / (2 * dphi)
+        v[I_PHI] = omega
+        return q, v
+
+    def _qs_residual(self, q, v, a, p):
+        def res(qf):
+            qq = q.copy()
+            qq[FREE] = qf
+            ev = self.flex.evaluate(qq, v, p)
+            qdd, _ = self.flex.accelerations_speed(ev, a[I_PHI])
+            return (qdd - a)[FREE]
+
+        r0 = res(q[FREE])
+        J = np.empty((FREE.size, FREE.size))
+        for j in range(FREE.size):
+            dq = np.zeros(FREE.size)
+            dq[j] = 1e-9
+            J[:, j] = (res(q[FREE] + dq) - r0) / 1e-9
+        return r0, J
+
+    # ------------------------------------------------------------------------------------
+    def rhs(self, inputs: Inputs):
+        """The right-hand side f(t, y) and its Jacobian with ``inputs`` held."""
+        if self.model == "pinned":
+            return self._rhs_pinned(inputs)
+        flex, frame = self.flex, inputs.frame
+        speed_mode = self.drive == "speed"
+        tau_in = inputs.torque
+
+        def f(t, y):
+            q, v = y[:NQ], y[NQ:]
+            ev = flex.evaluate(q, v, self._pressure(q[I_PHI], inputs), frame)
+            if speed_mode:
+                qdd, _ = flex.accelerations_speed(ev, 0.0)
+            else:
+                qdd = flex.accelerations_torque(ev, tau_in)
+            return np.concatenate([v, qdd])
+
+        def jac(t, y):
+            return _fd_jacobian(f, t, y, self.integrator.atol)
+
+        return f, jac
+
+    def _rhs_pinned(self, inputs: Inputs):
+        p = self.params
+        speed_mode = self.drive == "speed"
+        tau_in = inputs.torque
+
+        def f(t, y):
+            phi, om = y
+            if speed_mode:
+                return np.array([om, 0.0])
+            pr = self._pressure(phi, inputs)
+            r0 = solve_pinned(p, [phi], pr, om, 0.0).torque[0]
+            r1 = solve_pinned(p, [phi], pr, om, 1.0).torque[0]
+            # τ_required = τ0 + J_eff α  ->  α = (τ - τ0) / J_eff (derivation eq. 3.10)
+            return np.array([om, (tau_in - r0) / (r1 - r0)])
+
+        def jac(t, y):
+            return _fd_jacobian(f, t, y, self.integrator.atol)
+
+        return f, jac
+
+    def advance(self, state: SimState, t_end: float, inputs: Inputs) -> SimState:
+        """A new state at ``t_end`` (inputs held); ``state`` is left untouched.
+
+        Raises ValueError for bad inputs or a non-increasing end time and
+        :class:`~compressor_dynamics.stepping.StepFailure` when the integrator fails.
+        """
+        self.check_inputs(inputs)
+        t_end = float(t_end)
+        if not (math.isfinite(t_end) and t_end > state.t):
+            raise ValueError(f"end time must be finite and after the current time {state.t:.9g} s, got {t_end!r}")
+        new = state.copy()
+        st = new.stepper
+        held = (inputs.speed, inputs.torque, inputs.pressure, tuple(inputs.frame.acceleration), tuple(inputs.frame.omega), tuple(inputs.frame.alpha))
+        if held != new.held:
+            st.forget_history()
+            new.held = held
+        if self.drive == "speed":
+            k = 1 if self.model == "pinned" else NQ + I_PHI
+            if st.y[k] != inputs.speed:
+                st.y[k] = inputs.speed
+                st.forget_history()
+        f, jac = self.rhs(inputs)
+        self.integrator.advance(st, t_end, f, jac)
+        if not np.all(np.isfinite(st.y)):
+            raise StepFailure(f"the solution became non-finite at t = {st.t:.9g} s")
+        return new
+
+    # ------------------------------------------------------------------------------------
+    def outputs(self, state: SimState, inputs: Inputs) -> np.ndarray:
+        """All outputs at ``state`` (order :data:`OUTPUT_NAMES`)."""
+        out = np.zeros(len(OUTPUT_NAMES))
+        p = self.params
+        y = state.y
+        if self.model == "pinned":
+            phi, om = float(y[0]), float(y[1])
+            pr = self._pressure(phi, inputs)
+            if self.drive == "speed":
+                alpha = 0.0
+            else:
+                r0 = solve_pinned(p, [phi], pr, om, 0.0).torque[0]
+                r1 = solve_pinned(p, [phi], pr, om, 1.0).torque[0]
+                alpha = (inputs.torque - r0) / (r1 - r0)
+            r = solve_pinned(p, [phi], pr, om, alpha)
+            for b in BEARINGS:
+                out[OUT[f"bearing.{b}.force.x"] : OUT[f"bearing.{b}.force.x"] + 3] = getattr(r, b)[0]
+            out[OUT["pin.force.x"] : OUT["pin.force.x"] + 3] = r.pin[0]
+            tau = float(r.torque[0])
+            q, v, a = self.flex.rigid_state(phi, om, alpha)
+            ev = self.flex.evaluate(q, v, pr)
+            F, Mo = self.flex.block_wrench(ev, a, tau)
+        else:
+            q, v = y[:NQ], y[NQ:]
+            phi, om = float(q[I_PHI]), float(v[I_PHI])
+            pr = self._pressure(phi, inputs)
+            ev = self.flex.evaluate(q, v, pr, inputs.frame)
+            if self.drive == "speed":
+                a, tau = self.flex.accelerations_speed(ev, 0.0)
+            else:
+                tau = inputs.torque
+                a = self.flex.accelerations_torque(ev, tau)
+            diss = 0.0
+            for b in BEARINGS:
+                i = OUT[f"bearing.{b}.force.x"]
+                F_b, d = ev.force[b], ev.d[b]
+                out[i : i + 3] = F_b
+                orb = d[:2] if b in JOURNALS else d[1:]
+                out[i + 3 : i + 5] = orb
+                out[i + 5] = math.hypot(orb[0], orb[1]) / p.bearings[b].clearance
+                diss -= float(F_b @ ev.d_rate[b])
+            out[OUT["bearing.dissipation"]] = diss
+            out[OUT["pin.force.x"] : OUT["pin.force.x"] + 3] = self.flex.pin_force(ev, a)
+            F, Mo = self.flex.block_wrench(ev, a, tau)
+        out[OUT["shaft.torque"]] = tau
+        out[OUT["crank.angle"]] = phi
+        out[OUT["crank.speed"]] = om
+        out[OUT["piston.position"]] = q[I_XP]
+        out[OUT["piston.velocity"]] = v[I_XP]
+        out[OUT["cylinder.volume"]] = kinematics.cylinder_volume(p, q[I_XP])
+        out[OUT["cylinder.pressure"]] = pr
+        out[OUT["block.force.x"] : OUT["block.force.x"] + 3] = F
+        out[OUT["block.moment.x"] : OUT["block.moment.x"] + 3] = Mo
+        return out
+
+
+def _fd_jacobian(f, t, y, atol):
+    """Forward-difference Jacobian, steps scaled to each component's tolerance scale."""
+    f0 = f(t, y)
+    n = y.size
+    J = np.empty((n, n))
+    scale = np.maximum(np.abs(y) * 1e-8, np.broadcast_to(atol, y.shape) * 1e-2 + 1e-14)
+    for j in range(n):
+        yy = y.copy()
+        yy[j] += scale[j]
+        J[:, j] = (f(t, yy) - f0) / (yy[j] - y[j])
+    return J
