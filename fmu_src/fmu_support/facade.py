@@ -147,8 +147,8 @@ class Facade(Fmi2Slave):
                    f"({Path(origin.filename).name}:{origin.lineno})")
         self.log(msg, Fmi2Status.error)  # category logStatusError
         if self.echo_errors:
-            # pythonfmu drops every log message when the importer instantiated with
-            # loggingOn=false (libcosim does by default): keep errors visible anyway
+            # pythonfmu drops every log message, errors included, when the importer
+            # instantiated with loggingOn=false (fmpy's default): keep errors visible
             print(f"[{self.instance_name}] ERROR {msg}", file=sys.stderr, flush=True)
         return msg
 
