@@ -20,7 +20,7 @@ class BearingLaw:
     clearance: float
 
     def force(self, d: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Force on the journal [N] for displacement ``d`` [m] and rate ``v`` [m/s]."""
+        """Force on the journal [N] for displacement ``d`` [m] and rate ``v`` [m/s], (3,) or (K, 3)."""
         raise NotImplementedError
 
     def jacobians(self, d: np.ndarray, v: np.ndarray):
@@ -45,7 +45,8 @@ class LinearBearing(BearingLaw):
         self._mC = -self.C
 
     def force(self, d, v):
-        return self._mK @ d + self._mC @ v
+        # Row vectors so that d and v may be (3,) or (K, 3).
+        return d @ self._mK.T + v @ self._mC.T
 
     def jacobians(self, d, v):
         return self._mK, self._mC

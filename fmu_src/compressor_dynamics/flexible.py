@@ -54,28 +54,52 @@ _EX = np.array([1.0, 0.0, 0.0])
 _EY = np.array([0.0, 1.0, 0.0])
 _EZ = np.array([0.0, 0.0, 1.0])
 
+# Everything below is batched: a leading axis K runs over evaluation points (the Radau
+# stages, the columns of a finite-difference Jacobian, the samples of a time series), so
+# that one numpy call serves them all.
 
-def _rx(a):
+
+def _rot(axis: int, a):
+    """Rotation matrices about ``axis`` by angles ``a`` (K,) -> (K, 3, 3)."""
     c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def _ry(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def _rz(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _skew(r):
-    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+    R = np.zeros(a.shape + (3, 3))
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    R[..., axis, axis] = 1.0
+    R[..., i, i] = c
+    R[..., j, j] = c
+    R[..., i, j] = -s
+    R[..., j, i] = s
+    return R
 
 
 def _cross(a, b):
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    """Row-wise cross product of (K, 3) arrays (either may broadcast)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
+
+
+def _skew(r):
+    """(K, 3) -> (K, 3, 3) with S @ w = r x w."""
+    S = np.zeros(r.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -r[..., 2], r[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = r[..., 2], -r[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -r[..., 1], r[..., 0]
+    return S
+
+
+def _mv(A, x):
+    """Batched matrix-vector product (K, m, n) @ (K, n) -> (K, m)."""
+    return np.einsum("kij,kj->ki", A, x)
+
+
+def _tv(A, x):
+    """Batched transpose product Aᵀ x: (K, m, n), (K, m) -> (K, n)."""
+    return np.einsum("kij,ki->kj", A, x)
 
 
 @dataclass(frozen=True)
@@ -90,9 +114,10 @@ class Frame:
     omega: np.ndarray = field(default_factory=lambda: np.zeros(3))
     alpha: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
-    @property
-    def is_fixed(self) -> bool:
-        return not (np.any(self.acceleration) or np.any(self.omega) or np.any(self.alpha))
+    def __post_init__(self):
+        for n in ("acceleration", "omega", "alpha"):
+            object.__setattr__(self, n, np.array(getattr(self, n), dtype=float).reshape(3))
+        object.__setattr__(self, "is_fixed", not (self.acceleration.any() or self.omega.any() or self.alpha.any()))
 
 
 FIXED = Frame()
@@ -100,7 +125,7 @@ FIXED = Frame()
 
 @dataclass
 class _Point:
-    """A material point: position, velocity Jacobian J (3 x NQ) and bias acceleration J' q'."""
+    """Material points: positions (K, 3), velocity Jacobians J (K, 3, NQ), bias accelerations J' q' (K, 3)."""
 
     r: np.ndarray
     J: np.ndarray
@@ -110,15 +135,15 @@ class _Point:
 @dataclass
 class _Body:
     mass: float
-    inertia: np.ndarray  # world axes
+    inertia: np.ndarray  # world axes, (K, 3, 3)
     cg: _Point
-    Jw: np.ndarray  # angular-velocity Jacobian, 3 x NQ
-    aw: np.ndarray  # angular bias acceleration Jw' q'
-    omega: np.ndarray  # angular velocity relative to the block
+    Jw: np.ndarray  # angular-velocity Jacobian, (K, 3, NQ)
+    aw: np.ndarray  # angular bias acceleration Jw' q', (K, 3)
+    omega: np.ndarray  # angular velocity relative to the block, (K, 3)
 
 
 def _attached(base: _Point, body_Jw, body_aw, omega, rho) -> _Point:
-    """Point at ``rho`` (world axes) from ``base`` on a body (derivation eq. 4.4)."""
+    """Points at ``rho`` (world axes) from ``base`` on a body (derivation eq. 4.4)."""
     J = base.J - _skew(rho) @ body_Jw
     a = base.a + _cross(body_aw, rho) + _cross(omega, _cross(omega, rho))
     return _Point(base.r + rho, J, a)
@@ -126,19 +151,22 @@ def _attached(base: _Point, body_Jw, body_aw, omega, rho) -> _Point:
 
 @dataclass
 class Evaluation:
-    """Everything the model computes at one (q, q', p, frame); see :meth:`FlexibleModel.evaluate`."""
+    """Everything the model computes at K points (q, q', p, frame); see :meth:`FlexibleModel.evaluate`.
 
-    q: np.ndarray
-    v: np.ndarray
-    M: np.ndarray  # mass matrix, NQ x NQ
-    h: np.ndarray  # generalised forces without the drive torque
-    s: np.ndarray  # generalised direction of the drive torque
+    Arrays carry the leading axis K; dictionaries are keyed by bearing name.
+    """
+
+    q: np.ndarray  # (K, NQ)
+    v: np.ndarray  # (K, NQ)
+    M: np.ndarray  # mass matrix, (K, NQ, NQ)
+    h: np.ndarray  # generalised forces without the drive torque, (K, NQ)
+    s: np.ndarray  # generalised direction of the drive torque, (K, NQ)
     bodies: dict
-    d: dict  # bearing name -> displacement d_i (3,)
-    d_rate: dict  # bearing name -> d_i' (3,)
-    G: dict  # bearing name -> ∂d_i/∂q (3 x NQ)
-    force: dict  # bearing name -> force on the journal F_i (3,)
-    gas_force: float
+    d: dict  # bearing -> displacement d_i, (K, 3)
+    d_rate: dict  # bearing -> d_i', (K, 3)
+    G: dict  # bearing -> ∂d_i/∂q, (K, 3, NQ)
+    force: dict  # bearing -> force on the journal F_i, (K, 3)
+    gas_force: np.ndarray  # (K,)
     frame: Frame
 
 
@@ -164,51 +192,65 @@ class FlexibleModel:
         }
 
     # ------------------------------------------------------------------------------------
-    def evaluate(self, q, v, pressure: float, frame: Frame = FIXED) -> Evaluation:
-        """Assemble M, h, s and the bearing quantities at (q, q') (derivation §4)."""
+    def evaluate(self, q, v, pressure, frame: Frame = FIXED) -> Evaluation:
+        """Assemble M, h, s and the bearing quantities at K points (derivation §4).
+
+        ``q``, ``v``: (K, NQ) or (NQ,); ``pressure`` [Pa]: scalar or (K,).
+        """
         p = self.params
-        q = np.asarray(q, dtype=float)
-        v = np.asarray(v, dtype=float)
-        zero3 = np.zeros(3)
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        v = np.atleast_2d(np.asarray(v, dtype=float))
+        K = q.shape[0]
+        zero3 = np.zeros((K, 3))
+        vA, vB, vPhi = v[:, I_A, None], v[:, I_B, None], v[:, I_PHI, None]
+        vTh, vPc, vPp = v[:, I_TH, None], v[:, I_PSIC, None], v[:, I_PSIP, None]
+        ex = np.broadcast_to(_EX, (K, 3))
+        ey = np.broadcast_to(_EY, (K, 3))
 
         # Rotor (4.2): A_r = Rx(a) Ry(b) Rz(φ); ω = a' e_x + b' Rx e_y + φ' Rx Ry e_z
-        Rx, Ry = _rx(q[I_A]), _ry(q[I_B])
-        RxRy = Rx @ Ry
-        A_r = RxRy @ _rz(q[I_PHI])
-        c_b, c_phi = Rx[:, 1], RxRy[:, 2]
-        Jw_r = np.zeros((3, NQ))
-        Jw_r[:, I_A], Jw_r[:, I_B], Jw_r[:, I_PHI] = _EX, c_b, c_phi
-        w_r = Jw_r @ v
-        aw_r = v[I_A] * v[I_B] * _cross(_EX, c_b) + v[I_PHI] * _cross(v[I_A] * _EX + v[I_B] * c_b, c_phi)
-        Jv_r = np.zeros((3, NQ))
-        Jv_r[0, I_X] = Jv_r[1, I_Y] = 1.0
-        cg_r = _Point(np.array([q[I_X], q[I_Y], 0.0]), Jv_r, zero3)
+        Rx = _rot(0, q[:, I_A])
+        RxRy = Rx @ _rot(1, q[:, I_B])
+        A_r = RxRy @ _rot(2, q[:, I_PHI])
+        c_b, c_phi = Rx[:, :, 1], RxRy[:, :, 2]
+        Jw_r = np.zeros((K, 3, NQ))
+        Jw_r[:, 0, I_A] = 1.0
+        Jw_r[:, :, I_B], Jw_r[:, :, I_PHI] = c_b, c_phi
+        w_r = vA * ex + vB * c_b + vPhi * c_phi
+        aw_r = vA * vB * _cross(ex, c_b) + vPhi * _cross(vA * ex + vB * c_b, c_phi)
+        Jv_r = np.zeros((K, 3, NQ))
+        Jv_r[:, 0, I_X] = Jv_r[:, 1, I_Y] = 1.0
+        r_r = np.zeros((K, 3))
+        r_r[:, :2] = q[:, I_X : I_Y + 1]
+        cg_r = _Point(r_r, Jv_r, zero3)
 
         # Piston (4.3): A_p = Ry(θ) Rz(ψ_p); ω = θ' e_y + ψ_p' Ry e_z
-        Ryp = _ry(q[I_TH])
-        ez_p = Ryp[:, 2]
-        A_p = Ryp @ _rz(q[I_PSIP])
-        Jw_p = np.zeros((3, NQ))
-        Jw_p[:, I_TH], Jw_p[:, I_PSIP] = _EY, ez_p
-        w_p = Jw_p @ v
-        aw_p = v[I_TH] * v[I_PSIP] * _cross(_EY, ez_p)
-        Jv_p = np.zeros((3, NQ))
-        Jv_p[0, I_XP] = Jv_p[1, I_YP] = Jv_p[2, I_ZP] = 1.0
-        cg_p = _Point(q[I_XP : I_ZP + 1].copy(), Jv_p, zero3)
+        Ryp = _rot(1, q[:, I_TH])
+        ez_p = Ryp[:, :, 2]
+        A_p = Ryp @ _rot(2, q[:, I_PSIP])
+        Jw_p = np.zeros((K, 3, NQ))
+        Jw_p[:, 1, I_TH] = 1.0
+        Jw_p[:, :, I_PSIP] = ez_p
+        w_p = vTh * ey + vPp * ez_p
+        ey_x_ezp = _cross(ey, ez_p)
+        aw_p = vTh * vPp * ey_x_ezp
+        Jv_p = np.zeros((K, 3, NQ))
+        Jv_p[:, 0, I_XP] = Jv_p[:, 1, I_YP] = Jv_p[:, 2, I_ZP] = 1.0
+        cg_p = _Point(q[:, I_XP : I_ZP + 1].copy(), Jv_p, zero3)
 
         # Rod (4.3): A_c = Ry(θ) Rz(ψ_c); its CG hangs from the pin: r_c = P4 - A_c r4c
-        A_c = Ryp @ _rz(q[I_PSIC])
-        Jw_c = np.zeros((3, NQ))
-        Jw_c[:, I_TH], Jw_c[:, I_PSIC] = _EY, ez_p
-        w_c = Jw_c @ v
-        aw_c = v[I_TH] * v[I_PSIC] * _cross(_EY, ez_p)
+        A_c = Ryp @ _rot(2, q[:, I_PSIC])
+        Jw_c = np.zeros((K, 3, NQ))
+        Jw_c[:, 1, I_TH] = 1.0
+        Jw_c[:, :, I_PSIC] = ez_p
+        w_c = vTh * ey + vPc * ez_p
+        aw_c = vTh * vPc * ey_x_ezp
         pin = _attached(cg_p, Jw_p, aw_p, w_p, A_p @ p.piston.pin)
         cg_c = _attached(pin, Jw_c, aw_c, w_c, -(A_c @ p.rod.pin))
 
         bodies = {
-            "rotor": _Body(p.rotor.mass, A_r @ p.rotor.inertia @ A_r.T, cg_r, Jw_r, aw_r, w_r),
-            "rod": _Body(p.rod.mass, A_c @ p.rod.inertia @ A_c.T, cg_c, Jw_c, aw_c, w_c),
-            "piston": _Body(p.piston.mass, A_p @ p.piston.inertia @ A_p.T, cg_p, Jw_p, aw_p, w_p),
+            "rotor": _Body(p.rotor.mass, A_r @ p.rotor.inertia @ A_r.transpose(0, 2, 1), cg_r, Jw_r, aw_r, w_r),
+            "rod": _Body(p.rod.mass, A_c @ p.rod.inertia @ A_c.transpose(0, 2, 1), cg_c, Jw_c, aw_c, w_c),
+            "piston": _Body(p.piston.mass, A_p @ p.piston.inertia @ A_p.transpose(0, 2, 1), cg_p, Jw_p, aw_p, w_p),
         }
 
         # Bearing displacements d_i and G_i = ∂d_i/∂q (4.6-4.9)
@@ -226,61 +268,64 @@ class FlexibleModel:
         G = {"primary": P1.J, "secondary": P2.J, "eccentric": P3r.J - P3c.J}
         for name, P in (("piston_skirt", P5), ("piston_top", P6)):
             dd = P.r - self.support_nominal[name]
-            dd[0] = 0.0  # the support slides along the bore
+            dd[:, 0] = 0.0  # the support slides along the bore
             Gs = P.J.copy()
-            Gs[0, :] = 0.0
+            Gs[:, 0, :] = 0.0
             d[name], G[name] = dd, Gs
 
         # Generalised forces: bearings, gravity, gas, inertia bias (4.10-4.12)
-        h = np.zeros(NQ)
+        h = np.zeros((K, NQ))
         force, d_rate = {}, {}
         for name in BEARINGS:
-            dr = G[name] @ v
+            dr = _mv(G[name], v)
             F = self.laws[name].force(d[name], dr)
             d_rate[name], force[name] = dr, F
-            h += G[name].T @ F
-        gas = -(pressure - p.shell_pressure) * self.area
-        h += gas * Jv_p[0]
-        M = np.zeros((NQ, NQ))
+            h += _tv(G[name], F)
+        gas = -(np.broadcast_to(np.asarray(pressure, dtype=float), (K,)) - p.shell_pressure) * self.area
+        h[:, I_XP] += gas
+        M = np.zeros((K, NQ, NQ))
         fixed = frame.is_fixed
         for b in bodies.values():
             a_bias = b.cg.a
             Om, al_bias = b.omega, b.aw
             if not fixed:
-                a_bias = a_bias + self._frame_acc(frame, b.cg.r, b.cg.J @ v)
+                a_bias = a_bias + self._frame_acc(frame, b.cg.r, _mv(b.cg.J, v))
                 Om = b.omega + frame.omega
                 al_bias = al_bias + frame.alpha + _cross(frame.omega, b.omega)
-            IJ = b.inertia @ b.Jw
-            M += b.mass * (b.cg.J.T @ b.cg.J) + b.Jw.T @ IJ
-            h += b.cg.J.T @ (b.mass * (self.g - a_bias))
-            h -= b.Jw.T @ (b.inertia @ al_bias + _cross(Om, b.inertia @ Om))
-        s = Jw_r.T @ c_phi  # τ acts about the rotor's spin axis (4.13)
+            JT = b.cg.J.transpose(0, 2, 1)
+            JwT = b.Jw.transpose(0, 2, 1)
+            M += b.mass * (JT @ b.cg.J) + JwT @ (b.inertia @ b.Jw)
+            h += _mv(JT, b.mass * (self.g - a_bias))
+            h -= _mv(JwT, _mv(b.inertia, al_bias) + _cross(Om, _mv(b.inertia, Om)))
+        s = _tv(Jw_r, c_phi)  # τ acts about the rotor's spin axis (4.13)
         return Evaluation(q, v, M, h, s, bodies, d, d_rate, G, force, gas, frame)
 
     @staticmethod
     def _frame_acc(frame: Frame, r, vel):
         """Transport and Coriolis acceleration in a moving block frame (derivation eq. 4.14)."""
-        w = frame.omega
-        return frame.acceleration + _cross(frame.alpha, r) + _cross(w, _cross(w, r)) + 2.0 * _cross(w, vel)
+        w = np.broadcast_to(frame.omega, r.shape)
+        return frame.acceleration + _cross(np.broadcast_to(frame.alpha, r.shape), r) + _cross(w, _cross(w, r)) + 2.0 * _cross(w, vel)
 
     # ------------------------------------------------------------------------------------
     @staticmethod
-    def accelerations_torque(ev: Evaluation, torque: float) -> np.ndarray:
-        """q'' for a given drive torque τ [N m] (torque-driven mode)."""
-        return np.linalg.solve(ev.M, ev.h + torque * ev.s)
+    def accelerations_torque(ev: Evaluation, torque) -> np.ndarray:
+        """q'' (K, NQ) for a given drive torque τ [N m] (torque-driven mode)."""
+        rhs = ev.h + np.asarray(torque, dtype=float).reshape(-1, 1) * ev.s
+        return np.linalg.solve(ev.M, rhs[..., None])[..., 0]
 
     @staticmethod
-    def accelerations_speed(ev: Evaluation, alpha: float = 0.0):
-        """(q'', τ) with φ'' = ``alpha`` prescribed (speed-driven mode, derivation eq. 4.15).
+    def accelerations_speed(ev: Evaluation, alpha=0.0):
+        """(q'' (K, NQ), τ (K,)) with φ'' = ``alpha`` prescribed (speed-driven, eq. 4.15).
 
         The column of M for φ is replaced by -s so that one solve gives the free
         accelerations and the drive torque together.
         """
+        alpha = np.asarray(alpha, dtype=float).reshape(-1, 1)
         Ms = ev.M.copy()
-        Ms[:, I_PHI] = -ev.s
-        u = np.linalg.solve(Ms, ev.h - ev.M[:, I_PHI] * alpha)
-        tau = u[I_PHI]
-        u[I_PHI] = alpha
+        Ms[:, :, I_PHI] = -ev.s
+        u = np.linalg.solve(Ms, (ev.h - ev.M[:, :, I_PHI] * alpha)[..., None])[..., 0]
+        tau = u[:, I_PHI].copy()
+        u[:, I_PHI] = alpha[:, 0]
         return u, tau
 
     # ------------------------------------------------------------------------------------
@@ -297,36 +342,42 @@ class FlexibleModel:
         q[I_YP], q[I_ZP] = p.cylinder.offset, p.cylinder.height
         return q, v, a
 
-    def pin_force(self, ev: Evaluation, qdd: np.ndarray) -> np.ndarray:
-        """Force on the rod from the piston through the pin [N] (rod translation, eq. 4.16)."""
+    def pin_force(self, ev: Evaluation, qdd) -> np.ndarray:
+        """Force on the rod from the piston through the pin [N], (K, 3) (rod translation, eq. 4.16)."""
         rod = ev.bodies["rod"]
-        a = rod.cg.J @ qdd + rod.cg.a
+        a = _mv(rod.cg.J, np.atleast_2d(qdd)) + rod.cg.a
         if not ev.frame.is_fixed:
-            a = a + self._frame_acc(ev.frame, rod.cg.r, rod.cg.J @ ev.v)
+            a = a + self._frame_acc(ev.frame, rod.cg.r, _mv(rod.cg.J, ev.v))
         return rod.mass * (a - self.g) + ev.force["eccentric"]
 
-    def block_wrench(self, ev: Evaluation, qdd: np.ndarray, torque: float):
+    def block_wrench(self, ev: Evaluation, qdd, torque):
         """Force [N] and moment about the block origin [N m] the mechanism exerts on the block.
 
         Momentum balance of the moving parts (derivation eq. 4.17), without the motor's
-        reaction on the stator (the motor model applies that).
+        reaction on the stator (the motor model applies that). Each (K, 3).
         """
-        F = np.zeros(3)
-        Mo = np.zeros(3)
+        qdd = np.atleast_2d(qdd)
+        K = qdd.shape[0]
+        F = np.zeros((K, 3))
+        Mo = np.zeros((K, 3))
         fr = ev.frame
         for b in ev.bodies.values():
-            a = b.cg.J @ qdd + b.cg.a
-            al = b.Jw @ qdd + b.aw
+            a = _mv(b.cg.J, qdd) + b.cg.a
+            al = _mv(b.Jw, qdd) + b.aw
             Om = b.omega
             if not fr.is_fixed:
-                a = a + self._frame_acc(fr, b.cg.r, b.cg.J @ ev.v)
-                al = al + fr.alpha + _cross(fr.omega, b.omega)
+                a = a + self._frame_acc(fr, b.cg.r, _mv(b.cg.J, ev.v))
+                al = al + fr.alpha + _cross(np.broadcast_to(fr.omega, Om.shape), b.omega)
                 Om = b.omega + fr.omega
             f_net = b.mass * (self.g - a)  # = -(m a - m g)
             F += f_net
-            Mo += _cross(b.cg.r, f_net) - (b.inertia @ al + _cross(Om, b.inertia @ Om))
+            Mo += _cross(b.cg.r, f_net) - (_mv(b.inertia, al) + _cross(Om, _mv(b.inertia, Om)))
         p = self.params
         r_p = ev.bodies["piston"].cg.r
-        lever = np.array([0.0, r_p[1] - p.cylinder.offset, r_p[2] - p.cylinder.height])
-        Mo += torque * ev.bodies["rotor"].Jw[:, I_PHI] + _cross(lever, np.array([ev.gas_force, 0.0, 0.0]))
+        lever = np.zeros((K, 3))
+        lever[:, 1] = r_p[:, 1] - p.cylinder.offset
+        lever[:, 2] = r_p[:, 2] - p.cylinder.height
+        f_gas = np.zeros((K, 3))
+        f_gas[:, 0] = ev.gas_force
+        Mo += np.asarray(torque, dtype=float).reshape(-1, 1) * ev.bodies["rotor"].Jw[:, :, I_PHI] + _cross(lever, f_gas)
         return F, Mo

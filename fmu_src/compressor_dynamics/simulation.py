@@ -119,7 +119,10 @@ class Simulator:
     pressure : a :class:`~compressor_dynamics.gas.PressureSource` evaluated at the
         integrator's own crank angle, or None to take ``Inputs.pressure`` held over a step;
     rtol, atol : integrator tolerances (atol scales with each state's magnitude, see
-        :meth:`_atol`); max_step : [s].
+        :meth:`_atol`); max_step : [s];
+    torque : in the torque-driven mode, a callable τ(φ) [N m] evaluated at the integrator's
+        own crank angle (e.g. the pinned model's torque, as the paper drives it), or None
+        to take ``Inputs.torque`` held over a step.
     """
 
     def __init__(
@@ -132,6 +135,7 @@ class Simulator:
         atol: float = 1e-3,
         max_step: float = 1e-3,
         laws: dict | None = None,
+        torque=None,
     ):
         if model not in MODELS:
             raise ValueError(f"model must be one of {MODELS}, got {model!r}")
@@ -145,6 +149,7 @@ class Simulator:
         self.model = model
         self.drive = drive
         self.source = pressure
+        self.torque_source = torque
         self.flex = FlexibleModel(params, laws)
         self.rtol, self.atol = rtol, atol
         self.integrator = Radau5(rtol=rtol, atol=self._atol(atol), max_step=max_step, first_step=1e-5)
@@ -168,6 +173,11 @@ class Simulator:
         return atol * np.concatenate([q_scale, v_scale])
 
     # ------------------------------------------------------------------------------------
+    def _torque(self, phi, inputs: Inputs):
+        if self.torque_source is not None:
+            return self.torque_source(phi)
+        return inputs.torque
+
     def _pressure(self, phi, inputs: Inputs):
         if self.source is not None:
             return self.source.pressure(phi)
@@ -177,7 +187,7 @@ class Simulator:
         """Validate inputs; raise ValueError naming the bad one."""
         if self.drive == "speed":
             _check_finite("speed", inputs.speed, 0.0, 2e3)
-        else:
+        elif self.torque_source is None:
             _check_finite("torque", inputs.torque, -1e3, 1e3)
         if self.source is None:
             ConstantPressure(inputs.pressure)  # validates
@@ -238,20 +248,18 @@ class Simulator:
         return q, v
 
     def _qs_residual(self, q, v, a, p):
-        def res(qf):
-            qq = q.copy()
-            qq[FREE] = qf
-            ev = self.flex.evaluate(qq, v, p)
+        def res(QF):
+            qq = np.tile(q, (QF.shape[0], 1))
+            qq[:, FREE] = QF
+            ev = self.flex.evaluate(qq, np.tile(v, (QF.shape[0], 1)), p)
             qdd, _ = self.flex.accelerations_speed(ev, a[I_PHI])
-            return (qdd - a)[FREE]
+            return (qdd - a)[:, FREE]
 
-        r0 = res(q[FREE])
-        J = np.empty((FREE.size, FREE.size))
-        for j in range(FREE.size):
-            dq = np.zeros(FREE.size)
-            dq[j] = 1e-9
-            J[:, j] = (res(q[FREE] + dq) - r0) / 1e-9
-        return r0, J
+        step = 1e-9
+        QF = np.tile(q[FREE], (FREE.size + 1, 1))
+        QF[1:] += step * np.eye(FREE.size)
+        R = res(QF)
+        return R[0], ((R[1:] - R[0]) / step).T
 
     # ------------------------------------------------------------------------------------
     def rhs(self, inputs: Inputs):
@@ -260,16 +268,17 @@ class Simulator:
             return self._rhs_pinned(inputs)
         flex, frame = self.flex, inputs.frame
         speed_mode = self.drive == "speed"
-        tau_in = inputs.torque
 
         def f(t, y):
-            q, v = y[:NQ], y[NQ:]
-            ev = flex.evaluate(q, v, self._pressure(q[I_PHI], inputs), frame)
+            Y = np.atleast_2d(y)
+            q, v = Y[:, :NQ], Y[:, NQ:]
+            ev = flex.evaluate(q, v, self._pressure(q[:, I_PHI], inputs), frame)
             if speed_mode:
                 qdd, _ = flex.accelerations_speed(ev, 0.0)
             else:
-                qdd = flex.accelerations_torque(ev, tau_in)
-            return np.concatenate([v, qdd])
+                qdd = flex.accelerations_torque(ev, self._torque(q[:, I_PHI], inputs))
+            out = np.concatenate([v, qdd], axis=1)
+            return out if np.ndim(y) == 2 else out[0]
 
         def jac(t, y):
             return _fd_jacobian(f, t, y, self.integrator.atol)
@@ -279,17 +288,19 @@ class Simulator:
     def _rhs_pinned(self, inputs: Inputs):
         p = self.params
         speed_mode = self.drive == "speed"
-        tau_in = inputs.torque
 
         def f(t, y):
-            phi, om = y
-            if speed_mode:
-                return np.array([om, 0.0])
-            pr = self._pressure(phi, inputs)
-            r0 = solve_pinned(p, [phi], pr, om, 0.0).torque[0]
-            r1 = solve_pinned(p, [phi], pr, om, 1.0).torque[0]
-            # τ_required = τ0 + J_eff α  ->  α = (τ - τ0) / J_eff (derivation eq. 3.10)
-            return np.array([om, (tau_in - r0) / (r1 - r0)])
+            Y = np.atleast_2d(y)
+            phi, om = Y[:, 0], Y[:, 1]
+            acc = np.zeros_like(om)
+            if not speed_mode:
+                pr = self._pressure(phi, inputs)
+                r0 = solve_pinned(p, phi, pr, om, 0.0).torque
+                r1 = solve_pinned(p, phi, pr, om, 1.0).torque
+                # τ_required = τ0 + J_eff α  ->  α = (τ - τ0) / J_eff (derivation eq. 3.10)
+                acc = (self._torque(phi, inputs) - r0) / (r1 - r0)
+            out = np.stack([om, acc], axis=1)
+            return out if np.ndim(y) == 2 else out[0]
 
         def jac(t, y):
             return _fd_jacobian(f, t, y, self.integrator.atol)
@@ -326,68 +337,74 @@ class Simulator:
     # ------------------------------------------------------------------------------------
     def outputs(self, state: SimState, inputs: Inputs) -> np.ndarray:
         """All outputs at ``state`` (order :data:`OUTPUT_NAMES`)."""
-        out = np.zeros(len(OUTPUT_NAMES))
+        return self.outputs_batch(state.y[None, :], inputs)[0]
+
+    def outputs_batch(self, Y: np.ndarray, inputs: Inputs) -> np.ndarray:
+        """Outputs (K, len(OUTPUT_NAMES)) at K states ``Y`` (K, n), inputs held."""
+        Y = np.atleast_2d(Y)
+        K = Y.shape[0]
+        out = np.zeros((K, len(OUTPUT_NAMES)))
         p = self.params
-        y = state.y
+        flex = self.flex
         if self.model == "pinned":
-            phi, om = float(y[0]), float(y[1])
-            pr = self._pressure(phi, inputs)
-            if self.drive == "speed":
-                alpha = 0.0
-            else:
-                r0 = solve_pinned(p, [phi], pr, om, 0.0).torque[0]
-                r1 = solve_pinned(p, [phi], pr, om, 1.0).torque[0]
-                alpha = (inputs.torque - r0) / (r1 - r0)
-            r = solve_pinned(p, [phi], pr, om, alpha)
+            phi, om = Y[:, 0], Y[:, 1]
+            pr = np.broadcast_to(np.asarray(self._pressure(phi, inputs), dtype=float), (K,))
+            alpha = np.zeros(K)
+            if self.drive == "torque":
+                r0 = solve_pinned(p, phi, pr, om, 0.0).torque
+                r1 = solve_pinned(p, phi, pr, om, 1.0).torque
+                alpha = (self._torque(phi, inputs) - r0) / (r1 - r0)
+            r = solve_pinned(p, phi, pr, om, alpha)
             for b in BEARINGS:
-                out[OUT[f"bearing.{b}.force.x"] : OUT[f"bearing.{b}.force.x"] + 3] = getattr(r, b)[0]
-            out[OUT["pin.force.x"] : OUT["pin.force.x"] + 3] = r.pin[0]
-            tau = float(r.torque[0])
-            q, v, a = self.flex.rigid_state(phi, om, alpha)
-            ev = self.flex.evaluate(q, v, pr)
-            F, Mo = self.flex.block_wrench(ev, a, tau)
+                i = OUT[f"bearing.{b}.force.x"]
+                out[:, i : i + 3] = getattr(r, b)
+            out[:, OUT["pin.force.x"] : OUT["pin.force.x"] + 3] = r.pin
+            tau = r.torque
+            rig = [flex.rigid_state(phi[k], om[k], alpha[k]) for k in range(K)]
+            q = np.array([x[0] for x in rig])
+            v = np.array([x[1] for x in rig])
+            a = np.array([x[2] for x in rig])
+            ev = flex.evaluate(q, v, pr)
         else:
-            q, v = y[:NQ], y[NQ:]
-            phi, om = float(q[I_PHI]), float(v[I_PHI])
-            pr = self._pressure(phi, inputs)
-            ev = self.flex.evaluate(q, v, pr, inputs.frame)
+            q, v = Y[:, :NQ], Y[:, NQ:]
+            phi, om = q[:, I_PHI], v[:, I_PHI]
+            pr = np.broadcast_to(np.asarray(self._pressure(phi, inputs), dtype=float), (K,))
+            ev = flex.evaluate(q, v, pr, inputs.frame)
             if self.drive == "speed":
-                a, tau = self.flex.accelerations_speed(ev, 0.0)
+                a, tau = flex.accelerations_speed(ev, 0.0)
             else:
-                tau = inputs.torque
-                a = self.flex.accelerations_torque(ev, tau)
-            diss = 0.0
+                tau = np.broadcast_to(np.asarray(self._torque(phi, inputs), dtype=float), (K,))
+                a = flex.accelerations_torque(ev, tau)
+            diss = np.zeros(K)
             for b in BEARINGS:
                 i = OUT[f"bearing.{b}.force.x"]
                 F_b, d = ev.force[b], ev.d[b]
-                out[i : i + 3] = F_b
-                orb = d[:2] if b in JOURNALS else d[1:]
-                out[i + 3 : i + 5] = orb
-                out[i + 5] = math.hypot(orb[0], orb[1]) / p.bearings[b].clearance
-                diss -= float(F_b @ ev.d_rate[b])
-            out[OUT["bearing.dissipation"]] = diss
-            out[OUT["pin.force.x"] : OUT["pin.force.x"] + 3] = self.flex.pin_force(ev, a)
-            F, Mo = self.flex.block_wrench(ev, a, tau)
-        out[OUT["shaft.torque"]] = tau
-        out[OUT["crank.angle"]] = phi
-        out[OUT["crank.speed"]] = om
-        out[OUT["piston.position"]] = q[I_XP]
-        out[OUT["piston.velocity"]] = v[I_XP]
-        out[OUT["cylinder.volume"]] = kinematics.cylinder_volume(p, q[I_XP])
-        out[OUT["cylinder.pressure"]] = pr
-        out[OUT["block.force.x"] : OUT["block.force.x"] + 3] = F
-        out[OUT["block.moment.x"] : OUT["block.moment.x"] + 3] = Mo
+                out[:, i : i + 3] = F_b
+                orb = d[:, :2] if b in JOURNALS else d[:, 1:]
+                out[:, i + 3 : i + 5] = orb
+                out[:, i + 5] = np.hypot(orb[:, 0], orb[:, 1]) / p.bearings[b].clearance
+                diss -= np.einsum("ki,ki->k", F_b, ev.d_rate[b])
+            out[:, OUT["bearing.dissipation"]] = diss
+            out[:, OUT["pin.force.x"] : OUT["pin.force.x"] + 3] = flex.pin_force(ev, a)
+        F, Mo = flex.block_wrench(ev, a, tau)
+        out[:, OUT["shaft.torque"]] = tau
+        out[:, OUT["crank.angle"]] = phi
+        out[:, OUT["crank.speed"]] = om
+        out[:, OUT["piston.position"]] = q[:, I_XP]
+        out[:, OUT["piston.velocity"]] = v[:, I_XP]
+        out[:, OUT["cylinder.volume"]] = kinematics.cylinder_volume(p, q[:, I_XP])
+        out[:, OUT["cylinder.pressure"]] = pr
+        out[:, OUT["block.force.x"] : OUT["block.force.x"] + 3] = F
+        out[:, OUT["block.moment.x"] : OUT["block.moment.x"] + 3] = Mo
         return out
 
 
 def _fd_jacobian(f, t, y, atol):
-    """Forward-difference Jacobian, steps scaled to each component's tolerance scale."""
-    f0 = f(t, y)
+    """Forward-difference Jacobian in one vectorised call, steps scaled to each component."""
     n = y.size
-    J = np.empty((n, n))
     scale = np.maximum(np.abs(y) * 1e-8, np.broadcast_to(atol, y.shape) * 1e-2 + 1e-14)
-    for j in range(n):
-        yy = y.copy()
-        yy[j] += scale[j]
-        J[:, j] = (f(t, yy) - f0) / (yy[j] - y[j])
-    return J
+    Y = np.tile(y, (n + 1, 1))
+    Y[1:][np.arange(n), np.arange(n)] += scale
+    step = Y[1:][np.arange(n), np.arange(n)] - y
+    F = f(t, Y)
+    return ((F[1:] - F[0]) / step[:, None]).T

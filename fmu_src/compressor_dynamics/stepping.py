@@ -12,7 +12,8 @@ control, following Hairer & Wanner, *Solving ODEs II* §IV.8 (RADAU5) and the la
 * :meth:`Radau5.advance` integrates to any end time, landing on it exactly (the FMU's
   communication points), with the right-hand side's inputs held over the call.
 
-Contract: ``fun(t, y) -> dy/dt`` and ``jac(t, y) -> ∂f/∂y`` (dense n x n).
+Contract: ``fun(t, y) -> dy/dt``, vectorised: ``t`` scalar or (K,), ``y`` (n,) or (K, n),
+result shaped like ``y``; ``jac(t, y) -> ∂f/∂y`` (dense n x n).
 """
 
 from __future__ import annotations
@@ -239,14 +240,12 @@ class Radau5:
         m_complex = _MU_COMPLEX / h
         W = _TI @ Z0
         Z = Z0
-        F = np.empty((3, n))
         ch = h * _C
         dW = np.empty_like(W)
         dW_norm_old = None
         rate = None
         for k in range(_NEWTON_MAXITER):
-            for i in range(3):
-                F[i] = fun(t + ch[i], y + Z[i])
+            F = fun(t + ch, y + Z)  # the three stages in one vectorised call
             st.counters.nfev += 3
             if not np.all(np.isfinite(F)):
                 return False, k + 1, Z, rate
@@ -273,5 +272,6 @@ class Radau5:
             mult = 1.0
         else:
             mult = h / h_old * (err_old / err) ** 0.25
-        with np.errstate(divide="ignore"):
-            return min(1.0, mult) * err**-0.25
+        if err == 0:
+            return _MAX_FACTOR
+        return min(1.0, mult) * err**-0.25
