@@ -81,6 +81,10 @@ class Facade(Fmi2Slave):
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
     import_names: Dict[str, str] = {}
     echo_errors = True  # also print error messages to stderr
+    # False when step() never mutates self.state in place but rebinds it to a new
+    # object (e.g. a library whose advance returns a new state): do_step's rollback
+    # snapshot then keeps a reference instead of a deep copy (per-step cost).
+    copy_state_on_step = True
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -159,8 +163,9 @@ class Facade(Fmi2Slave):
         # pythonfmu turns any escaping exception into fmi2Fatal: it cannot return fmi2Error
         raise FmuError(msg) from None
 
-    def _snapshot(self) -> dict:
-        return {"values": dict(self.values), "state": copy.deepcopy(self.state),
+    def _snapshot(self, deep: bool = True) -> dict:
+        return {"values": dict(self.values),
+                "state": copy.deepcopy(self.state) if deep else self.state,
                 "phase": self.phase, "time": self.time}
 
     def _restore(self, snap: dict) -> None:
@@ -171,6 +176,17 @@ class Facade(Fmi2Slave):
     def _check_values(self, causalities) -> None:
         problems = [p for s in self.specs.values() if s.causality in causalities
                     for p in [s.check_value(self.values[s.name])] if p]
+        if problems:
+            raise FmuError("; ".join(problems))
+
+    def _check_step_values(self) -> None:
+        # Fixed parameters cannot change after initialization (checked there):
+        # per step only inputs and tunable parameters need checking.
+        specs = self.__dict__.get("_step_specs")
+        if specs is None:
+            specs = self._step_specs = [s for s in self.specs.values() if s.causality == "input" or (
+                s.causality == "parameter" and s.variability == "tunable")]
+        problems = [p for s in specs for p in [s.check_value(self.values[s.name])] if p]
         if problems:
             raise FmuError("; ".join(problems))
 
@@ -210,12 +226,12 @@ class Facade(Fmi2Slave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         # Failures return False (fmi2Discard): the only non-fatal failure status
         # pythonfmu 0.7 can produce, and the instance stays usable.
-        snap = self._snapshot()
+        snap = self._snapshot(deep=self.copy_state_on_step)
         try:
             self._expect_phase(STEPPING)
             if not (math.isfinite(step_size) and step_size > 0.0):
                 raise FmuError(f"communication step size must be > 0, got {step_size!r}")
-            self._check_values(("parameter", "input"))
+            self._check_step_values()
             self.validate()
             self.step(current_time, step_size)
             self._check_values(("output",))
