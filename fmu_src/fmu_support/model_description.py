@@ -15,8 +15,13 @@ _BASE_UNIT_ORDER = ("kg", "m", "s", "A", "K", "mol", "cd", "rad", "factor", "off
 
 
 def _fmt(x: float) -> str:
-    # 16 significant digits, as pythonfmu does for start values, so no precision is lost
-    return f"{x:.16g}"
+    # the shortest of 15-17 significant digits that reads back as the same double
+    # (pythonfmu's 16 digits lose the last bit of e.g. 0.00039000000000000005)
+    for digits in (15, 16):
+        s = f"{x:.{digits}g}"
+        if float(s) == x:
+            return s
+    return f"{x:.17g}"
 
 
 def _unit_definitions(units: Iterable[str]) -> Element:
@@ -46,6 +51,8 @@ def complete(root: Element, specs: dict[str, VarSpec]) -> Element:
         typed = sv.find("Real")
         if typed is not None:
             typed.set("unit", spec.unit)
+            if typed.get("start") is not None:
+                typed.set("start", _fmt(spec.start))
             if spec.min is not None:
                 typed.set("min", _fmt(spec.min))
             if spec.max is not None:
