@@ -1,0 +1,91 @@
+"""Per-step cost of the CompressorDynamics FMU above the physics.
+
+Measures, with the pinned model (cheap physics) and the pressure through the input
+port, one communication step as an importer does it -- fmi2SetReal(speed, pressure)
++ fmi2DoStep + fmi2GetReal(all outputs) through fmpy -- against calling
+Simulator.advance + Simulator.outputs directly, and prints microseconds per step.
+
+    PYTHONPATH=fmu_src:. python benchmarks/bench_fmu_overhead.py [--steps N] [--model pinned]
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(REPO), str(REPO / "fmu_src")]
+
+from compressor_dynamics import gas, parameters, simulation  # noqa: E402
+from harness.build import build_all  # noqa: E402
+
+
+def bench_direct(model, n, h, omega, cycle):
+    sim = simulation.Simulator(parameters.preset("kurka2012"), model=model, pressure=None)
+    inputs = simulation.Inputs(speed=omega, pressure=cycle.pressure(0.0))
+    state = sim.initial_state(inputs)
+    t = 0.0
+    start = time.perf_counter()
+    for k in range(n):
+        inputs = simulation.Inputs(speed=omega, pressure=cycle.pressure(omega * t))
+        state = sim.advance(state, t + h, inputs)
+        out = sim.outputs(state, inputs)
+        t += h
+    return (time.perf_counter() - start) / n * 1e6, out
+
+
+def bench_fmpy(fmu, model, n, h, omega, cycle):
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    inst = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
+                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
+    inst.instantiate()
+    inst.setupExperiment(startTime=0.0)
+    inst.enterInitializationMode()
+    inst.setString([vr["model"]], [model])
+    inst.setReal([vr["speed"], vr["pressure"]], [omega, cycle.pressure(0.0)])
+    inst.exitInitializationMode()
+    in_vrs = [vr["speed"], vr["pressure"]]
+    out_vrs = [vr[n] for n in simulation.OUTPUT_NAMES]
+    t = 0.0
+    start = time.perf_counter()
+    for k in range(n):
+        inst.setReal(in_vrs, [omega, cycle.pressure(omega * t)])
+        inst.doStep(t, h)
+        out = inst.getReal(out_vrs)
+        t += h
+    elapsed = (time.perf_counter() - start) / n * 1e6
+    inst.terminate()
+    inst.freeInstance()
+    return elapsed, out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--model", default="pinned", choices=("pinned", "flexible"))
+    ap.add_argument("--out-dir", type=Path, default=None, help="FMU build folder (default: a temp dir)")
+    args = ap.parse_args(argv)
+    h, omega = 1e-4, 3261 * 2 * math.pi / 60
+    cycle = gas.IdealCycle(parameters.preset("kurka2012"))
+    out_dir = args.out_dir or Path(tempfile.mkdtemp(prefix="bench_fmu_"))
+    (fmu,) = build_all(out_dir)
+    direct, ref = bench_direct(args.model, args.steps, h, omega, cycle)
+    via_fmu, got = bench_fmpy(fmu, args.model, args.steps, h, omega, cycle)
+    same = max(abs(a - b) for a, b in zip(ref, got)) <= 1e-9 * max(1.0, max(abs(a) for a in ref))
+    print(f"model {args.model}, {args.steps} steps of {h:g} s, {len(simulation.OUTPUT_NAMES)} outputs")
+    print(f"direct Simulator.advance + outputs:          {direct:9.1f} us/step")
+    print(f"fmpy setReal + doStep + getReal (all outputs): {via_fmu:9.1f} us/step")
+    print(f"overhead of the FMU:                         {via_fmu - direct:9.1f} us/step "
+          f"({(via_fmu / direct - 1) * 100:.0f} %); same final outputs: {same}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
