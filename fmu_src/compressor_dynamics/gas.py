@@ -75,6 +75,11 @@ class PressureSource:
     def __call__(self, phi):
         return self.pressure(phi)
 
+    def compiled_spec(self):
+        """(kind, constants, knots_deg, pressures) for the compiled kernels, or None if this
+        source has no compiled form (the numpy path is then used)."""
+        return None
+
 
 def _as_scalar(phi):
     """``float(phi)`` if ``phi`` is a scalar (Python, numpy or 0-d array), else ``None``."""
@@ -197,6 +202,11 @@ class IdealCycle(PressureSource):
         compression = np.minimum(self._c_comp * v**-n, self.p_d)
         return np.where(kin.x_d < 0.0, expansion, compression)
 
+    def compiled_spec(self):
+        c = [self._e, self._L, self._y_pin, self._x_off, self.v_clearance, self.area, self.x_tdc,
+             self.n, self.p_s, self.p_d, self._c_exp, self._c_comp]
+        return 1, np.array(c, dtype=float), np.zeros(2), np.zeros(2)
+
     # -- events and work ---------------------------------------------------------------------
 
     def angle_at_volume(self, v: float, towards_bdc: bool) -> float:
@@ -315,6 +325,9 @@ class ConstantPressure(PressureSource):
     def __repr__(self):
         return f"ConstantPressure({self.value!r})"
 
+    def compiled_spec(self):
+        return 0, np.array([self.value]), np.zeros(2), np.zeros(2)
+
 
 class CrankAngleTable(PressureSource):
     """One cycle of absolute pressure vs crank angle, interpolated linearly and periodically.
@@ -427,6 +440,9 @@ class CrankAngleTable(PressureSource):
             return xp[i] + w * (xp[i + 1] - xp[i])
         t = np.degrees(np.asarray(phi, dtype=float)) % 360.0
         return np.interp(t, self._xa, self._xp)
+
+    def compiled_spec(self):
+        return 2, np.zeros(1), np.array(self._xa, dtype=float), np.array(self._xp, dtype=float)
 
     def __len__(self):
         return self.angles_deg.size

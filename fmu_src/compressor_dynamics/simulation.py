@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import kinematics
+from . import _compiled, kinematics
 from .flexible import FIXED, FREE, I_PHI, I_XP, NQ, FlexibleModel, Frame
 from .gas import ConstantPressure, PressureSource
 from .parameters import BEARINGS, JOURNALS, CompressorParams
@@ -123,6 +123,10 @@ class Simulator:
     torque : in the torque-driven mode, a callable τ(φ) [N m] evaluated at the integrator's
         own crank angle (e.g. the pinned model's torque, as the paper drives it), or None
         to take ``Inputs.torque`` held over a step.
+    backend : "numpy" (the reference), "numba" (compiled kernels of the same equations,
+        ~100x faster) or "auto" (numba where it is installed and the case is supported:
+        flexible model, linear bearings, a pressure source with a compiled form or the
+        input, the torque from the input).
     """
 
     def __init__(
@@ -136,6 +140,7 @@ class Simulator:
         max_step: float = 1e-3,
         laws: dict | None = None,
         torque=None,
+        backend: str = "auto",
     ):
         if model not in MODELS:
             raise ValueError(f"model must be one of {MODELS}, got {model!r}")
@@ -153,7 +158,29 @@ class Simulator:
         self.flex = FlexibleModel(params, laws)
         self.rtol, self.atol = rtol, atol
         self.integrator = Radau5(rtol=rtol, atol=self._atol(atol), max_step=max_step, first_step=1e-5)
+        self.backend = self._choose_backend(backend, laws)
+        if self.backend == "numba":
+            self._packed = _compiled.pack(params)
         _, _, self._x_tdc, _ = kinematics.dead_centres(params)
+
+    def _choose_backend(self, backend, laws):
+        if backend not in ("auto", "numpy", "numba"):
+            raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', got {backend!r}")
+        supported = (
+            self.model == "flexible"
+            and self.torque_source is None
+            and laws is None
+            and (self.source is None or self.source.compiled_spec() is not None)
+        )
+        if backend == "numba":
+            if not _compiled.available():
+                raise ValueError("backend 'numba' needs the numba package (pip install numba)")
+            if not supported:
+                raise ValueError("backend 'numba' supports the flexible model with linear bearings, a compiled pressure source and the torque input")
+            return "numba"
+        if backend == "auto" and supported and _compiled.available():
+            return "numba"
+        return "numpy"
 
     def _atol(self, atol: float):
         """Absolute tolerances per state, ``atol`` times a natural scale of each component.
@@ -215,8 +242,9 @@ class Simulator:
             elif start != "rigid":
                 raise ValueError(f"start must be 'quasi-static' or 'rigid', got {start!r}")
             y = np.concatenate([q, v])
-        st = SimState(self.integrator.start(t0, y))
-        return st
+        if self.backend == "numba":
+            return SimState(_compiled.CompiledStepperState(t0, y, self.integrator.first_step))
+        return SimState(self.integrator.start(t0, y))
 
     def _quasi_static(self, phi, omega, inputs):
         """Bearing deflections that carry the rigid-mechanism loads at φ (derivation §5.1).
@@ -328,11 +356,30 @@ class Simulator:
             if st.y[k] != inputs.speed:
                 st.y[k] = inputs.speed
                 st.forget_history()
-        f, jac = self.rhs(inputs)
-        self.integrator.advance(st, t_end, f, jac)
+        if self.backend == "numba":
+            self._advance_compiled(st, t_end, inputs)
+        else:
+            f, jac = self.rhs(inputs)
+            self.integrator.advance(st, t_end, f, jac)
         if not np.all(np.isfinite(st.y)):
             raise StepFailure(f"the solution became non-finite at t = {st.t:.9g} s")
         return new
+
+    def _advance_compiled(self, st, t_end, inputs: Inputs):
+        if self.source is not None:
+            kind, consts, xa, xp = self.source.compiled_spec()
+        else:
+            kind, consts, xa, xp = 0, np.array([float(inputs.pressure)]), np.zeros(2), np.zeros(2)
+        fr = inputs.frame
+        frame = np.array([fr.acceleration, fr.omega, fr.alpha], dtype=float)
+        md = (self.drive == "speed", float(inputs.torque), frame, kind, consts, xa, xp) + self._packed
+        it = self.integrator
+        code = _compiled.radau_advance(
+            t_end, st.sc, st.fl, st.cnt, st.y, st.f, st.jac, st.lu_r, st.piv_r, st.lu_c, st.piv_c,
+            st.y_old, st.Q, md, it.rtol, it.atol, it.max_step, it.newton_tol, it.jac_rate,
+        )
+        if code != 0:
+            raise StepFailure(f"step size fell below the minimum at t = {st.t:.9g} s")
 
     # ------------------------------------------------------------------------------------
     def outputs(self, state: SimState, inputs: Inputs) -> np.ndarray:

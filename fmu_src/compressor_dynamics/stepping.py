@@ -112,10 +112,11 @@ def _rms(x):
 class Radau5:
     """Radau IIA (order 5) with error control: ``rtol``, ``atol`` (scalar or per component).
 
-    ``max_step`` bounds the step [s]; ``first_step`` is the initial try [s].
+    ``max_step`` bounds the step [s]; ``first_step`` is the initial try [s]; ``jac_rate``
+    the Newton contraction rate above which the Jacobian is recomputed.
     """
 
-    def __init__(self, rtol=1e-6, atol=1e-9, max_step=np.inf, first_step=1e-5):
+    def __init__(self, rtol=1e-6, atol=1e-9, max_step=np.inf, first_step=1e-5, jac_rate=1e-3):
         if not (rtol > 0 and np.all(np.asarray(atol) > 0)):
             raise ValueError("rtol and atol must be > 0")
         if not max_step > 0:
@@ -126,6 +127,9 @@ class Radau5:
         self.atol = np.asarray(atol, dtype=float)
         self.max_step = float(max_step)
         self.first_step = float(first_step)
+        # Recompute the Jacobian after a step whose Newton iterations contracted slower
+        # than this (Hairer's THET; 1e-3 as RADAU5 and scipy).
+        self.jac_rate = float(jac_rate)
         self.newton_tol = max(10 * np.finfo(float).eps / self.rtol, min(0.03, self.rtol**0.5))
 
     def start(self, t: float, y) -> StepperState:
@@ -211,7 +215,7 @@ class Radau5:
                 continue
             break
 
-        recompute_jac = n_iter > 2 and rate is not None and rate > 1e-3
+        recompute_jac = n_iter > 2 and rate is not None and rate > self.jac_rate
         factor = min(_MAX_FACTOR, safety * self._predict(h, st.h_old, err, st.err_old))
         if not recompute_jac and factor < 1.2:
             factor = 1.0

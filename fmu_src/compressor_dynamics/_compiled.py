@@ -1,0 +1,812 @@
+"""Compiled (numba) kernels of the flexible and pinned models' right-hand sides and outputs.
+
+The same equations as :mod:`flexible` (derivation §4) written point by point for one state,
+so that numba compiles them into tight loops; the numpy path stays the reference and the
+tests check that both give the same numbers. Imported only when numba is available
+(:func:`available`); everything else in the package works without it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:  # numba is optional: without it the numpy path is used
+    import numba
+    from numba import njit
+except ImportError:  # pragma: no cover - exercised where numba is missing
+    numba = None
+
+
+def available() -> bool:
+    return numba is not None
+
+
+NQ = 11
+I_X, I_Y, I_A, I_B, I_PHI, I_PSIC, I_XP, I_YP, I_ZP, I_TH, I_PSIP = range(NQ)
+
+# Indices in the packed parameter arrays.
+ROTOR, ROD, PISTON = 0, 1, 2
+PT_R1, PT_R2, PT_R3, PT_C3, PT_C4, PT_P4, PT_P5, PT_P6 = range(8)
+S_MR, S_MC, S_MP, S_G, S_AREA, S_PSHELL, S_DY, S_DZ, S_N5Y, S_N5Z, S_N6Y, S_N6Z = range(12)
+SRC_CONSTANT, SRC_CYCLE, SRC_TABLE = 0, 1, 2
+
+
+def pack(params, laws=None):
+    """The parameter arrays the kernels take: (inertia (3,3,3), points (8,3), K (5,3,3), C (5,3,3), scalars)."""
+    from .parameters import BEARINGS
+
+    p = params
+    inert = np.array([p.rotor.inertia, p.rod.inertia, p.piston.inertia], dtype=float)
+    pts = np.array(
+        [p.rotor.primary, p.rotor.secondary, p.rotor.eccentric, p.rod.big_end, p.rod.pin, p.piston.pin, p.piston.skirt, p.piston.top],
+        dtype=float,
+    )
+    K = np.array([p.bearings[b].stiffness for b in BEARINGS], dtype=float)
+    C = np.array([p.bearings[b].damping for b in BEARINGS], dtype=float)
+    scal = np.array(
+        [
+            p.rotor.mass,
+            p.rod.mass,
+            p.piston.mass,
+            p.gravity,
+            p.cylinder.area,
+            p.shell_pressure,
+            p.cylinder.offset,
+            p.cylinder.height,
+            p.cylinder.offset + p.piston.skirt[1],
+            p.cylinder.height + p.piston.skirt[2],
+            p.cylinder.offset + p.piston.top[1],
+            p.cylinder.height + p.piston.top[2],
+        ]
+    )
+    return inert, pts, K, C, scal
+
+
+class CompiledStepperState:
+    """The compiled Radau's whole memory, as flat arrays; ``copy()`` is exact.
+
+    Same content as :class:`~compressor_dynamics.stepping.StepperState` (time, y, next step,
+    f, Jacobian, LU pairs, step-control history, last collocation polynomial, counters).
+    """
+
+    def __init__(self, t, y, h):
+        n = y.size
+        self.sc = np.array([t, h, np.nan, np.nan, np.nan, np.nan])  # t, h, lu_h, h_old, err_old, t_old
+        self.fl = np.zeros(5, dtype=np.int64)  # have f, have jac, jac current, have LU, have Q
+        self.cnt = np.zeros(5, dtype=np.int64)
+        self.y = np.array(y, dtype=float)
+        self.f = np.zeros(n)
+        self.jac = np.zeros((n, n))
+        self.lu_r = np.zeros((n, n))
+        self.piv_r = np.zeros(n, dtype=np.int64)
+        self.lu_c = np.zeros((n, n), dtype=np.complex128)
+        self.piv_c = np.zeros(n, dtype=np.int64)
+        self.y_old = np.zeros(n)
+        self.Q = np.zeros((n, 3))
+
+    @property
+    def t(self) -> float:
+        return float(self.sc[0])
+
+    @property
+    def counters(self):
+        from .stepping import Counters
+
+        c = self.cnt
+        return Counters(int(c[0]), int(c[1]), int(c[2]), int(c[3]), int(c[4]))
+
+    def copy(self) -> "CompiledStepperState":
+        new = CompiledStepperState.__new__(CompiledStepperState)
+        for k, v in self.__dict__.items():
+            new.__dict__[k] = v.copy()
+        return new
+
+    def __deepcopy__(self, memo):
+        return self.copy()
+
+    def forget_history(self) -> None:
+        """As StepperState.forget_history: inputs changed."""
+        self.fl[0] = 0  # f
+        self.fl[2] = 0  # jac current
+        self.fl[4] = 0  # polynomial
+        self.sc[3] = self.sc[4] = np.nan
+
+
+if numba is not None:
+
+    @njit(cache=True, fastmath=False)
+    def _cross(a, b, out):
+        out[0] = a[1] * b[2] - a[2] * b[1]
+        out[1] = a[2] * b[0] - a[0] * b[2]
+        out[2] = a[0] * b[1] - a[1] * b[0]
+
+    @njit(cache=True)
+    def _attach(rb, Jb, ab, Jw, aw, w, rho, r, J, a):
+        """Point at rho from a base point on a body (derivation eq. 4.4)."""
+        for i in range(3):
+            r[i] = rb[i] + rho[i]
+        for k in range(NQ):
+            J[0, k] = Jb[0, k] - (rho[1] * Jw[2, k] - rho[2] * Jw[1, k])
+            J[1, k] = Jb[1, k] - (rho[2] * Jw[0, k] - rho[0] * Jw[2, k])
+            J[2, k] = Jb[2, k] - (rho[0] * Jw[1, k] - rho[1] * Jw[0, k])
+        t1 = np.empty(3)
+        t2 = np.empty(3)
+        t3 = np.empty(3)
+        _cross(aw, rho, t1)
+        _cross(w, rho, t2)
+        _cross(w, t2, t3)
+        for i in range(3):
+            a[i] = ab[i] + t1[i] + t3[i]
+
+    @njit(cache=True)
+    def _rot(axis, ang, R):
+        c = math.cos(ang)
+        s = math.sin(ang)
+        for i in range(3):
+            for j in range(3):
+                R[i, j] = 0.0
+        R[axis, axis] = 1.0
+        if axis == 0:
+            i, j = 1, 2
+        elif axis == 1:
+            i, j = 2, 0
+        else:
+            i, j = 0, 1
+        R[i, i] = c
+        R[j, j] = c
+        R[i, j] = -s
+        R[j, i] = s
+
+    @njit(cache=True)
+    def _mm(A, B, out):
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += A[i, k] * B[k, j]
+                out[i, j] = acc
+
+    @njit(cache=True)
+    def _mv3(A, x, out):
+        for i in range(3):
+            out[i] = A[i, 0] * x[0] + A[i, 1] * x[1] + A[i, 2] * x[2]
+
+    @njit(cache=True)
+    def _rotate_inertia(A, I, out):
+        tmp = np.empty((3, 3))
+        _mm(A, I, tmp)
+        for i in range(3):
+            for j in range(3):
+                out[i, j] = tmp[i, 0] * A[j, 0] + tmp[i, 1] * A[j, 1] + tmp[i, 2] * A[j, 2]
+
+    @njit(cache=True)
+    def evaluate(q, v, pressure, frame, inert, pts, Kb, Cb, scal, M, h, s, D, DR, F, bodies_r, bodies_J, bodies_a, bodies_Jw, bodies_aw, bodies_w, bodies_I):
+        """M, h, s and the bearing quantities at one state (derivation §4, as flexible.evaluate).
+
+        frame (3, 3): rows acceleration, omega, alpha of the block. Outputs are written into
+        M (11,11), h (11), s (11), D/DR/F (5,3) and the per-body arrays (index 0 rotor, 1 rod, 2 piston).
+        """
+        g = np.array([0.0, 0.0, -scal[S_G]])
+        Rx = np.empty((3, 3))
+        Ry = np.empty((3, 3))
+        Rz = np.empty((3, 3))
+        RxRy = np.empty((3, 3))
+        A_r = np.empty((3, 3))
+        _rot(0, q[I_A], Rx)
+        _rot(1, q[I_B], Ry)
+        _rot(2, q[I_PHI], Rz)
+        _mm(Rx, Ry, RxRy)
+        _mm(RxRy, Rz, A_r)
+        tmp = np.empty(3)
+        tmp2 = np.empty(3)
+        # Rotor (4.2)
+        for b in range(3):
+            for i in range(3):
+                bodies_r[b, i] = 0.0
+                bodies_a[b, i] = 0.0
+                for k in range(NQ):
+                    bodies_J[b, i, k] = 0.0
+                    bodies_Jw[b, i, k] = 0.0
+        c_b = Rx[:, 1].copy()
+        c_phi = RxRy[:, 2].copy()
+        bodies_Jw[ROTOR, 0, I_A] = 1.0
+        for i in range(3):
+            bodies_Jw[ROTOR, i, I_B] = c_b[i]
+            bodies_Jw[ROTOR, i, I_PHI] = c_phi[i]
+        ex = np.array([1.0, 0.0, 0.0])
+        ey = np.array([0.0, 1.0, 0.0])
+        for i in range(3):
+            bodies_w[ROTOR, i] = v[I_A] * ex[i] + v[I_B] * c_b[i] + v[I_PHI] * c_phi[i]
+        _cross(ex, c_b, tmp)
+        wab = np.empty(3)
+        for i in range(3):
+            wab[i] = v[I_A] * ex[i] + v[I_B] * c_b[i]
+        _cross(wab, c_phi, tmp2)
+        for i in range(3):
+            bodies_aw[ROTOR, i] = v[I_A] * v[I_B] * tmp[i] + v[I_PHI] * tmp2[i]
+        bodies_J[ROTOR, 0, I_X] = 1.0
+        bodies_J[ROTOR, 1, I_Y] = 1.0
+        bodies_r[ROTOR, 0] = q[I_X]
+        bodies_r[ROTOR, 1] = q[I_Y]
+        _rotate_inertia(A_r, inert[ROTOR], bodies_I[ROTOR])
+
+        # Piston and rod (4.3)
+        Ryp = np.empty((3, 3))
+        _rot(1, q[I_TH], Ryp)
+        ez_p = Ryp[:, 2].copy()
+        A_p = np.empty((3, 3))
+        A_c = np.empty((3, 3))
+        _rot(2, q[I_PSIP], Rz)
+        _mm(Ryp, Rz, A_p)
+        _rot(2, q[I_PSIC], Rz)
+        _mm(Ryp, Rz, A_c)
+        _cross(ey, ez_p, tmp)
+        for i in range(3):
+            bodies_Jw[PISTON, i, I_PSIP] = ez_p[i]
+            bodies_Jw[ROD, i, I_PSIC] = ez_p[i]
+            bodies_w[PISTON, i] = v[I_TH] * ey[i] + v[I_PSIP] * ez_p[i]
+            bodies_w[ROD, i] = v[I_TH] * ey[i] + v[I_PSIC] * ez_p[i]
+            bodies_aw[PISTON, i] = v[I_TH] * v[I_PSIP] * tmp[i]
+            bodies_aw[ROD, i] = v[I_TH] * v[I_PSIC] * tmp[i]
+        bodies_Jw[PISTON, 1, I_TH] = 1.0
+        bodies_Jw[ROD, 1, I_TH] = 1.0
+        bodies_J[PISTON, 0, I_XP] = 1.0
+        bodies_J[PISTON, 1, I_YP] = 1.0
+        bodies_J[PISTON, 2, I_ZP] = 1.0
+        bodies_r[PISTON, 0] = q[I_XP]
+        bodies_r[PISTON, 1] = q[I_YP]
+        bodies_r[PISTON, 2] = q[I_ZP]
+        _rotate_inertia(A_p, inert[PISTON], bodies_I[PISTON])
+        _rotate_inertia(A_c, inert[ROD], bodies_I[ROD])
+
+        rho = np.empty(3)
+        r4 = np.empty(3)
+        J4 = np.empty((3, NQ))
+        a4 = np.empty(3)
+        _mv3(A_p, pts[PT_P4], rho)
+        _attach(bodies_r[PISTON], bodies_J[PISTON], bodies_a[PISTON], bodies_Jw[PISTON], bodies_aw[PISTON], bodies_w[PISTON], rho, r4, J4, a4)
+        _mv3(A_c, pts[PT_C4], rho)
+        for i in range(3):
+            rho[i] = -rho[i]
+        _attach(r4, J4, a4, bodies_Jw[ROD], bodies_aw[ROD], bodies_w[ROD], rho, bodies_r[ROD], bodies_J[ROD], bodies_a[ROD])
+
+        # Bearing points and displacements (4.6-4.9)
+        rP = np.empty(3)
+        JP = np.empty((3, NQ))
+        aP = np.empty(3)
+        rQ = np.empty(3)
+        JQ = np.empty((3, NQ))
+        aQ = np.empty(3)
+        G = np.empty((5, 3, NQ))
+        for jb in range(2):  # primary, secondary
+            _mv3(A_r, pts[jb], rho)
+            _attach(bodies_r[ROTOR], bodies_J[ROTOR], bodies_a[ROTOR], bodies_Jw[ROTOR], bodies_aw[ROTOR], bodies_w[ROTOR], rho, rP, JP, aP)
+            for i in range(3):
+                D[jb, i] = rP[i] - pts[jb, i]
+                for k in range(NQ):
+                    G[jb, i, k] = JP[i, k]
+        _mv3(A_r, pts[PT_R3], rho)
+        _attach(bodies_r[ROTOR], bodies_J[ROTOR], bodies_a[ROTOR], bodies_Jw[ROTOR], bodies_aw[ROTOR], bodies_w[ROTOR], rho, rP, JP, aP)
+        _mv3(A_c, pts[PT_C3], rho)
+        _attach(bodies_r[ROD], bodies_J[ROD], bodies_a[ROD], bodies_Jw[ROD], bodies_aw[ROD], bodies_w[ROD], rho, rQ, JQ, aQ)
+        for i in range(3):
+            D[2, i] = rP[i] - rQ[i]
+            for k in range(NQ):
+                G[2, i, k] = JP[i, k] - JQ[i, k]
+        for jb in range(2):  # piston skirt, top
+            _mv3(A_p, pts[PT_P5 + jb], rho)
+            _attach(bodies_r[PISTON], bodies_J[PISTON], bodies_a[PISTON], bodies_Jw[PISTON], bodies_aw[PISTON], bodies_w[PISTON], rho, rP, JP, aP)
+            D[3 + jb, 0] = 0.0
+            D[3 + jb, 1] = rP[1] - scal[S_N5Y + 2 * jb]
+            D[3 + jb, 2] = rP[2] - scal[S_N5Z + 2 * jb]
+            for k in range(NQ):
+                G[3 + jb, 0, k] = 0.0
+                G[3 + jb, 1, k] = JP[1, k]
+                G[3 + jb, 2, k] = JP[2, k]
+
+        # Generalised forces (4.10-4.12)
+        for k in range(NQ):
+            h[k] = 0.0
+            for l in range(NQ):
+                M[k, l] = 0.0
+        for jb in range(5):
+            for i in range(3):
+                acc = 0.0
+                for k in range(NQ):
+                    acc += G[jb, i, k] * v[k]
+                DR[jb, i] = acc
+            for i in range(3):
+                F[jb, i] = -(Kb[jb, i, 0] * D[jb, 0] + Kb[jb, i, 1] * D[jb, 1] + Kb[jb, i, 2] * D[jb, 2]) - (
+                    Cb[jb, i, 0] * DR[jb, 0] + Cb[jb, i, 1] * DR[jb, 1] + Cb[jb, i, 2] * DR[jb, 2]
+                )
+            for k in range(NQ):
+                h[k] += G[jb, 0, k] * F[jb, 0] + G[jb, 1, k] * F[jb, 1] + G[jb, 2, k] * F[jb, 2]
+        h[I_XP] += -(pressure - scal[S_PSHELL]) * scal[S_AREA]
+
+        fixed = True
+        for i in range(3):
+            for j in range(3):
+                if frame[i, j] != 0.0:
+                    fixed = False
+        abias = np.empty(3)
+        albias = np.empty(3)
+        Om = np.empty(3)
+        IJ = np.empty((3, NQ))
+        Iv = np.empty(3)
+        vel = np.empty(3)
+        for b in range(3):
+            m = scal[S_MR + b]
+            for i in range(3):
+                abias[i] = bodies_a[b, i]
+                albias[i] = bodies_aw[b, i]
+                Om[i] = bodies_w[b, i]
+            if not fixed:
+                for i in range(3):
+                    acc = 0.0
+                    for k in range(NQ):
+                        acc += bodies_J[b, i, k] * v[k]
+                    vel[i] = acc
+                _frame_acc(frame, bodies_r[b], vel, tmp)
+                _cross(frame[1], bodies_w[b], tmp2)
+                for i in range(3):
+                    abias[i] += tmp[i]
+                    Om[i] += frame[1, i]
+                    albias[i] += frame[2, i] + tmp2[i]
+            Ib = bodies_I[b]
+            for i in range(3):
+                for k in range(NQ):
+                    IJ[i, k] = Ib[i, 0] * bodies_Jw[b, 0, k] + Ib[i, 1] * bodies_Jw[b, 1, k] + Ib[i, 2] * bodies_Jw[b, 2, k]
+            for k in range(NQ):
+                for l in range(k, NQ):
+                    acc = 0.0
+                    for i in range(3):
+                        acc += m * bodies_J[b, i, k] * bodies_J[b, i, l] + bodies_Jw[b, i, k] * IJ[i, l]
+                    M[k, l] += acc
+            # gyroscopic and bias moments
+            _mv3(Ib, Om, Iv)
+            _cross(Om, Iv, tmp)
+            _mv3(Ib, albias, tmp2)
+            for i in range(3):
+                tmp[i] += tmp2[i]
+                tmp2[i] = m * (g[i] - abias[i])
+            for k in range(NQ):
+                acc = 0.0
+                for i in range(3):
+                    acc += bodies_J[b, i, k] * tmp2[i] - bodies_Jw[b, i, k] * tmp[i]
+                h[k] += acc
+        for k in range(NQ):
+            for l in range(k):
+                M[k, l] = M[l, k]
+        for k in range(NQ):
+            s[k] = bodies_Jw[ROTOR, 0, k] * c_phi[0] + bodies_Jw[ROTOR, 1, k] * c_phi[1] + bodies_Jw[ROTOR, 2, k] * c_phi[2]
+
+    @njit(cache=True)
+    def _frame_acc(frame, r, vel, out):
+        """Transport and Coriolis acceleration (derivation eq. 4.14)."""
+        t1 = np.empty(3)
+        t2 = np.empty(3)
+        t3 = np.empty(3)
+        _cross(frame[2], r, t1)
+        _cross(frame[1], r, t2)
+        _cross(frame[1], t2, t3)
+        _cross(frame[1], vel, t2)
+        for i in range(3):
+            out[i] = frame[0, i] + t1[i] + t3[i] + 2.0 * t2[i]
+
+    @njit(cache=True)
+    def solve_inplace(A, b):
+        """Solve A x = b by Gaussian elimination with partial pivoting; b becomes x, A is destroyed."""
+        n = b.shape[0]
+        for c in range(n):
+            p = c
+            big = abs(A[c, c])
+            for r in range(c + 1, n):
+                if abs(A[r, c]) > big:
+                    big = abs(A[r, c])
+                    p = r
+            if p != c:
+                for k in range(n):
+                    A[c, k], A[p, k] = A[p, k], A[c, k]
+                b[c], b[p] = b[p], b[c]
+            inv = 1.0 / A[c, c]
+            for r in range(c + 1, n):
+                f = A[r, c] * inv
+                if f != 0.0:
+                    for k in range(c + 1, n):
+                        A[r, k] -= f * A[c, k]
+                    b[r] -= f * b[c]
+        for c in range(n - 1, -1, -1):
+            acc = b[c]
+            for k in range(c + 1, n):
+                acc -= A[c, k] * b[k]
+            b[c] = acc / A[c, c]
+
+    @njit(cache=True)
+    def source_pressure(phi, kind, consts, xa, xp):
+        """Cylinder pressure of a compiled source (gas.PressureSource.compiled_spec)."""
+        if kind == SRC_CONSTANT:
+            return consts[0]
+        if kind == SRC_CYCLE:
+            e, L, y_pin, x_off, v_cl, area, x_tdc, n, p_s, p_d, c_exp, c_comp = (
+                consts[0], consts[1], consts[2], consts[3], consts[4], consts[5], consts[6], consts[7], consts[8], consts[9], consts[10], consts[11])
+            ph = phi % (2.0 * math.pi)
+            c = math.cos(ph)
+            s = math.sin(ph)
+            sb = (y_pin - e * s) / L
+            cb = math.sqrt(1.0 - sb * sb)
+            x = e * c + L * cb - x_off
+            vol = v_cl + area * (x_tdc - x)
+            if c * sb - s * cb < 0.0:
+                p = c_exp * vol ** (-n)
+                return p if p > p_s else p_s
+            p = c_comp * vol ** (-n)
+            return p if p < p_d else p_d
+        t = math.degrees(phi) % 360.0
+        lo = 0
+        hi = xa.shape[0] - 1
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if xa[mid] <= t:
+                lo = mid
+            else:
+                hi = mid
+        w = (t - xa[lo]) / (xa[hi] - xa[lo])
+        return xp[lo] + w * (xp[hi] - xp[lo])
+
+    # -------------------------------------------------------------------------------------
+    # Right-hand side of the flexible model, y = (q, q'), and its finite-difference Jacobian.
+
+    @njit(cache=True)
+    def flex_rhs(t, y, md, out):
+        """dy/dt of the flexible model at one state (simulation.Simulator.rhs, compiled)."""
+        drive_speed, tau, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal = md
+        q = y[:NQ]
+        v = y[NQ:]
+        pres = source_pressure(q[I_PHI], kind, consts, xa, xp)
+        M = np.empty((NQ, NQ))
+        h = np.empty(NQ)
+        s = np.empty(NQ)
+        D = np.empty((5, 3))
+        DR = np.empty((5, 3))
+        F = np.empty((5, 3))
+        br = np.empty((3, 3))
+        bJ = np.empty((3, 3, NQ))
+        ba = np.empty((3, 3))
+        bJw = np.empty((3, 3, NQ))
+        baw = np.empty((3, 3))
+        bw = np.empty((3, 3))
+        bI = np.empty((3, 3, 3))
+        evaluate(q, v, pres, frame, inert, pts, Kb, Cb, scal, M, h, s, D, DR, F, br, bJ, ba, bJw, baw, bw, bI)
+        if drive_speed:
+            # (4.15): column φ of M replaced by -s, φ'' = 0
+            for k in range(NQ):
+                M[k, I_PHI] = -s[k]
+            solve_inplace(M, h)
+            h[I_PHI] = 0.0
+        else:
+            for k in range(NQ):
+                h[k] += tau * s[k]
+            solve_inplace(M, h)
+        for k in range(NQ):
+            out[k] = v[k]
+            out[NQ + k] = h[k]
+
+    @njit(cache=True)
+    def fd_jacobian(t, y, f0, md, atol, J):
+        """Forward differences, steps as simulation._fd_jacobian."""
+        n = y.shape[0]
+        yy = y.copy()
+        fj = np.empty(n)
+        for j in range(n):
+            yy[j] = y[j] + max(abs(y[j]) * 1e-8, atol[j] * 1e-2 + 1e-14)
+            step = yy[j] - y[j]
+            flex_rhs(t, yy, md, fj)
+            for i in range(n):
+                J[i, j] = (fj[i] - f0[i]) / step
+            yy[j] = y[j]
+
+    # -------------------------------------------------------------------------------------
+    # LU with partial pivoting in LAPACK's (getrf) layout: real or complex, and its solve.
+
+    @njit(cache=True)
+    def lu_factor(A, piv):
+        n = A.shape[0]
+        for c in range(n):
+            p = c
+            big = abs(A[c, c])
+            for r in range(c + 1, n):
+                if abs(A[r, c]) > big:
+                    big = abs(A[r, c])
+                    p = r
+            piv[c] = p
+            if p != c:
+                for k in range(n):
+                    tmp = A[c, k]
+                    A[c, k] = A[p, k]
+                    A[p, k] = tmp
+            inv = 1.0 / A[c, c]
+            for r in range(c + 1, n):
+                A[r, c] *= inv
+                f = A[r, c]
+                for k in range(c + 1, n):
+                    A[r, k] -= f * A[c, k]
+
+    @njit(cache=True)
+    def lu_solve(LU, piv, b):
+        n = b.shape[0]
+        x = b.copy()
+        for c in range(n):
+            p = piv[c]
+            if p != c:
+                tmp = x[c]
+                x[c] = x[p]
+                x[p] = tmp
+        for r in range(n):
+            acc = x[r]
+            for k in range(r):
+                acc -= LU[r, k] * x[k]
+            x[r] = acc
+        for r in range(n - 1, -1, -1):
+            acc = x[r]
+            for k in range(r + 1, n):
+                acc -= LU[r, k] * x[k]
+            x[r] = acc / LU[r, r]
+        return x
+
+    # -------------------------------------------------------------------------------------
+    # Radau IIA (order 5): the algorithm of stepping.Radau5, compiled, on flat state arrays.
+
+    _S6 = 6.0**0.5
+    _C = np.array([(4 - _S6) / 10, (4 + _S6) / 10, 1.0])
+    _E = np.array([-13 - 7 * _S6, -13 + 7 * _S6, -1.0]) / 3
+    _MU_REAL = 3 + 3 ** (2 / 3) - 3 ** (1 / 3)
+    _MU_COMPLEX = 3 + 0.5 * (3 ** (1 / 3) - 3 ** (2 / 3)) - 0.5j * (3 ** (5 / 6) + 3 ** (7 / 6))
+    _T = np.array(
+        [
+            [0.09443876248897524, -0.14125529502095421, 0.03002919410514742],
+            [0.25021312296533332, 0.20412935229379994, -0.38294211275726192],
+            [1.0, 1.0, 0.0],
+        ]
+    )
+    _TI = np.array(
+        [
+            [4.17871859155190428, 0.32768282076106237, 0.52337644549944951],
+            [-4.17871859155190428, -0.32768282076106237, 0.47662355450055044],
+            [0.50287263494578682, -2.57192694985560522, 0.59603920482822492],
+        ]
+    )
+    _P = np.array(
+        [
+            [13 / 3 + 7 * _S6 / 3, -23 / 3 - 22 * _S6 / 3, 10 / 3 + 5 * _S6],
+            [13 / 3 - 7 * _S6 / 3, -23 / 3 + 22 * _S6 / 3, 10 / 3 - 5 * _S6],
+            [1 / 3, -8 / 3, 10 / 3],
+        ]
+    )
+    _NEWTON_MAXITER = 6
+
+    # Scalars of a compiled stepper state (index into `sc`), flags (`fl`) and counters (`cnt`).
+    SC_T, SC_H, SC_LU_H, SC_H_OLD, SC_ERR_OLD, SC_T_OLD = range(6)
+    FL_F, FL_JAC, FL_JAC_CURRENT, FL_LU, FL_Q = range(5)
+    CN_NFEV, CN_NJEV, CN_NLU, CN_NSTEP, CN_NREJECT = range(5)
+
+    @njit(cache=True)
+    def _rms(x):
+        acc = 0.0
+        for i in range(x.shape[0]):
+            acc += x[i] * x[i]
+        return math.sqrt(acc / x.shape[0])
+
+    @njit(cache=True)
+    def _predict(h, h_old, err, err_old):
+        if err == 0.0:
+            return 10.0
+        if math.isnan(err_old) or math.isnan(h_old):
+            mult = 1.0
+        else:
+            mult = h / h_old * (err_old / err) ** 0.25
+        return min(1.0, mult) * err**-0.25
+
+    @njit(cache=True)
+    def _factor(jac, h, LUr, pivr, LUc, pivc):
+        n = jac.shape[0]
+        mr = _MU_REAL / h
+        mc = _MU_COMPLEX / h
+        for i in range(n):
+            for j in range(n):
+                LUr[i, j] = -jac[i, j]
+                LUc[i, j] = -jac[i, j]
+            LUr[i, i] += mr
+            LUc[i, i] += mc
+        lu_factor(LUr, pivr)
+        lu_factor(LUc, pivc)
+
+    @njit(cache=True)
+    def radau_advance(t_end, sc, fl, cnt, y, f, jac, LUr, pivr, LUc, pivc, y_old, Q, md, rtol, atol, max_step, newton_tol, jac_rate):
+        """Integrate in place to exactly t_end. Returns 0 on success, 1 on step-size underflow."""
+        n = y.shape[0]
+        if not fl[FL_F]:
+            flex_rhs(sc[SC_T], y, md, f)
+            cnt[CN_NFEV] += 1
+            fl[FL_F] = 1
+        if not fl[FL_JAC]:
+            fd_jacobian(sc[SC_T], y, f, md, atol, jac)
+            cnt[CN_NJEV] += 1
+            fl[FL_JAC] = 1
+            fl[FL_JAC_CURRENT] = 1
+        Z0 = np.empty((3, n))
+        Z = np.empty((3, n))
+        W = np.empty((3, n))
+        dW = np.empty((3, n))
+        Fst = np.empty((3, n))
+        ys = np.empty(n)
+        fs = np.empty(n)
+        scale = np.empty(n)
+        f_real = np.empty(n)
+        f_cplx = np.empty(n, dtype=np.complex128)
+        y_new = np.empty(n)
+        err_v = np.empty(n)
+        while sc[SC_T] < t_end:
+            t = sc[SC_T]
+            min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
+            h = min(sc[SC_H], max_step)
+            if sc[SC_H] > max_step:
+                sc[SC_H_OLD] = np.nan
+                sc[SC_ERR_OLD] = np.nan
+            rejected = False
+            n_iter = 0
+            rate = np.nan
+            err = 0.0
+            safety = 0.9
+            t_new = t
+            while True:
+                if h < min_step:
+                    return 1
+                t_new = t + h
+                if t_new >= t_end or t_end - t_new < min_step:
+                    t_new = t_end
+                h = t_new - t
+                if fl[FL_Q]:
+                    for st in range(3):
+                        x = (t + h * _C[st] - sc[SC_T_OLD]) / (t - sc[SC_T_OLD])
+                        for i in range(n):
+                            Z0[st, i] = y_old[i] + Q[i, 0] * x + Q[i, 1] * x * x + Q[i, 2] * x * x * x - y[i]
+                else:
+                    Z0[:, :] = 0.0
+                for i in range(n):
+                    scale[i] = atol[i] + abs(y[i]) * rtol
+                converged = False
+                while not converged:
+                    if not fl[FL_LU] or sc[SC_LU_H] != h:
+                        _factor(jac, h, LUr, pivr, LUc, pivc)
+                        sc[SC_LU_H] = h
+                        fl[FL_LU] = 1
+                        cnt[CN_NLU] += 1
+                    # simplified Newton (stepping.Radau5._newton)
+                    mr = _MU_REAL / h
+                    mc = _MU_COMPLEX / h
+                    for a in range(3):
+                        for i in range(n):
+                            W[a, i] = _TI[a, 0] * Z0[0, i] + _TI[a, 1] * Z0[1, i] + _TI[a, 2] * Z0[2, i]
+                            Z[a, i] = Z0[a, i]
+                    dW_norm_old = np.nan
+                    rate = np.nan
+                    converged = False
+                    n_iter = 0
+                    for k in range(_NEWTON_MAXITER):
+                        n_iter = k + 1
+                        ok = True
+                        for st in range(3):
+                            for i in range(n):
+                                ys[i] = y[i] + Z[st, i]
+                            flex_rhs(t + h * _C[st], ys, md, fs)
+                            for i in range(n):
+                                Fst[st, i] = fs[i]
+                                if not math.isfinite(fs[i]):
+                                    ok = False
+                        cnt[CN_NFEV] += 3
+                        if not ok:
+                            break
+                        for i in range(n):
+                            f_real[i] = Fst[0, i] * _TI[0, 0] + Fst[1, i] * _TI[0, 1] + Fst[2, i] * _TI[0, 2] - mr * W[0, i]
+                            f_cplx[i] = (
+                                Fst[0, i] * (_TI[1, 0] + 1j * _TI[2, 0])
+                                + Fst[1, i] * (_TI[1, 1] + 1j * _TI[2, 1])
+                                + Fst[2, i] * (_TI[1, 2] + 1j * _TI[2, 2])
+                                - mc * (W[1, i] + 1j * W[2, i])
+                            )
+                        dr = lu_solve(LUr, pivr, f_real)
+                        dc = lu_solve(LUc, pivc, f_cplx)
+                        acc = 0.0
+                        for i in range(n):
+                            dW[0, i] = dr[i]
+                            dW[1, i] = dc[i].real
+                            dW[2, i] = dc[i].imag
+                            for a in range(3):
+                                r = dW[a, i] / scale[i]
+                                acc += r * r
+                        dW_norm = math.sqrt(acc / (3 * n))
+                        if not math.isnan(dW_norm_old):
+                            rate = dW_norm / dW_norm_old
+                        if not math.isnan(rate) and (rate >= 1.0 or rate ** (_NEWTON_MAXITER - k) / (1.0 - rate) * dW_norm > newton_tol):
+                            break
+                        for a in range(3):
+                            for i in range(n):
+                                W[a, i] += dW[a, i]
+                        for a in range(3):
+                            for i in range(n):
+                                Z[a, i] = _T[a, 0] * W[0, i] + _T[a, 1] * W[1, i] + _T[a, 2] * W[2, i]
+                        if dW_norm == 0.0 or (not math.isnan(rate) and rate / (1.0 - rate) * dW_norm < newton_tol):
+                            converged = True
+                            break
+                        dW_norm_old = dW_norm
+                    if not converged:
+                        if fl[FL_JAC_CURRENT]:
+                            break
+                        fd_jacobian(t, y, f, md, atol, jac)
+                        cnt[CN_NJEV] += 1
+                        fl[FL_JAC_CURRENT] = 1
+                        fl[FL_LU] = 0
+                if not converged:
+                    h *= 0.5
+                    fl[FL_LU] = 0
+                    continue
+                for i in range(n):
+                    y_new[i] = y[i] + Z[2, i]
+                    f_real[i] = f[i] + (Z[0, i] * _E[0] + Z[1, i] * _E[1] + Z[2, i] * _E[2]) / h
+                ev = lu_solve(LUr, pivr, f_real)
+                for i in range(n):
+                    scale[i] = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
+                    err_v[i] = ev[i] / scale[i]
+                err = _rms(err_v)
+                safety = 0.9 * (2 * _NEWTON_MAXITER + 1) / (2 * _NEWTON_MAXITER + n_iter)
+                if rejected and err > 1.0:
+                    for i in range(n):
+                        ys[i] = y[i] + ev[i]
+                    flex_rhs(t, ys, md, fs)
+                    cnt[CN_NFEV] += 1
+                    for i in range(n):
+                        f_real[i] = fs[i] + (Z[0, i] * _E[0] + Z[1, i] * _E[1] + Z[2, i] * _E[2]) / h
+                    ev = lu_solve(LUr, pivr, f_real)
+                    for i in range(n):
+                        err_v[i] = ev[i] / scale[i]
+                    err = _rms(err_v)
+                if not math.isfinite(err):
+                    err = np.inf
+                if err > 1.0:
+                    factor = _predict(h, sc[SC_H_OLD], err, sc[SC_ERR_OLD])
+                    h *= max(0.2, safety * factor)
+                    fl[FL_LU] = 0
+                    rejected = True
+                    cnt[CN_NREJECT] += 1
+                    continue
+                break
+            recompute_jac = n_iter > 2 and not math.isnan(rate) and rate > jac_rate
+            factor = min(10.0, safety * _predict(h, sc[SC_H_OLD], err, sc[SC_ERR_OLD]))
+            if not recompute_jac and factor < 1.2:
+                factor = 1.0
+            flex_rhs(t_new, y_new, md, fs)
+            cnt[CN_NFEV] += 1
+            if recompute_jac:
+                fd_jacobian(t_new, y_new, fs, md, atol, jac)
+                cnt[CN_NJEV] += 1
+                fl[FL_JAC_CURRENT] = 1
+            else:
+                fl[FL_JAC_CURRENT] = 0
+            truncated = t_new == t_end and h < sc[SC_H] * 0.999 and not rejected
+            sc[SC_H_OLD] = h
+            sc[SC_ERR_OLD] = err
+            if not truncated:
+                sc[SC_H] = h * factor
+            sc[SC_T_OLD] = t
+            for i in range(n):
+                y_old[i] = y[i]
+                for c in range(3):
+                    Q[i, c] = Z[0, i] * _P[0, c] + Z[1, i] * _P[1, c] + Z[2, i] * _P[2, c]
+                y[i] = y_new[i]
+                f[i] = fs[i]
+            fl[FL_Q] = 1
+            sc[SC_T] = t_new
+            cnt[CN_NSTEP] += 1
+        return 0
