@@ -8,6 +8,8 @@ the registration function in ``COMMANDS``.
 from __future__ import annotations
 
 import argparse
+import difflib
+import re
 import sys
 from pathlib import Path
 from typing import Optional, Sequence
@@ -39,12 +41,175 @@ def add_build_command(subparsers) -> None:
     p.set_defaults(handler=cmd_build)
 
 
-COMMANDS = (add_build_command,)
+# ---------------------------------------------------------------------- run
+def _progress_factory(quiet: bool):
+    """A tqdm bar per model (stderr), shown only once a run lasts more than 2 s."""
+    if quiet:
+        return None
+    from tqdm import tqdm
+
+    stream = sys.stderr
+
+    def factory(model: str, total: int):
+        bar = tqdm(total=total, desc=f"{model:>8}", unit="step", file=stream, delay=2.0,
+                   leave=False, dynamic_ncols=True, mininterval=0.5)
+
+        def progress(done: int, cycles: int, change) -> None:
+            bar.update(done - bar.n)
+            if change is not None and done % 32 == 0:
+                bar.set_postfix_str(f"cycle {cycles + 1}, Δ {change:.1e}", refresh=False)
+
+        progress.close = bar.close
+        return progress
+
+    return factory
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .run import RunError, parse_setting, quiet_stderr, run_paper, table3_text
+
+    models = ("pinned", "flexible") if args.model == "both" else (args.model,)
+    progress = _progress_factory(args.quiet)  # bound to the real stderr, before the FMU's is held
+    error = None
+    with quiet_stderr(not args.debug) as held:
+        try:
+            settings = [parse_setting(s) for s in args.set]
+            summary = run_paper(args.out, models, build_dir=args.build_dir, preset=args.preset,
+                                params_file=args.params, settings=settings, rpm=args.rpm,
+                                cycles=args.cycles, step=args.step, drive=args.drive,
+                                pressure_csv=args.pressure, plots=not args.no_plots,
+                                progress_factory=progress, log=None if args.quiet else print)
+        except RunError as exc:
+            error = exc
+    if error is not None:
+        return _fail("run", error)
+    if args.debug and held.getvalue():
+        sys.stderr.write(held.getvalue())
+    if not args.quiet:
+        print(table3_text(summary))
+        print(f"\nwrote {args.out}/: summary.json, " + ", ".join(f"{m}.csv" for m in models)
+              + (", " + ", ".join(summary["plots"]) if summary["plots"] else ""))
+    return 0
+
+
+def add_run_command(subparsers) -> None:
+    from .run import MAX_CYCLES, TOL
+
+    p = subparsers.add_parser(
+        "run", help="run the FMU at the paper's conditions, write results/ and print Table 3",
+        description=("Build the FMU if needed, run CompressorDynamics standalone through fmpy (pinned and "
+                     "flexible model) cycle by cycle to the periodic steady state, write time series, "
+                     "summary.json and plots into the output folder (atomically), print the Table 3 "
+                     "comparison. See docs/harness.md."))
+    p.add_argument("--model", choices=("pinned", "flexible", "both"), default="both",
+                   help="which model(s) to run (default: both)")
+    p.add_argument("--rpm", type=float, help="shaft speed [rpm] (default: the preset's, 3261 rpm)")
+    p.add_argument("--cycles", type=int, metavar="N",
+                   help=f"run exactly N revolutions (default: until the cycle summary changes by < {TOL:g} "
+                        f"relative, at most {MAX_CYCLES})")
+    p.add_argument("--step", type=float, metavar="SECONDS",
+                   help="communication step [s] (default: one crank degree at the speed, 51.1 µs at "
+                        "3261 rpm; adjusted so that a whole number of steps makes one revolution)")
+    p.add_argument("--pressure", metavar="FILE.csv",
+                   help="cylinder pressure table (CSV crank_angle_deg,pressure_Pa; one cycle): "
+                        "pressure_source = table (default: the ideal cycle, pressure_source = cycle)")
+    p.add_argument("--preset", default="kurka2012", help="parameter preset (default: kurka2012)")
+    p.add_argument("--params", metavar="FILE", help="parameter file (.json/.toml, library flat names) "
+                                                    "on top of the preset")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="set any FMU parameter (repeatable), e.g. --set solver.rtol=1e-6")
+    p.add_argument("--drive", choices=("speed", "torque"), default="speed",
+                   help="speed: impose the speed; torque: feed the pinned model's torque at the current "
+                        "crank angle through the torque input (default: speed)")
+    p.add_argument("-o", "--out", type=Path, default=Path("results"),
+                   help="output folder (default: results); replaced as a whole on success")
+    p.add_argument("--build-dir", type=Path, default=Path("build"),
+                   help="where the FMU is built/found (default: build)")
+    p.add_argument("--no-plots", action="store_true", help="do not draw the PNG plots")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no table; errors only")
+    p.add_argument("--debug", action="store_true", help="tracebacks and the FMU's own stderr on errors")
+    p.set_defaults(handler=cmd_run)
+
+
+# ---------------------------------------------------------------------- validate
+def cmd_validate(args: argparse.Namespace) -> int:
+    from .validate import validate_fmus
+
+    log = (lambda m: None) if args.quiet else print
+    try:
+        if not args.no_build:
+            from .build import build_all
+
+            build_all(args.build_dir, log=log)
+        checks = validate_fmus(args.build_dir, steps=args.steps, cosim=not args.no_libcosim, log=log)
+    except (RuntimeError, OSError, ValueError) as exc:
+        return _fail("validate", exc)
+    bad = [c.fmu.name for c in checks if not c.ok]
+    if bad:
+        print(f"compressor-fmu validate: failed: {', '.join(bad)}", file=sys.stderr)
+        return 1
+    if not args.quiet:
+        print(f"all {len(checks)} FMU(s) valid")
+    return 0
+
+
+def add_validate_command(subparsers) -> None:
+    p = subparsers.add_parser(
+        "validate", help="fmpy validate every FMU in the build folder, and run each briefly under libcosim",
+        description=("Build the FMUs if needed, then for every *.fmu in BUILD_DIR: fmpy validate, and a short "
+                     "run under libcosim (libcosimpy) in a child process with the FMU's default start values."))
+    p.add_argument("-o", "--build-dir", type=Path, default=Path("build"), help="FMU folder (default: build)")
+    p.add_argument("--steps", type=int, default=20,
+                   help="libcosim steps of the default experiment's step size (default: 20)")
+    p.add_argument("--no-build", action="store_true", help="validate what is there, do not build first")
+    p.add_argument("--no-libcosim", action="store_true", help="only fmpy validate")
+    p.add_argument("-q", "--quiet", action="store_true", help="errors only")
+    p.add_argument("--debug", action="store_true", help="tracebacks on errors")
+    p.set_defaults(handler=cmd_validate)
+
+
+COMMANDS = (add_build_command, add_run_command, add_validate_command)
+
+
+# ---------------------------------------------------------------------- errors
+_DEBUG = False
+
+
+def _fail(command: str, exc: BaseException) -> int:
+    if _DEBUG:
+        raise exc
+    print(f"compressor-fmu {command}: error: {exc}", file=sys.stderr)
+    return 1
+
+
+class _Parser(argparse.ArgumentParser):
+    """One-line usage errors, with the nearest option/choice suggested."""
+
+    def error(self, message: str):
+        m = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+        if m:
+            choices = re.findall(r"'([^']*)'", m.group(2))
+            close = difflib.get_close_matches(m.group(1), choices, n=1, cutoff=0.5)
+            if close:
+                message += f"; did you mean {close[0]!r}?"
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _unknown_options(parser, extras) -> str:
+    options = [o for a in parser._actions for o in a.option_strings]
+    parts = []
+    if any(e.startswith("-") for e in extras):
+        extras = [e for e in extras if e.startswith("-")]
+    for e in extras:
+        opt = e.split("=", 1)[0]
+        close = difflib.get_close_matches(opt, options, n=1, cutoff=0.5) if opt.startswith("-") else []
+        parts.append(f"{e} (did you mean {close[0]}?)" if close else e)
+    return "unrecognized arguments: " + " ".join(parts)
 
 
 # ---------------------------------------------------------------------- entry point
 def make_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="compressor-fmu",
         description="Build and run the compressor dynamics FMUs (Kurka, Izuka & Paulino 2012).")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -54,12 +219,27 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    global _DEBUG
     parser = make_parser()
-    args = parser.parse_args(argv)
+    args, extras = parser.parse_known_args(argv)
+    if extras:
+        sub = parser._subparsers._group_actions[0].choices.get(args.command) if args.command else None
+        (sub or parser).error(_unknown_options(sub or parser, extras))
     if getattr(args, "handler", None) is None:
         parser.print_help()
         return 2
-    return int(args.handler(args) or 0)
+    _DEBUG = bool(getattr(args, "debug", False))
+    try:
+        return int(args.handler(args) or 0)
+    except KeyboardInterrupt:
+        print(f"compressor-fmu {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # an unexpected error: one line unless --debug
+        if _DEBUG:
+            raise
+        print(f"compressor-fmu {args.command}: error: {type(exc).__name__}: {exc} (--debug for the traceback)",
+              file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":
