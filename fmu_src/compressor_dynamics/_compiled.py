@@ -23,6 +23,61 @@ def available() -> bool:
     return numba is not None
 
 
+def _cache_dir() -> str:
+    """Where compiled kernels are kept: $COMPRESSOR_DYNAMICS_CACHE, else the user cache."""
+    import os
+
+    d = os.environ.get("COMPRESSOR_DYNAMICS_CACHE")
+    if not d:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        d = os.path.join(base, "compressor_dynamics", "numba")
+    return d
+
+
+def _install_content_cache_locator() -> None:
+    """Key numba's on-disk cache by this file's content, not its path.
+
+    An FMU is unpacked into a fresh folder at every instantiation, so numba's default
+    cache (next to the source, keyed by its path) would miss every time and pay the JIT
+    (~10 s). This locator puts the cache in a per-user folder named by the source's hash:
+    any copy of the same source finds it. Uses numba's cache-locator hook; if that
+    internal interface is missing, numba's default caching applies.
+    """
+    import hashlib
+    import os
+
+    try:
+        from numba.core import caching
+    except ImportError:  # pragma: no cover
+        return
+
+    here = os.path.abspath(__file__)
+    with open(here, "rb") as fh:
+        digest = hashlib.sha256(fh.read()).hexdigest()[:20]
+
+    class _ContentCacheLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
+        def __init__(self, py_func, py_file):
+            self._py_file = py_file
+            self._lineno = py_func.__code__.co_firstlineno
+            self._cache_path = os.path.join(_cache_dir(), f"kernels-{digest}-numba{numba.__version__}")
+
+        def get_cache_path(self):
+            return self._cache_path
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            if os.path.abspath(py_file) != here:
+                return None
+            return super().from_function(py_func, py_file)
+
+    try:
+        classes = caching.CacheImpl._locator_classes
+        if not any(c.__name__ == "_ContentCacheLocator" for c in classes):
+            classes.insert(0, _ContentCacheLocator)
+    except AttributeError:  # pragma: no cover - numba changed its internals
+        pass
+
+
 NQ = 11
 I_X, I_Y, I_A, I_B, I_PHI, I_PSIC, I_XP, I_YP, I_ZP, I_TH, I_PSIP = range(NQ)
 
@@ -64,6 +119,10 @@ def pack(params, laws=None):
     return inert, pts, K, C, scal
 
 
+if numba is not None:
+    _install_content_cache_locator()
+
+
 class CompiledStepperState:
     """The compiled Radau's whole memory, as flat arrays; ``copy()`` is exact.
 
@@ -73,7 +132,7 @@ class CompiledStepperState:
 
     def __init__(self, t, y, h):
         n = y.size
-        self.sc = np.array([t, h, np.nan, np.nan, np.nan, np.nan])  # t, h, lu_h, h_old, err_old, t_old
+        self.sc = np.array([t, h, np.nan, np.nan, np.nan, np.nan, np.nan])  # t, h, lu_h, h_old, err_old, t_old, h_newton
         self.fl = np.zeros(5, dtype=np.int64)  # have f, have jac, jac current, have LU, have Q
         self.cnt = np.zeros(5, dtype=np.int64)
         self.y = np.array(y, dtype=float)
@@ -131,14 +190,13 @@ if numba is not None:
             J[0, k] = Jb[0, k] - (rho[1] * Jw[2, k] - rho[2] * Jw[1, k])
             J[1, k] = Jb[1, k] - (rho[2] * Jw[0, k] - rho[0] * Jw[2, k])
             J[2, k] = Jb[2, k] - (rho[0] * Jw[1, k] - rho[1] * Jw[0, k])
-        t1 = np.empty(3)
-        t2 = np.empty(3)
-        t3 = np.empty(3)
-        _cross(aw, rho, t1)
-        _cross(w, rho, t2)
-        _cross(w, t2, t3)
-        for i in range(3):
-            a[i] = ab[i] + t1[i] + t3[i]
+        # w x rho, then w x (w x rho), in scalars: no temporaries in this hot path
+        u0 = w[1] * rho[2] - w[2] * rho[1]
+        u1 = w[2] * rho[0] - w[0] * rho[2]
+        u2 = w[0] * rho[1] - w[1] * rho[0]
+        a[0] = ab[0] + aw[1] * rho[2] - aw[2] * rho[1] + w[1] * u2 - w[2] * u1
+        a[1] = ab[1] + aw[2] * rho[0] - aw[0] * rho[2] + w[2] * u0 - w[0] * u2
+        a[2] = ab[2] + aw[0] * rho[1] - aw[1] * rho[0] + w[0] * u1 - w[1] * u0
 
     @njit(cache=True)
     def _rot(axis, ang, R):
@@ -175,32 +233,90 @@ if numba is not None:
 
     @njit(cache=True)
     def _rotate_inertia(A, I, out):
-        tmp = np.empty((3, 3))
-        _mm(A, I, tmp)
+        """out = A I Aᵀ."""
         for i in range(3):
+            t0 = A[i, 0] * I[0, 0] + A[i, 1] * I[1, 0] + A[i, 2] * I[2, 0]
+            t1 = A[i, 0] * I[0, 1] + A[i, 1] * I[1, 1] + A[i, 2] * I[2, 1]
+            t2 = A[i, 0] * I[0, 2] + A[i, 1] * I[1, 2] + A[i, 2] * I[2, 2]
             for j in range(3):
-                out[i, j] = tmp[i, 0] * A[j, 0] + tmp[i, 1] * A[j, 1] + tmp[i, 2] * A[j, 2]
+                out[i, j] = t0 * A[j, 0] + t1 * A[j, 1] + t2 * A[j, 2]
+
+    def workspace():
+        """Scratch arrays of evaluate / flex_rhs (not state: contents never carry over)."""
+        return (
+            np.empty((8, 3, 3)),  # rotation matrices
+            np.empty((16, 3)),  # 3-vectors
+            np.empty((6, 3, NQ)),  # point Jacobians
+            np.empty((5, 3, NQ)),  # bearing G
+            np.empty((3, NQ)),  # I Jw
+            np.empty((NQ, NQ)),  # M
+            np.empty((3, NQ)),  # h, s, spare
+            np.empty((3, 5, 3)),  # D, DR, F
+            np.empty((4, 3, 3)),  # bodies: r, a, aw, w  (body index second)
+            np.empty((2, 3, 3, NQ)),  # bodies: J, Jw
+            np.empty((3, 3, 3)),  # bodies: world inertia
+        )
 
     @njit(cache=True)
-    def evaluate(q, v, pressure, frame, inert, pts, Kb, Cb, scal, M, h, s, D, DR, F, bodies_r, bodies_J, bodies_a, bodies_Jw, bodies_aw, bodies_w, bodies_I):
+    def evaluate(q, v, pressure, frame, inert, pts, Kb, Cb, scal, ws):
         """M, h, s and the bearing quantities at one state (derivation §4, as flexible.evaluate).
 
-        frame (3, 3): rows acceleration, omega, alpha of the block. Outputs are written into
-        M (11,11), h (11), s (11), D/DR/F (5,3) and the per-body arrays (index 0 rotor, 1 rod, 2 piston).
+        frame (3, 3): rows acceleration, omega, alpha of the block. Results are written into
+        the workspace ``ws`` (see :func:`workspace`, :func:`unpack`): M, h, s, D/DR/F (5, 3)
+        and the per-body arrays (index 0 rotor, 1 rod, 2 piston).
         """
-        g = np.array([0.0, 0.0, -scal[S_G]])
-        Rx = np.empty((3, 3))
-        Ry = np.empty((3, 3))
-        Rz = np.empty((3, 3))
-        RxRy = np.empty((3, 3))
-        A_r = np.empty((3, 3))
+        mats, vecs, pJ, G, IJ, M, hs, dfr, bvec, bjac, bodies_I = ws
+        h = hs[0]
+        s = hs[1]
+        D = dfr[0]
+        DR = dfr[1]
+        F = dfr[2]
+        bodies_r = bvec[0]
+        bodies_a = bvec[1]
+        bodies_aw = bvec[2]
+        bodies_w = bvec[3]
+        bodies_J = bjac[0]
+        bodies_Jw = bjac[1]
+        Rx = mats[0]
+        Ry = mats[1]
+        Rz = mats[2]
+        RxRy = mats[3]
+        A_r = mats[4]
+        Ryp = mats[5]
+        A_p = mats[6]
+        A_c = mats[7]
+        g = vecs[0]
+        g[0] = 0.0
+        g[1] = 0.0
+        g[2] = -scal[S_G]
+        tmp = vecs[1]
+        tmp2 = vecs[2]
+        c_b = vecs[3]
+        c_phi = vecs[4]
+        ex = vecs[5]
+        ey = vecs[6]
+        wab = vecs[7]
+        ez_p = vecs[8]
+        rho = vecs[9]
+        r4 = vecs[10]
+        a4 = vecs[11]
+        rP = vecs[12]
+        aP = vecs[13]
+        rQ = vecs[14]
+        aQ = vecs[15]
+        J4 = pJ[0]
+        JP = pJ[1]
+        JQ = pJ[2]
+        abias = pJ[3, :, 0]
+        albias = pJ[3, :, 1]
+        Om = pJ[3, :, 2]
+        Iv = pJ[3, :, 3]
+        vel = pJ[3, :, 4]
         _rot(0, q[I_A], Rx)
         _rot(1, q[I_B], Ry)
         _rot(2, q[I_PHI], Rz)
         _mm(Rx, Ry, RxRy)
         _mm(RxRy, Rz, A_r)
-        tmp = np.empty(3)
-        tmp2 = np.empty(3)
         # Rotor (4.2)
         for b in range(3):
             for i in range(3):
@@ -209,18 +325,18 @@ if numba is not None:
                 for k in range(NQ):
                     bodies_J[b, i, k] = 0.0
                     bodies_Jw[b, i, k] = 0.0
-        c_b = Rx[:, 1].copy()
-        c_phi = RxRy[:, 2].copy()
+        for i in range(3):
+            c_b[i] = Rx[i, 1]
+            c_phi[i] = RxRy[i, 2]
         bodies_Jw[ROTOR, 0, I_A] = 1.0
         for i in range(3):
             bodies_Jw[ROTOR, i, I_B] = c_b[i]
             bodies_Jw[ROTOR, i, I_PHI] = c_phi[i]
-        ex = np.array([1.0, 0.0, 0.0])
-        ey = np.array([0.0, 1.0, 0.0])
+        ex[0], ex[1], ex[2] = 1.0, 0.0, 0.0
+        ey[0], ey[1], ey[2] = 0.0, 1.0, 0.0
         for i in range(3):
             bodies_w[ROTOR, i] = v[I_A] * ex[i] + v[I_B] * c_b[i] + v[I_PHI] * c_phi[i]
         _cross(ex, c_b, tmp)
-        wab = np.empty(3)
         for i in range(3):
             wab[i] = v[I_A] * ex[i] + v[I_B] * c_b[i]
         _cross(wab, c_phi, tmp2)
@@ -233,11 +349,9 @@ if numba is not None:
         _rotate_inertia(A_r, inert[ROTOR], bodies_I[ROTOR])
 
         # Piston and rod (4.3)
-        Ryp = np.empty((3, 3))
         _rot(1, q[I_TH], Ryp)
-        ez_p = Ryp[:, 2].copy()
-        A_p = np.empty((3, 3))
-        A_c = np.empty((3, 3))
+        for i in range(3):
+            ez_p[i] = Ryp[i, 2]
         _rot(2, q[I_PSIP], Rz)
         _mm(Ryp, Rz, A_p)
         _rot(2, q[I_PSIC], Rz)
@@ -261,10 +375,6 @@ if numba is not None:
         _rotate_inertia(A_p, inert[PISTON], bodies_I[PISTON])
         _rotate_inertia(A_c, inert[ROD], bodies_I[ROD])
 
-        rho = np.empty(3)
-        r4 = np.empty(3)
-        J4 = np.empty((3, NQ))
-        a4 = np.empty(3)
         _mv3(A_p, pts[PT_P4], rho)
         _attach(bodies_r[PISTON], bodies_J[PISTON], bodies_a[PISTON], bodies_Jw[PISTON], bodies_aw[PISTON], bodies_w[PISTON], rho, r4, J4, a4)
         _mv3(A_c, pts[PT_C4], rho)
@@ -273,13 +383,6 @@ if numba is not None:
         _attach(r4, J4, a4, bodies_Jw[ROD], bodies_aw[ROD], bodies_w[ROD], rho, bodies_r[ROD], bodies_J[ROD], bodies_a[ROD])
 
         # Bearing points and displacements (4.6-4.9)
-        rP = np.empty(3)
-        JP = np.empty((3, NQ))
-        aP = np.empty(3)
-        rQ = np.empty(3)
-        JQ = np.empty((3, NQ))
-        aQ = np.empty(3)
-        G = np.empty((5, 3, NQ))
         for jb in range(2):  # primary, secondary
             _mv3(A_r, pts[jb], rho)
             _attach(bodies_r[ROTOR], bodies_J[ROTOR], bodies_a[ROTOR], bodies_Jw[ROTOR], bodies_aw[ROTOR], bodies_w[ROTOR], rho, rP, JP, aP)
@@ -330,12 +433,6 @@ if numba is not None:
             for j in range(3):
                 if frame[i, j] != 0.0:
                     fixed = False
-        abias = np.empty(3)
-        albias = np.empty(3)
-        Om = np.empty(3)
-        IJ = np.empty((3, NQ))
-        Iv = np.empty(3)
-        vel = np.empty(3)
         for b in range(3):
             m = scal[S_MR + b]
             for i in range(3):
@@ -384,16 +481,15 @@ if numba is not None:
 
     @njit(cache=True)
     def _frame_acc(frame, r, vel, out):
-        """Transport and Coriolis acceleration (derivation eq. 4.14)."""
-        t1 = np.empty(3)
-        t2 = np.empty(3)
-        t3 = np.empty(3)
-        _cross(frame[2], r, t1)
-        _cross(frame[1], r, t2)
-        _cross(frame[1], t2, t3)
-        _cross(frame[1], vel, t2)
-        for i in range(3):
-            out[i] = frame[0, i] + t1[i] + t3[i] + 2.0 * t2[i]
+        """Transport and Coriolis acceleration a0 + α x r + Ω x (Ω x r) + 2 Ω x v (eq. 4.14)."""
+        w = frame[1]
+        al = frame[2]
+        u0 = w[1] * r[2] - w[2] * r[1]
+        u1 = w[2] * r[0] - w[0] * r[2]
+        u2 = w[0] * r[1] - w[1] * r[0]
+        out[0] = frame[0, 0] + al[1] * r[2] - al[2] * r[1] + w[1] * u2 - w[2] * u1 + 2.0 * (w[1] * vel[2] - w[2] * vel[1])
+        out[1] = frame[0, 1] + al[2] * r[0] - al[0] * r[2] + w[2] * u0 - w[0] * u2 + 2.0 * (w[2] * vel[0] - w[0] * vel[2])
+        out[2] = frame[0, 2] + al[0] * r[1] - al[1] * r[0] + w[0] * u1 - w[1] * u0 + 2.0 * (w[0] * vel[1] - w[1] * vel[0])
 
     @njit(cache=True)
     def solve_inplace(A, b):
@@ -461,24 +557,14 @@ if numba is not None:
     @njit(cache=True)
     def flex_rhs(t, y, md, out):
         """dy/dt of the flexible model at one state (simulation.Simulator.rhs, compiled)."""
-        drive_speed, tau, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal = md
+        drive_speed, tau, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
         q = y[:NQ]
         v = y[NQ:]
         pres = source_pressure(q[I_PHI], kind, consts, xa, xp)
-        M = np.empty((NQ, NQ))
-        h = np.empty(NQ)
-        s = np.empty(NQ)
-        D = np.empty((5, 3))
-        DR = np.empty((5, 3))
-        F = np.empty((5, 3))
-        br = np.empty((3, 3))
-        bJ = np.empty((3, 3, NQ))
-        ba = np.empty((3, 3))
-        bJw = np.empty((3, 3, NQ))
-        baw = np.empty((3, 3))
-        bw = np.empty((3, 3))
-        bI = np.empty((3, 3, 3))
-        evaluate(q, v, pres, frame, inert, pts, Kb, Cb, scal, M, h, s, D, DR, F, br, bJ, ba, bJw, baw, bw, bI)
+        evaluate(q, v, pres, frame, inert, pts, Kb, Cb, scal, ws)
+        M = ws[5]
+        h = ws[6][0]
+        s = ws[6][1]
         if drive_speed:
             # (4.15): column φ of M replaced by -s, φ'' = 0
             for k in range(NQ):
@@ -506,6 +592,80 @@ if numba is not None:
             for i in range(n):
                 J[i, j] = (fj[i] - f0[i]) / step
             yy[j] = y[j]
+
+    @njit(cache=True)
+    def hybrid_jacobian(t, y, f0, md, atol, J):
+        """∂f/∂y with the bearings' linear part analytic and only the angle columns by differences.
+
+        The bearing forces are linear in d and d' = G q': for translations and all velocities
+        ∂h/∂q_j = -Σ G_iᵀ K_i G_i e_j and ∂h/∂q'_j = -Σ G_iᵀ C_i G_i e_j exactly, up to the
+        small velocity-dependent inertia terms (a 1e-5 relative effect, harmless for Newton).
+        The angles also turn G, M and the gas force: their six columns are differenced
+        (derivation §5.2).
+        """
+        drive_speed, tau, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
+        n = y.shape[0]
+        q = y[:NQ]
+        v = y[NQ:]
+        pres = source_pressure(q[I_PHI], kind, consts, xa, xp)
+        evaluate(q, v, pres, frame, inert, pts, Kb, Cb, scal, ws)
+        G = ws[3]
+        M = ws[5]
+        s = ws[6][1]
+        Ms = M.copy()
+        if drive_speed:
+            for k in range(NQ):
+                Ms[k, I_PHI] = -s[k]
+        piv = np.empty(NQ, dtype=np.int64)
+        lu_factor(Ms, piv)
+        KG = np.empty((3, NQ))
+        colK = np.zeros((NQ, NQ))
+        colC = np.zeros((NQ, NQ))
+        for b in range(5):
+            for i in range(3):
+                for k in range(NQ):
+                    KG[i, k] = Kb[b, i, 0] * G[b, 0, k] + Kb[b, i, 1] * G[b, 1, k] + Kb[b, i, 2] * G[b, 2, k]
+            for j in range(NQ):
+                for k in range(NQ):
+                    colK[j, k] -= G[b, 0, j] * KG[0, k] + G[b, 1, j] * KG[1, k] + G[b, 2, j] * KG[2, k]
+            for i in range(3):
+                for k in range(NQ):
+                    KG[i, k] = Cb[b, i, 0] * G[b, 0, k] + Cb[b, i, 1] * G[b, 1, k] + Cb[b, i, 2] * G[b, 2, k]
+            for j in range(NQ):
+                for k in range(NQ):
+                    colC[j, k] -= G[b, 0, j] * KG[0, k] + G[b, 1, j] * KG[1, k] + G[b, 2, j] * KG[2, k]
+        for i in range(n):
+            for j in range(n):
+                J[i, j] = 0.0
+        for k in range(NQ):
+            J[k, NQ + k] = 1.0
+        rhs = np.empty(NQ)
+        for k in range(NQ):
+            if k == I_A or k == I_B or k == I_PHI or k == I_PSIC or k == I_TH or k == I_PSIP:
+                continue
+            for j in range(NQ):
+                rhs[j] = colK[j, k]
+            x = lu_solve(Ms, piv, rhs)
+            for j in range(NQ):
+                J[NQ + j, k] = x[j]
+        for k in range(NQ):
+            for j in range(NQ):
+                rhs[j] = colC[j, k]
+            x = lu_solve(Ms, piv, rhs)
+            for j in range(NQ):
+                J[NQ + j, NQ + k] = x[j]
+        if drive_speed:
+            for k in range(n):
+                J[NQ + I_PHI, k] = 0.0
+        yy = y.copy()
+        fj = np.empty(n)
+        for k in (I_A, I_B, I_PHI, I_PSIC, I_TH, I_PSIP):
+            yy[k] = y[k] + max(abs(y[k]) * 1e-8, atol[k] * 1e-2 + 1e-14)
+            step = yy[k] - y[k]
+            flex_rhs(t, yy, md, fj)
+            for i in range(n):
+                J[i, k] = (fj[i] - f0[i]) / step
+            yy[k] = y[k]
 
     # -------------------------------------------------------------------------------------
     # LU with partial pivoting in LAPACK's (getrf) layout: real or complex, and its solve.
@@ -585,9 +745,10 @@ if numba is not None:
         ]
     )
     _NEWTON_MAXITER = 6
+    _NEWTON_CAP_GROWTH = 1.1
 
     # Scalars of a compiled stepper state (index into `sc`), flags (`fl`) and counters (`cnt`).
-    SC_T, SC_H, SC_LU_H, SC_H_OLD, SC_ERR_OLD, SC_T_OLD = range(6)
+    SC_T, SC_H, SC_LU_H, SC_H_OLD, SC_ERR_OLD, SC_T_OLD, SC_H_NEWTON = range(7)
     FL_F, FL_JAC, FL_JAC_CURRENT, FL_LU, FL_Q = range(5)
     CN_NFEV, CN_NJEV, CN_NLU, CN_NSTEP, CN_NREJECT = range(5)
 
@@ -623,7 +784,7 @@ if numba is not None:
         lu_factor(LUc, pivc)
 
     @njit(cache=True)
-    def radau_advance(t_end, sc, fl, cnt, y, f, jac, LUr, pivr, LUc, pivc, y_old, Q, md, rtol, atol, max_step, newton_tol, jac_rate):
+    def radau_advance(t_end, sc, fl, cnt, y, f, jac, LUr, pivr, LUc, pivc, y_old, Q, md, rtol, atol, max_step, newton_tol, jac_rate, jac_every_step):
         """Integrate in place to exactly t_end. Returns 0 on success, 1 on step-size underflow."""
         n = y.shape[0]
         if not fl[FL_F]:
@@ -631,7 +792,7 @@ if numba is not None:
             cnt[CN_NFEV] += 1
             fl[FL_F] = 1
         if not fl[FL_JAC]:
-            fd_jacobian(sc[SC_T], y, f, md, atol, jac)
+            hybrid_jacobian(sc[SC_T], y, f, md, atol, jac)
             cnt[CN_NJEV] += 1
             fl[FL_JAC] = 1
             fl[FL_JAC_CURRENT] = 1
@@ -649,6 +810,11 @@ if numba is not None:
         err_v = np.empty(n)
         while sc[SC_T] < t_end:
             t = sc[SC_T]
+            if jac_every_step and not fl[FL_JAC_CURRENT]:
+                hybrid_jacobian(t, y, f, md, atol, jac)
+                cnt[CN_NJEV] += 1
+                fl[FL_JAC_CURRENT] = 1
+                fl[FL_LU] = 0
             min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
             h = min(sc[SC_H], max_step)
             if sc[SC_H] > max_step:
@@ -744,12 +910,13 @@ if numba is not None:
                     if not converged:
                         if fl[FL_JAC_CURRENT]:
                             break
-                        fd_jacobian(t, y, f, md, atol, jac)
+                        hybrid_jacobian(t, y, f, md, atol, jac)
                         cnt[CN_NJEV] += 1
                         fl[FL_JAC_CURRENT] = 1
                         fl[FL_LU] = 0
                 if not converged:
                     h *= 0.5
+                    sc[SC_H_NEWTON] = h
                     fl[FL_LU] = 0
                     continue
                 for i in range(n):
@@ -789,7 +956,7 @@ if numba is not None:
             flex_rhs(t_new, y_new, md, fs)
             cnt[CN_NFEV] += 1
             if recompute_jac:
-                fd_jacobian(t_new, y_new, fs, md, atol, jac)
+                hybrid_jacobian(t_new, y_new, fs, md, atol, jac)
                 cnt[CN_NJEV] += 1
                 fl[FL_JAC_CURRENT] = 1
             else:
@@ -799,6 +966,9 @@ if numba is not None:
             sc[SC_ERR_OLD] = err
             if not truncated:
                 sc[SC_H] = h * factor
+            if not math.isnan(sc[SC_H_NEWTON]):
+                sc[SC_H_NEWTON] *= _NEWTON_CAP_GROWTH
+                sc[SC_H] = min(sc[SC_H], sc[SC_H_NEWTON])
             sc[SC_T_OLD] = t
             for i in range(n):
                 y_old[i] = y[i]

@@ -161,6 +161,7 @@ class Simulator:
         self.backend = self._choose_backend(backend, laws)
         if self.backend == "numba":
             self._packed = _compiled.pack(params)
+            self._ws = _compiled.workspace()
         _, _, self._x_tdc, _ = kinematics.dead_centres(params)
 
     def _choose_backend(self, backend, laws):
@@ -372,11 +373,11 @@ class Simulator:
             kind, consts, xa, xp = 0, np.array([float(inputs.pressure)]), np.zeros(2), np.zeros(2)
         fr = inputs.frame
         frame = np.array([fr.acceleration, fr.omega, fr.alpha], dtype=float)
-        md = (self.drive == "speed", float(inputs.torque), frame, kind, consts, xa, xp) + self._packed
+        md = (self.drive == "speed", float(inputs.torque), frame, kind, consts, xa, xp) + self._packed + (self._ws,)
         it = self.integrator
         code = _compiled.radau_advance(
             t_end, st.sc, st.fl, st.cnt, st.y, st.f, st.jac, st.lu_r, st.piv_r, st.lu_c, st.piv_c,
-            st.y_old, st.Q, md, it.rtol, it.atol, it.max_step, it.newton_tol, it.jac_rate,
+            st.y_old, st.Q, md, it.rtol, it.atol, it.max_step, it.newton_tol, it.jac_rate, it.jac_every_step,
         )
         if code != 0:
             raise StepFailure(f"step size fell below the minimum at t = {st.t:.9g} s")

@@ -54,6 +54,7 @@ _P = np.array(
     ]
 )
 _NEWTON_MAXITER = 6
+_NEWTON_CAP_GROWTH = 1.1
 _MIN_FACTOR = 0.2
 _MAX_FACTOR = 10.0
 
@@ -87,6 +88,7 @@ class StepperState:
     lu_real: tuple | None = None
     lu_complex: tuple | None = None
     h_old: float | None = None
+    h_newton: float | None = None  # largest step Newton has been seen to manage (grows slowly)
     err_old: float | None = None
     # The last step's collocation polynomial y(t_old + x h) = y_old + Q [x, x², x³], to start Newton.
     t_old: float | None = None
@@ -113,10 +115,11 @@ class Radau5:
     """Radau IIA (order 5) with error control: ``rtol``, ``atol`` (scalar or per component).
 
     ``max_step`` bounds the step [s]; ``first_step`` is the initial try [s]; ``jac_rate``
-    the Newton contraction rate above which the Jacobian is recomputed.
+    the Newton contraction rate above which the Jacobian is recomputed; ``jac_every_step``
+    evaluates a fresh Jacobian at the start of every step.
     """
 
-    def __init__(self, rtol=1e-6, atol=1e-9, max_step=np.inf, first_step=1e-5, jac_rate=1e-3):
+    def __init__(self, rtol=1e-6, atol=1e-9, max_step=np.inf, first_step=1e-5, jac_rate=1e-3, jac_every_step=False):
         if not (rtol > 0 and np.all(np.asarray(atol) > 0)):
             raise ValueError("rtol and atol must be > 0")
         if not max_step > 0:
@@ -130,6 +133,10 @@ class Radau5:
         # Recompute the Jacobian after a step whose Newton iterations contracted slower
         # than this (Hairer's THET; 1e-3 as RADAU5 and scipy).
         self.jac_rate = float(jac_rate)
+        # For systems whose Jacobian turns with a large rotation (the crank), a Jacobian one
+        # step old makes the simplified Newton fail more often than not; then a fresh one at
+        # every step is cheaper than the failed iterations.
+        self.jac_every_step = bool(jac_every_step)
         self.newton_tol = max(10 * np.finfo(float).eps / self.rtol, min(0.03, self.rtol**0.5))
 
     def start(self, t: float, y) -> StepperState:
@@ -157,6 +164,11 @@ class Radau5:
 
     def _step(self, st, t_end, fun, jac, eye):
         t, y, f = st.t, st.y, st.f
+        if self.jac_every_step and not st.jac_current:
+            st.jac = jac(t, y)
+            st.counters.njev += 1
+            st.jac_current = True
+            st.lu_h = None
         min_step = 10 * abs(np.nextafter(t, np.inf) - t)
         h = min(st.h, self.max_step)
         if st.h > self.max_step:
@@ -192,6 +204,7 @@ class Radau5:
                     st.lu_h = None
             if not converged:
                 h *= 0.5
+                st.h_newton = h
                 st.lu_h = None
                 continue
             y_new = y + Z[-1]
@@ -234,6 +247,12 @@ class Radau5:
         st.h_old = h
         st.err_old = err
         st.h = st.h if truncated else h * factor
+        if st.h_newton is not None:
+            # The error estimate may allow steps the simplified Newton cannot converge on
+            # (the crank turns the Jacobian within the step); probe upwards slowly instead
+            # of failing every other step.
+            st.h_newton *= _NEWTON_CAP_GROWTH
+            st.h = min(st.h, st.h_newton)
         st.t_old, st.y_old, st.Q = t, y, Z.T @ _P
         st.t, st.y, st.f = t_new, y_new, f_new
         st.counters.nstep += 1
