@@ -1,0 +1,91 @@
+"""The compiled (numba) kernels against the numpy reference: same equations, same numbers."""
+
+import math
+
+import numpy as np
+import pytest
+
+from compressor_dynamics import _compiled, gas, parameters, steady
+from compressor_dynamics.flexible import Frame
+from compressor_dynamics.simulation import OUT, Inputs, Simulator
+
+pytestmark = pytest.mark.skipif(not _compiled.available(), reason="numba not installed")
+
+P = parameters.preset()
+
+
+def _rhs_pair(drive, source, inputs):
+    a = Simulator(P, "flexible", drive, source, backend="numpy")
+    b = Simulator(P, "flexible", drive, source, backend="numba")
+    return a, b
+
+
+@pytest.mark.parametrize("drive", ["speed", "torque"])
+@pytest.mark.parametrize("source", ["cycle", "table", "input"])
+def test_compiled_rhs_equals_numpy_rhs(drive, source):
+    src = {"cycle": gas.IdealCycle(P), "table": gas.CrankAngleTable.from_csv(gas.IDEAL_CYCLE_CSV), "input": None}[source]
+    inputs = Inputs(speed=P.speed, torque=0.35, pressure=6.5e5, frame=Frame([0.3, -0.2, 0.1], [0.5, -1.0, 2.0], [30.0, 20.0, -10.0]))
+    a, b = _rhs_pair(drive, src, inputs)
+    st = a.advance(a.initial_state(inputs), 2e-3, inputs)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        y = st.y + rng.normal(size=st.y.size) * np.concatenate([np.full(11, 1e-7), np.full(11, 1e-4)])
+        f_ref = a.rhs(inputs)[0](0.0, y)
+        kind, consts, xa, xp = b.source.compiled_spec() if b.source is not None else (0, np.array([inputs.pressure]), np.zeros(2), np.zeros(2))
+        fr = inputs.frame
+        md = (drive == "speed", inputs.torque, np.array([fr.acceleration, fr.omega, fr.alpha]), kind, consts, xa, xp) + b._packed + (b._ws,)
+        out = np.empty_like(y)
+        _compiled.flex_rhs(0.0, y, md, out)
+        np.testing.assert_allclose(out, f_ref, rtol=1e-10, atol=1e-10 * np.abs(f_ref).max())
+
+
+def test_compiled_jacobian_matches_differences():
+    inputs = Inputs(speed=P.speed)
+    b = Simulator(P, "flexible", "speed", gas.IdealCycle(P), backend="numba")
+    st = b.advance(b.initial_state(inputs), 1e-3, inputs)
+    y = st.y.copy()
+    kind, consts, xa, xp = b.source.compiled_spec()
+    md = (True, 0.0, np.zeros((3, 3)), kind, consts, xa, xp) + b._packed + (b._ws,)
+    f0 = np.empty(22)
+    _compiled.flex_rhs(0.0, y, md, f0)
+    J = np.empty((22, 22))
+    _compiled.hybrid_jacobian(0.0, y, f0, md, b.integrator.atol, J)
+    # central differences of the numpy reference rhs
+    f = Simulator(P, "flexible", "speed", gas.IdealCycle(P), backend="numpy").rhs(inputs)[0]
+    Jc = np.empty_like(J)
+    for j in range(22):
+        dy = np.zeros(22)
+        dy[j] = max(abs(y[j]) * 1e-7, b.integrator.atol[j] * 0.1)
+        Jc[:, j] = (f(0.0, y + dy) - f(0.0, y - dy)) / (2 * dy[j])
+    assert np.linalg.norm(J - Jc) / np.linalg.norm(Jc) < 1e-5
+
+
+def test_compiled_run_reproduces_the_numpy_run():
+    a = steady.run_periodic(P, "flexible", "speed", cycles=3, backend="numpy", samples_per_cycle=120)
+    b = steady.run_periodic(P, "flexible", "speed", cycles=3, backend="numba", samples_per_cycle=120)
+    for k in parameters.BEARINGS:
+        assert abs(a.summary["rms_load_N"][k] / b.summary["rms_load_N"][k] - 1) < 1e-8
+        assert abs(a.summary["orbit_um"][k]["rms_radius"] / b.summary["orbit_um"][k]["rms_radius"] - 1) < 1e-7
+    scale = np.abs(a.outputs).max(axis=0) + 1e-30
+    assert np.max(np.abs(a.outputs - b.outputs) / scale) < 1e-6
+
+
+def test_compiled_state_copies_exactly_and_pickles():
+    import pickle
+
+    sim = Simulator(P, "flexible", "torque", gas.IdealCycle(P), backend="numba")
+    inp = Inputs(speed=P.speed, torque=0.47)
+    s = sim.advance(sim.initial_state(inp), 2e-3, inp)
+    c = pickle.loads(pickle.dumps(s.copy()))
+    x1 = sim.advance(s, 4e-3, inp)
+    x2 = sim.advance(c, 4e-3, inp)
+    assert np.array_equal(x1.y, x2.y)
+    assert x1.stepper.counters == x2.stepper.counters
+
+
+def test_auto_backend_choice():
+    assert Simulator(P, "flexible").backend == "numba"
+    assert Simulator(P, "pinned").backend == "numpy"
+    assert Simulator(P, "flexible", "torque", gas.IdealCycle(P), torque=lambda phi: 0.4).backend == "numpy"
+    with pytest.raises(ValueError, match="backend 'numba' supports"):
+        Simulator(P, "pinned", backend="numba")
