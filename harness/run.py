@@ -344,8 +344,8 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
               step: Optional[float] = None, cycles: Optional[int] = None,
               max_cycles: int = MAX_CYCLES, tol: float = TOL, csv_path=None,
               torque: Optional[Callable[[float], float]] = None,
-              pressure: Optional[Callable[[float], float]] = None,
-              progress=None) -> ModelRun:
+              pressure: Optional[Callable[[float], float]] = None, pressure_lead: float = 0.0,
+              refresh_outputs: bool = True, progress=None) -> ModelRun:
     """Run ``model`` of the FMU at its nominal speed to the periodic steady state.
 
     Parameters
@@ -370,6 +370,14 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
     pressure : callable, optional
         With ``pressure_source = input``: p(φ) [Pa] set on the ``pressure`` input at the
         start of each step (held over the step, as a co-simulation master does).
+    pressure_lead : float
+        Evaluate ``pressure`` at φ + pressure_lead·φ'·h instead of the step's start angle
+        (0.5: mid-step; docs/coupling.md).
+    refresh_outputs : bool
+        True (default): after each step, set the inputs of the next step (torque, pressure)
+        from the new crank angle *before* reading the outputs, so that the recorded loads are
+        evaluated with the inputs of their own instant (direct feedthrough). False: read the
+        outputs first (they then carry the previous step's held inputs: a one-step lag).
     progress : callable, optional
         ``progress(steps_done, cycles_done, change)`` after every step
         (``change`` = last relative change of the cycle summary, or None).
@@ -417,6 +425,17 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
                 writer.writerow([f"{t:.9g}", f"{math.degrees(row[i_phi]) % 360.0:.6f}",
                                  *(f"{v:.9g}" for v in row)])
 
+        state_vrs = [inst.vr["crank.angle"], inst.vr["crank.speed"]]
+
+        def feed(phi, speed):
+            """Inputs held over the coming step, from the crank angle and speed at its start."""
+            if drive == "torque":
+                inst.fmu.setReal(torque_vr, [torque(phi + 0.5 * h * speed)])
+            if pressure is not None:
+                inst.fmu.setReal(pressure_vr, [pressure(phi + pressure_lead * h * speed)])
+
+        if refresh_outputs:
+            feed(*inst.get(state_vrs))
         row = inst.get(out_vrs)
         record(0.0, row)
         prev = summary = None
@@ -429,12 +448,11 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
             cycle_y.clear()
             for k in range(n):
                 t = (c * n + k) * h
-                if drive == "torque":
-                    phi_mid = row[i_phi] + 0.5 * h * row[i_speed]
-                    inst.fmu.setReal(torque_vr, [torque(phi_mid)])
-                if pressure is not None:
-                    inst.fmu.setReal(pressure_vr, [pressure(row[i_phi])])
+                if not refresh_outputs:
+                    feed(row[i_phi], row[i_speed])
                 inst.do_step(t, h)
+                if refresh_outputs:  # inputs of the next step first: outputs then reflect them
+                    feed(*inst.get(state_vrs))
                 row = inst.get(out_vrs)
                 t1 = (c * n + k + 1) * h
                 record(t1, row)
@@ -674,6 +692,19 @@ def table3_text(summary: dict) -> str:
             e = ", ".join(f"{b.replace('piston_', '')} {s['orbit_um'][b]['max_eccentricity_ratio']:.2f}"
                           for b in BEARINGS)
             lines.append(f"{'':<9} max eccentricity ratio: {e}")
+        # warnings that share an explanation ("... -- why") print it once
+        why = {}
         for w in s["warnings"]:
-            lines.append(f"{'':<9} warning: {w}")
+            head, sep, tail = w.partition(" -- ")
+            why.setdefault(tail if sep else None, []).append(head if sep else w)
+        for tail, heads in why.items():
+            if tail is None:
+                lines += [f"{'':<9} warning: {h}" for h in heads]
+            else:
+                m = [re.match(r"(\w+): (.+?) ([-+\d.e]+)( > .*)?$", h) for h in heads]
+                if all(m) and len({(x.group(2), x.group(4)) for x in m}) == 1:
+                    what = f"{m[0].group(2).replace(' reaches', '')}{m[0].group(4) or ''}"
+                    heads = [f"{what}: " + ", ".join(f"{x.group(1)} {x.group(3)}" for x in m)]
+                lines.append(f"{'':<9} warning: {'; '.join(heads)}")
+                lines.append(f"{'':<9}   ({tail})")
     return "\n".join(lines)
