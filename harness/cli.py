@@ -93,7 +93,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def add_run_command(subparsers) -> None:
-    from .run import MAX_CYCLES, TOL
+    from .run import MAX_CYCLES, TOL, TORQUE_DRIVE_CYCLES
 
     p = subparsers.add_parser(
         "run", help="run the FMU at the paper's conditions, write results/ and print Table 3",
@@ -106,7 +106,8 @@ def add_run_command(subparsers) -> None:
     p.add_argument("--rpm", type=float, help="shaft speed [rpm] (default: the preset's, 3261 rpm)")
     p.add_argument("--cycles", type=int, metavar="N",
                    help=f"run exactly N revolutions (default: until the cycle summary changes by < {TOL:g} "
-                        f"relative, at most {MAX_CYCLES})")
+                        f"relative, at most {MAX_CYCLES}; "
+                        f"torque drive, flexible: {TORQUE_DRIVE_CYCLES})")
     p.add_argument("--step", type=float, metavar="SECONDS",
                    help="communication step [s] (default: one crank degree at the speed, 51.1 µs at "
                         "3261 rpm; adjusted so that a whole number of steps makes one revolution)")

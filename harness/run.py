@@ -45,6 +45,7 @@ MODELS = ("pinned", "flexible")
 DRIVES = ("speed", "torque")
 TOL = 2e-4  # relative change of the cycle summary that ends a run (as steady.run_periodic)
 MAX_CYCLES = 30  # without --cycles: at most this many cycles
+TORQUE_DRIVE_CYCLES = 4  # torque drive without --cycles: no periodic steady state (see run_model)
 STEPS_PER_DEGREE = 1  # default communication step: one crank degree at the nominal speed
 # FMU parameters the harness sets itself (from --model/--drive/--pressure), not via --set
 RESERVED = {"model": "--model", "drive": "--drive"}
@@ -364,7 +365,8 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
     cycles : int, optional
         Run exactly this many revolutions; otherwise stop after the first revolution whose
         summary differs from the previous one by less than ``tol`` (relative, the measure
-        of ``steady.run_periodic``), at most ``max_cycles``.
+        of ``steady.run_periodic``), at most ``max_cycles``. In torque drive the default is
+        ``TORQUE_DRIVE_CYCLES`` revolutions (the speed drifts: no periodic steady state).
     csv_path : path, optional
         Stream every sample (t = 0 and after each step) to this CSV file.
     pressure : callable, optional
@@ -398,6 +400,10 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
         raise RunError("pressure_source = input needs a pressure function")
     omega = float(values["nominal_speed"])
     h, n = communication_step(omega, step)
+    if drive == "torque" and model == "flexible" and cycles is None:
+        # The pinned torque does not cover the flexible model's bearing losses: the speed
+        # drifts down slowly and there is no periodic steady state to converge to.
+        cycles = TORQUE_DRIVE_CYCLES
     limit = int(cycles) if cycles is not None else int(max_cycles)
     if limit < 1:
         raise RunError(f"--cycles {cycles}: at least one cycle is needed")
@@ -477,6 +483,12 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
             summary["warnings"].append(
                 f"not converged to a periodic steady state within {max_cycles} cycles "
                 f"(last relative change {change if change is not None else float('nan'):.2e}, tol {tol:g})")
+        if drive == "torque":
+            drift = float(np.mean(np.array(cycle_y)[:, i_speed])) / omega - 1.0
+            if abs(drift) > 1e-4:
+                summary["warnings"].append(
+                    f"torque drive: the mean speed of the last revolution is {100 * drift:+.2f} % off the "
+                    f"nominal speed (the fed torque does not balance the losses: no periodic steady state)")
         fmu_warnings = inst.warnings()
         summary["warnings"] += [f"FMU: {m}" for m in fmu_warnings]
         return ModelRun(model=model, drive=drive, rpm=omega * 60 / (2 * math.pi), step_s=h,
@@ -684,7 +696,7 @@ def table3_text(summary: dict) -> str:
     for m in models:
         s = summary[m]
         t = s["torque_Nm"]
-        conv = ("converged" if s["converged"] else "NOT converged") if s["converged"] is not None else "imposed"
+        conv = ("converged" if s["converged"] else "NOT converged") if s["converged"] is not None else "fixed number"
         lines.append(f"{m:<9} torque mean {t['mean']:.4f} N·m (min {t['min']:.3f}, max {t['max']:.3f}); "
                      f"max load primary {s['max_load_N']['primary']:.0f} N; {s['cycles_used']} cycles ({conv}), "
                      f"step {s['step_s'] * 1e6:.1f} µs, {s['wall_time_s']:.1f} s wall")
