@@ -34,9 +34,16 @@ INPUTS = (
        f"angular velocity of the block, {a} component, block axes (flexible model only)") for a in _AXES),
     *((f"block.angular_acceleration.{a}", 0.0, "rad/s2",
        f"angular acceleration of the block, {a} component, block axes (flexible model only)") for a in _AXES),
+    # First-order hold: FMI 2.0's fmi2SetRealInputDerivatives as plain inputs (pythonfmu
+    # cannot receive input derivatives). 0 holds the value over the step.
+    ("speed_rate", 0.0, "rad/s2",
+     "rate of the speed input over the coming step (crank acceleration; 0 = speed held)"),
+    ("pressure_rate", 0.0, "Pa/s",
+     "rate of the pressure input over the coming step (0 = pressure held; see docs/coupling.md)"),
+    ("torque_rate", 0.0, "N.m/s", "rate of the torque input over the coming step (0 = torque held)"),
 )
 INPUT_NAMES = tuple(i[0] for i in INPUTS)
-BLOCK_INPUTS = INPUT_NAMES[3:]
+BLOCK_INPUTS = INPUT_NAMES[3:12]
 
 # Direct feedthrough (union over model, drive and pressure source): outputs()
 # evaluates the pressure, the torque and the block motion of the current inputs;
@@ -48,9 +55,9 @@ _LOADS = ("pin.force.", "shaft.torque", "block.force.", "block.moment.")
 def _feedthrough(output: str) -> tuple:
     deps = []
     if output.startswith(_LOADS) or (output.startswith("bearing.") and ".force." in output):
-        deps += ["pressure", "torque"]  # pinned model / torque drive: loads follow both
+        deps += ["pressure", "torque", "pressure_rate", "torque_rate"]  # pinned / torque drive
     if output == "cylinder.pressure":
-        deps.append("pressure")
+        deps += ["pressure", "pressure_rate"]
     if output.startswith(_LOADS):
         deps += BLOCK_INPUTS  # flexible model: inertia loads in the moving block frame
     return tuple(deps)
@@ -160,7 +167,10 @@ class CompressorDynamics(Facade):
             self._inputs = simulation.Inputs(
                 speed=key[0] if sim.drive == "speed" else None,
                 torque=key[2] if sim.drive == "torque" else 0.0,
-                pressure=key[1] if sim.source is None else None, frame=frame)
+                pressure=key[1] if sim.source is None else None, frame=frame,
+                speed_rate=key[12] if sim.drive == "speed" else 0.0,
+                pressure_rate=key[13] if sim.source is None else 0.0,
+                torque_rate=key[14] if sim.drive == "torque" else 0.0)
             self._inputs_key = key
         return self._inputs
 
@@ -206,7 +216,8 @@ class CompressorDynamics(Facade):
             if key != self._outputs_key:
                 try:
                     inputs = self.sim.check_inputs(self._current_inputs(key))
-                    self._publish(self.sim.outputs(self.state, inputs), key)
+                    # the new values hold from now: evaluate them at the current time
+                    self._publish(self.sim.outputs(self.state, inputs, t_in=self.state.t), key)
                 except (ValueError, StepFailure):
                     pass  # invalid inputs: keep the outputs; the next fmi2DoStep reports the problem
 

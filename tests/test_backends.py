@@ -31,9 +31,7 @@ def test_compiled_rhs_equals_numpy_rhs(drive, source):
     for _ in range(5):
         y = st.y + rng.normal(size=st.y.size) * np.concatenate([np.full(11, 1e-7), np.full(11, 1e-4)])
         f_ref = a.rhs(inputs)[0](0.0, y)
-        kind, consts, xa, xp = b.source.compiled_spec() if b.source is not None else (0, np.array([inputs.pressure]), np.zeros(2), np.zeros(2))
-        fr = inputs.frame
-        md = (drive == "speed", inputs.torque, np.array([fr.acceleration, fr.omega, fr.alpha]), kind, consts, xa, xp) + b._packed + (b._ws,)
+        md = b._model_data(inputs, 0.0)
         out = np.empty_like(y)
         _compiled.flex_rhs(0.0, y, md, out)
         np.testing.assert_allclose(out, f_ref, rtol=1e-10, atol=1e-10 * np.abs(f_ref).max())
@@ -44,8 +42,7 @@ def test_compiled_jacobian_matches_differences():
     b = Simulator(P, "flexible", "speed", gas.IdealCycle(P), backend="numba")
     st = b.advance(b.initial_state(inputs), 1e-3, inputs)
     y = st.y.copy()
-    kind, consts, xa, xp = b.source.compiled_spec()
-    md = (True, 0.0, np.zeros((3, 3)), kind, consts, xa, xp) + b._packed + (b._ws,)
+    md = b._model_data(inputs, st.t)
     f0 = np.empty(22)
     _compiled.flex_rhs(0.0, y, md, f0)
     J = np.empty((22, 22))
@@ -89,3 +86,36 @@ def test_auto_backend_choice():
     assert Simulator(P, "flexible", "torque", gas.IdealCycle(P), torque=lambda phi: 0.4).backend == "numpy"
     with pytest.raises(ValueError, match="backend 'numba' supports"):
         Simulator(P, "pinned", backend="numba")
+
+
+@pytest.mark.parametrize("drive", ["speed", "torque"])
+def test_compiled_outputs_equal_numpy_outputs(drive):
+    inputs = Inputs(speed=P.speed, torque=0.35, pressure=6.5e5, frame=Frame([0.3, -0.2, 0.1], [0.5, -1.0, 2.0], [30.0, 20.0, -10.0]))
+    a = Simulator(P, "flexible", drive, None, backend="numpy")
+    b = Simulator(P, "flexible", drive, None, backend="numba")
+    st = b.advance(b.initial_state(inputs), 2e-3, inputs)
+    ref = a.outputs_batch(st.y[None, :], inputs)[0]
+    got = b.outputs(st, inputs)
+    scale = np.maximum(np.abs(ref), 1e-12)
+    bad = [(n, ref[i], got[i]) for n, i in OUT.items() if abs(got[i] - ref[i]) > 1e-9 * scale[i] + 1e-15]
+    assert not bad
+
+
+@pytest.mark.parametrize("drive", ["speed", "torque"])
+def test_input_ramps_agree_between_backends(drive):
+    inputs = Inputs(speed=P.speed, torque=0.4, pressure=4e5, speed_rate=50.0, torque_rate=30.0, pressure_rate=2e8)
+    a = Simulator(P, "flexible", drive, None, backend="numpy")
+    b = Simulator(P, "flexible", drive, None, backend="numba")
+    s0 = a.initial_state(inputs)
+    sa = a.advance(s0, 1e-3, inputs)
+    sb = b.advance(b.initial_state(inputs), 1e-3, inputs)
+    oa, ob = a.outputs(sa, inputs), b.outputs(sb, inputs)
+    i = OUT["cylinder.pressure"]
+    assert oa[i] == pytest.approx(4e5 + 2e8 * 1e-3, rel=1e-12)
+    assert ob[i] == pytest.approx(oa[i], rel=1e-12)
+    if drive == "speed":
+        assert ob[OUT["crank.speed"]] == pytest.approx(P.speed + 50.0 * 1e-3, rel=1e-12)
+    else:
+        assert ob[OUT["shaft.torque"]] == pytest.approx(0.4 + 30.0 * 1e-3, rel=1e-12)
+    scale = np.abs(oa) + 1e-9 * np.abs(oa).max()
+    assert np.max(np.abs(oa - ob) / scale) < 1e-5

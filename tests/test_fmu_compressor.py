@@ -213,7 +213,7 @@ def test_model_description_units_descriptions_bounds(fmu):
         if sv.find("Real") is not None:
             assert sv.find("Real").get("unit"), name
     assert causality["output"] == list(NAMES)
-    assert len(causality["input"]) == 12 and "speed" in causality["input"]
+    assert len(causality["input"]) == 15 and "speed" in causality["input"] and "pressure_rate" in causality["input"]
     assert len(causality["parameter"]) == len(parameters.PARAMETER_INFO) + 8
     for info in parameters.PARAMETER_INFO:
         name = "nominal_speed" if info.name == "speed" else info.name
@@ -238,7 +238,7 @@ def test_feedthrough_declared_in_model_structure(fmu):
     deps = {u.variable.name: {d.name for d in u.dependencies} for u in md.outputs}
     assert set(deps) == set(NAMES)
     assert "pressure" in deps["bearing.primary.force.x"]  # pinned model: loads follow the gas force
-    assert deps["cylinder.pressure"] == {"pressure"}
+    assert deps["cylinder.pressure"] == {"pressure", "pressure_rate"}
     assert deps["crank.angle"] == set() and deps["bearing.primary.orbit.x"] == set()
     assert not any("speed" in d for d in deps.values())  # no algebraic loop with a motor model
 
@@ -302,23 +302,44 @@ def test_cycle_source_reproduces_library_over_one_revolution(fmu, flexible_refer
 
 
 def test_pressure_input_port_reproduces_the_library_over_one_revolution(fmu, flexible_reference):
-    """Ideal-cycle pressure fed through the input port at the current crank angle each step.
+    """Ideal-cycle pressure fed through the input port at 1e-4 s steps, with its rate.
 
-    The FMU equals the library fed the same way. Against the internal (continuous) cycle
-    the step-held pressure lowers the flexible model's RMS loads by a sampling error
-    of first order in the step: at 1e-4 s about 0.4 % on the journals and 5 % on the
-    piston supports (2.5e-5 s: 0.1 % and 1.1 %); the pinned model meets 0.2 % (below).
+    The master sets the pressure at the step's start and ``pressure_rate``, the chord to
+    the pressure at the step's end (the first-order hold FMI 2.0 provides through input
+    derivatives): the RMS loads then match the internal (continuous) cycle within 0.2 %.
+    """
+
+    def feed_with_rate(phi):
+        p0 = CYCLE.pressure(phi)
+        return p0, (CYCLE.pressure(phi + OMEGA * H) - p0) / H
+
+    inst = Instance(fmu).init(speed=OMEGA, pressure=CYCLE.pressure(0.0))
+    rows = [inst.outputs()]
+    for _ in range(N_REV):
+        p0, rate = feed_with_rate(inst.get("crank.angle")[0])
+        inst.set(pressure=p0, pressure_rate=rate)
+        inst.step()
+        rows.append(inst.outputs())
+    inst.close()
+    got, want = rms_loads(np.array(rows)[1:]), rms_loads(flexible_reference[1:])
+    for b in LOADS:
+        assert abs(got[b] / want[b] - 1) < 2e-3, (b, got[b], want[b])
+
+
+def test_pressure_input_held_over_the_step_equals_the_library_fed_the_same_way(fmu):
+    """Zero-order hold (pressure_rate = 0): the FMU equals the library driven the same way.
+
+    Measured against the continuous cycle (docs/coupling.md): holding the pressure over
+    1e-4 s steps lowers the flexible RMS loads by 0.4 % (journals) and 5 % (piston
+    supports) -- the supports' force follows the gas force directly, so the half-step lag
+    of a held input shows; hence the rate input above.
     """
     feed = CYCLE.pressure
+    n = 40
     inst = Instance(fmu).init(speed=OMEGA, pressure=feed(0.0))
-    rows = np.vstack([inst.outputs(), inst.run(N_REV, pressure=feed)])
+    rows = np.vstack([inst.outputs(), inst.run(n, pressure=feed)])
     inst.close()
-    assert np.array_equal(rows, library_run(N_REV, pressure=None, feed=feed))
-    got, want = rms_loads(rows[1:]), rms_loads(flexible_reference[1:])
-    for b in ("primary", "secondary", "eccentric"):
-        assert abs(got[b] / want[b] - 1) < 6e-3, (b, got[b], want[b])
-    for b in ("piston_skirt", "piston_top"):
-        assert abs(got[b] / want[b] - 1) < 6e-2, (b, got[b], want[b])
+    assert np.array_equal(rows, library_run(n, pressure=None, feed=feed))
 
 
 @needs_pinned

@@ -520,10 +520,16 @@ if numba is not None:
             b[c] = acc / A[c, c]
 
     @njit(cache=True)
-    def source_pressure(phi, kind, consts, xa, xp):
-        """Cylinder pressure of a compiled source (gas.PressureSource.compiled_spec)."""
+    def source_pressure(phi, t, kind, consts, xa, xp):
+        """Cylinder pressure of a compiled source (gas.PressureSource.compiled_spec).
+
+        The input kind is (p0, rate, t0): p0 + rate (t - t0), the input held or ramped
+        over the step, never below 1 Pa (a ramp extrapolated past a pressure drop)."""
         if kind == SRC_CONSTANT:
-            return consts[0]
+            if consts.shape[0] == 1:
+                return consts[0]
+            p = consts[0] + consts[1] * (t - consts[2])
+            return p if p > 1.0 else 1.0
         if kind == SRC_CYCLE:
             e, L, y_pin, x_off, v_cl, area, x_tdc, n, p_s, p_d, c_exp, c_comp = (
                 consts[0], consts[1], consts[2], consts[3], consts[4], consts[5], consts[6], consts[7], consts[8], consts[9], consts[10], consts[11])
@@ -555,26 +561,37 @@ if numba is not None:
     # Right-hand side of the flexible model, y = (q, q'), and its finite-difference Jacobian.
 
     @njit(cache=True)
+    def _accelerations(drive_speed, drive, t, M, h, s):
+        """Solve (4.15) or (4.12) in place: h becomes q''; returns τ.
+
+        drive = (τ0, τ rate, φ'' , t0): torque τ0 + rate (t - t0) or speed ramp φ'' held."""
+        if drive_speed:
+            alpha = drive[2]
+            for k in range(NQ):
+                h[k] -= M[k, I_PHI] * alpha
+                M[k, I_PHI] = -s[k]
+            solve_inplace(M, h)
+            tau = h[I_PHI]
+            h[I_PHI] = alpha
+            return tau
+        tau = drive[0] + drive[1] * (t - drive[3])
+        for k in range(NQ):
+            h[k] += tau * s[k]
+        solve_inplace(M, h)
+        return tau
+
+    @njit(cache=True)
     def flex_rhs(t, y, md, out):
         """dy/dt of the flexible model at one state (simulation.Simulator.rhs, compiled)."""
-        drive_speed, tau, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
+        drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
         q = y[:NQ]
         v = y[NQ:]
-        pres = source_pressure(q[I_PHI], kind, consts, xa, xp)
+        pres = source_pressure(q[I_PHI], t, kind, consts, xa, xp)
         evaluate(q, v, pres, frame, inert, pts, Kb, Cb, scal, ws)
         M = ws[5]
         h = ws[6][0]
         s = ws[6][1]
-        if drive_speed:
-            # (4.15): column φ of M replaced by -s, φ'' = 0
-            for k in range(NQ):
-                M[k, I_PHI] = -s[k]
-            solve_inplace(M, h)
-            h[I_PHI] = 0.0
-        else:
-            for k in range(NQ):
-                h[k] += tau * s[k]
-            solve_inplace(M, h)
+        _accelerations(drive_speed, drive, t, M, h, s)
         for k in range(NQ):
             out[k] = v[k]
             out[NQ + k] = h[k]
@@ -603,11 +620,11 @@ if numba is not None:
         The angles also turn G, M and the gas force: their six columns are differenced
         (derivation §5.2).
         """
-        drive_speed, tau, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
+        drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
         n = y.shape[0]
         q = y[:NQ]
         v = y[NQ:]
-        pres = source_pressure(q[I_PHI], kind, consts, xa, xp)
+        pres = source_pressure(q[I_PHI], t, kind, consts, xa, xp)
         evaluate(q, v, pres, frame, inert, pts, Kb, Cb, scal, ws)
         G = ws[3]
         M = ws[5]
@@ -666,6 +683,106 @@ if numba is not None:
             for i in range(n):
                 J[i, k] = (fj[i] - f0[i]) / step
             yy[k] = y[k]
+
+    @njit(cache=True)
+    def flex_outputs(t, y, md, vol, clear, out):
+        """All outputs at one state, in the order of simulation.OUTPUT_NAMES (derivation §4.8).
+
+        vol = (x_TDC, V_clearance); clear = radial clearances of the five bearings.
+        """
+        drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
+        q = y[:NQ]
+        v = y[NQ:]
+        pres = source_pressure(q[I_PHI], t, kind, consts, xa, xp)
+        evaluate(q, v, pres, frame, inert, pts, Kb, Cb, scal, ws)
+        M = ws[5].copy()
+        h = ws[6][0].copy()
+        s = ws[6][1]
+        D, DR, F = ws[7][0], ws[7][1], ws[7][2]
+        bodies_r, bodies_a, bodies_aw, bodies_w = ws[8][0], ws[8][1], ws[8][2], ws[8][3]
+        bodies_J, bodies_Jw, bodies_I = ws[9][0], ws[9][1], ws[10]
+        tau = _accelerations(drive_speed, drive, t, M, h, s)
+        qdd = h
+        diss = 0.0
+        for b in range(5):
+            o = 6 * b
+            for i in range(3):
+                out[o + i] = F[b, i]
+                diss -= F[b, i] * DR[b, i]
+            if b < 3:
+                out[o + 3], out[o + 4] = D[b, 0], D[b, 1]
+            else:
+                out[o + 3], out[o + 4] = D[b, 1], D[b, 2]
+            out[o + 5] = math.hypot(out[o + 3], out[o + 4]) / clear[b]
+        fixed = True
+        for i in range(3):
+            for j in range(3):
+                if frame[i, j] != 0.0:
+                    fixed = False
+        g0, g1, g2 = 0.0, 0.0, -scal[S_G]
+        a = np.empty(3)
+        al = np.empty(3)
+        Om = np.empty(3)
+        vel = np.empty(3)
+        tmp = np.empty(3)
+        Iv = np.empty(3)
+        Fb = np.zeros(3)
+        Mb = np.zeros(3)
+        for b in range(3):
+            m = scal[S_MR + b]
+            for i in range(3):
+                acc = bodies_a[b, i]
+                acw = bodies_aw[b, i]
+                vv = 0.0
+                for k in range(NQ):
+                    acc += bodies_J[b, i, k] * qdd[k]
+                    acw += bodies_Jw[b, i, k] * qdd[k]
+                    vv += bodies_J[b, i, k] * v[k]
+                a[i] = acc
+                al[i] = acw
+                vel[i] = vv
+                Om[i] = bodies_w[b, i]
+            if not fixed:
+                _frame_acc(frame, bodies_r[b], vel, tmp)
+                for i in range(3):
+                    a[i] += tmp[i]
+                _cross(frame[1], bodies_w[b], tmp)
+                for i in range(3):
+                    al[i] += frame[2, i] + tmp[i]
+                    Om[i] += frame[1, i]
+            if b == 1:  # rod: pin force (4.16) = m_c (a - g) + F3
+                out[30] = m * (a[0] - g0) + F[2, 0]
+                out[31] = m * (a[1] - g1) + F[2, 1]
+                out[32] = m * (a[2] - g2) + F[2, 2]
+            fn0, fn1, fn2 = m * (g0 - a[0]), m * (g1 - a[1]), m * (g2 - a[2])
+            Fb[0] += fn0
+            Fb[1] += fn1
+            Fb[2] += fn2
+            r = bodies_r[b]
+            _mv3(bodies_I[b], Om, Iv)
+            _cross(Om, Iv, tmp)
+            _mv3(bodies_I[b], al, Iv)
+            Mb[0] += r[1] * fn2 - r[2] * fn1 - (Iv[0] + tmp[0])
+            Mb[1] += r[2] * fn0 - r[0] * fn2 - (Iv[1] + tmp[1])
+            Mb[2] += r[0] * fn1 - r[1] * fn0 - (Iv[2] + tmp[2])
+        gas = -(pres - scal[S_PSHELL]) * scal[S_AREA]
+        ly = bodies_r[PISTON, 1] - scal[S_DY]
+        lz = bodies_r[PISTON, 2] - scal[S_DZ]
+        # (4.17): + τ e_spin + lever x (F_gas e_x)
+        Mb[0] += tau * bodies_Jw[ROTOR, 0, I_PHI]
+        Mb[1] += tau * bodies_Jw[ROTOR, 1, I_PHI] + lz * gas
+        Mb[2] += tau * bodies_Jw[ROTOR, 2, I_PHI] - ly * gas
+        out[33] = tau
+        out[34] = q[I_PHI]
+        out[35] = v[I_PHI]
+        out[36] = q[I_XP]
+        out[37] = v[I_XP]
+        out[38] = vol[1] + scal[S_AREA] * (vol[0] - q[I_XP])
+        out[39] = pres
+        for i in range(3):
+            out[40 + i] = Fb[i]
+            out[43 + i] = Mb[i]
+        out[46] = diss
 
     # -------------------------------------------------------------------------------------
     # LU with partial pivoting in LAPACK's (getrf) layout: real or complex, and its solve.

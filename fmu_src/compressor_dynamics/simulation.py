@@ -67,16 +67,27 @@ OUT = {n: i for i, n in enumerate(OUTPUT_NAMES)}
 
 @dataclass
 class Inputs:
-    """Values held over one communication step.
+    """Values at the start of one communication step, held (or ramped) over it.
 
     speed [rad/s] (speed-driven); torque [N m] (torque-driven); pressure [Pa, absolute]
     (used when the simulator has no internal pressure source); frame: block motion.
+    The ``*_rate`` fields ramp an input linearly over the step (first-order hold, as
+    FMI's fmi2SetRealInputDerivatives): speed_rate [rad/s²] is the crank acceleration,
+    torque_rate [N m/s], pressure_rate [Pa/s]. Zero: the value is held.
     """
 
     speed: float | None = None
     torque: float = 0.0
     pressure: float | None = None
     frame: Frame = field(default_factory=Frame)
+    speed_rate: float = 0.0
+    torque_rate: float = 0.0
+    pressure_rate: float = 0.0
+
+    def key(self) -> tuple:
+        fr = self.frame
+        return (self.speed, self.torque, self.pressure, self.speed_rate, self.torque_rate, self.pressure_rate,
+                tuple(fr.acceleration), tuple(fr.omega), tuple(fr.alpha))
 
 
 @dataclass
@@ -86,6 +97,7 @@ class SimState:
 
     stepper: StepperState
     held: tuple = ()
+    t_in: float = 0.0  # the time the held input values refer to (the start of the last step)
 
     @property
     def t(self) -> float:
@@ -162,6 +174,11 @@ class Simulator:
         if self.backend == "numba":
             self._packed = _compiled.pack(params)
             self._ws = _compiled.workspace()
+            self._spec = self.source.compiled_spec() if self.source is not None else None
+            self._nowhere = np.zeros(2)
+            _, _, x_tdc, x_bdc = kinematics.dead_centres(params)
+            self._vol = np.array([x_tdc, params.cycle.clearance_fraction * params.cylinder.area * (x_tdc - x_bdc)])
+            self._clear = np.array([params.bearings[b].clearance for b in BEARINGS])
         _, _, self._x_tdc, _ = kinematics.dead_centres(params)
 
     def _choose_backend(self, backend, laws):
@@ -201,15 +218,20 @@ class Simulator:
         return atol * np.concatenate([q_scale, v_scale])
 
     # ------------------------------------------------------------------------------------
-    def _torque(self, phi, inputs: Inputs):
+    def _torque(self, phi, inputs: Inputs, t=0.0, t_in=0.0):
         if self.torque_source is not None:
             return self.torque_source(phi)
-        return inputs.torque
+        if inputs.torque_rate == 0.0:
+            return inputs.torque
+        return inputs.torque + inputs.torque_rate * (np.asarray(t) - t_in)
 
-    def _pressure(self, phi, inputs: Inputs):
+    def _pressure(self, phi, inputs: Inputs, t=0.0, t_in=0.0):
         if self.source is not None:
             return self.source.pressure(phi)
-        return inputs.pressure
+        if inputs.pressure_rate == 0.0:
+            return inputs.pressure
+        # a ramp extrapolated past a pressure drop must not go below vacuum
+        return np.maximum(inputs.pressure + inputs.pressure_rate * (np.asarray(t) - t_in), 1.0)
 
     def check_inputs(self, inputs: Inputs) -> Inputs:
         """Validate inputs; raise ValueError naming the bad one."""
@@ -219,6 +241,8 @@ class Simulator:
             _check_finite("torque", inputs.torque, -1e3, 1e3)
         if self.source is None:
             ConstantPressure(inputs.pressure)  # validates
+        for name, v, lim in (("speed_rate", inputs.speed_rate, 1e6), ("torque_rate", inputs.torque_rate, 1e7), ("pressure_rate", inputs.pressure_rate, 1e12)):
+            _check_finite(name, v, -lim, lim)
         fr = inputs.frame
         for name, vec, lim in (("block acceleration", fr.acceleration, 1e4), ("block angular velocity", fr.omega, 1e3), ("block angular acceleration", fr.alpha, 1e6)):
             for a, v in zip("xyz", vec):
@@ -244,8 +268,8 @@ class Simulator:
                 raise ValueError(f"start must be 'quasi-static' or 'rigid', got {start!r}")
             y = np.concatenate([q, v])
         if self.backend == "numba":
-            return SimState(_compiled.CompiledStepperState(t0, y, self.integrator.first_step))
-        return SimState(self.integrator.start(t0, y))
+            return SimState(_compiled.CompiledStepperState(t0, y, self.integrator.first_step), t_in=float(t0))
+        return SimState(self.integrator.start(t0, y), t_in=float(t0))
 
     def _quasi_static(self, phi, omega, inputs):
         """Bearing deflections that carry the rigid-mechanism loads at φ (derivation §5.1).
@@ -291,21 +315,21 @@ class Simulator:
         return R[0], ((R[1:] - R[0]) / step).T
 
     # ------------------------------------------------------------------------------------
-    def rhs(self, inputs: Inputs):
-        """The right-hand side f(t, y) and its Jacobian with ``inputs`` held."""
+    def rhs(self, inputs: Inputs, t_in: float = 0.0):
+        """The right-hand side f(t, y) and its Jacobian with ``inputs`` held from ``t_in``."""
         if self.model == "pinned":
-            return self._rhs_pinned(inputs)
+            return self._rhs_pinned(inputs, t_in)
         flex, frame = self.flex, inputs.frame
         speed_mode = self.drive == "speed"
 
         def f(t, y):
             Y = np.atleast_2d(y)
             q, v = Y[:, :NQ], Y[:, NQ:]
-            ev = flex.evaluate(q, v, self._pressure(q[:, I_PHI], inputs), frame)
+            ev = flex.evaluate(q, v, self._pressure(q[:, I_PHI], inputs, t, t_in), frame)
             if speed_mode:
-                qdd, _ = flex.accelerations_speed(ev, 0.0)
+                qdd, _ = flex.accelerations_speed(ev, inputs.speed_rate)
             else:
-                qdd = flex.accelerations_torque(ev, self._torque(q[:, I_PHI], inputs))
+                qdd = flex.accelerations_torque(ev, self._torque(q[:, I_PHI], inputs, t, t_in))
             out = np.concatenate([v, qdd], axis=1)
             return out if np.ndim(y) == 2 else out[0]
 
@@ -314,20 +338,20 @@ class Simulator:
 
         return f, jac
 
-    def _rhs_pinned(self, inputs: Inputs):
+    def _rhs_pinned(self, inputs: Inputs, t_in: float):
         p = self.params
         speed_mode = self.drive == "speed"
 
         def f(t, y):
             Y = np.atleast_2d(y)
             phi, om = Y[:, 0], Y[:, 1]
-            acc = np.zeros_like(om)
+            acc = np.full_like(om, inputs.speed_rate)
             if not speed_mode:
-                pr = self._pressure(phi, inputs)
+                pr = self._pressure(phi, inputs, t, t_in)
                 r0 = solve_pinned(p, phi, pr, om, 0.0).torque
                 r1 = solve_pinned(p, phi, pr, om, 1.0).torque
                 # τ_required = τ0 + J_eff α  ->  α = (τ - τ0) / J_eff (derivation eq. 3.10)
-                acc = (self._torque(phi, inputs) - r0) / (r1 - r0)
+                acc = (self._torque(phi, inputs, t, t_in) - r0) / (r1 - r0)
             out = np.stack([om, acc], axis=1)
             return out if np.ndim(y) == 2 else out[0]
 
@@ -348,32 +372,40 @@ class Simulator:
             raise ValueError(f"end time must be finite and after the current time {state.t:.9g} s, got {t_end!r}")
         new = state.copy()
         st = new.stepper
-        held = (inputs.speed, inputs.torque, inputs.pressure, tuple(inputs.frame.acceleration), tuple(inputs.frame.omega), tuple(inputs.frame.alpha))
-        if held != new.held:
+        held = inputs.key()
+        if held != new.held or (held[3:6] != (0.0, 0.0, 0.0)):
+            # new input values, or ramps (which start afresh at every step)
             st.forget_history()
             new.held = held
+        new.t_in = state.t
         if self.drive == "speed":
             k = 1 if self.model == "pinned" else NQ + I_PHI
             if st.y[k] != inputs.speed:
                 st.y[k] = inputs.speed
                 st.forget_history()
         if self.backend == "numba":
-            self._advance_compiled(st, t_end, inputs)
+            self._advance_compiled(st, t_end, inputs, new.t_in)
         else:
-            f, jac = self.rhs(inputs)
+            f, jac = self.rhs(inputs, new.t_in)
             self.integrator.advance(st, t_end, f, jac)
         if not np.all(np.isfinite(st.y)):
             raise StepFailure(f"the solution became non-finite at t = {st.t:.9g} s")
         return new
 
-    def _advance_compiled(self, st, t_end, inputs: Inputs):
-        if self.source is not None:
-            kind, consts, xa, xp = self.source.compiled_spec()
+    def _model_data(self, inputs: Inputs, t_in: float):
+        """The tuple the compiled kernels take: drive, inputs, pressure source, parameters, workspace."""
+        if self._spec is not None:
+            kind, consts, xa, xp = self._spec
         else:
-            kind, consts, xa, xp = 0, np.array([float(inputs.pressure)]), np.zeros(2), np.zeros(2)
+            consts = np.array([float(inputs.pressure), float(inputs.pressure_rate), t_in])
+            kind, xa, xp = 0, self._nowhere, self._nowhere
         fr = inputs.frame
         frame = np.array([fr.acceleration, fr.omega, fr.alpha], dtype=float)
-        md = (self.drive == "speed", float(inputs.torque), frame, kind, consts, xa, xp) + self._packed + (self._ws,)
+        drive = np.array([float(inputs.torque), float(inputs.torque_rate), float(inputs.speed_rate), t_in])
+        return (self.drive == "speed", drive, frame, kind, consts, xa, xp) + self._packed + (self._ws,)
+
+    def _advance_compiled(self, st, t_end, inputs: Inputs, t_in: float):
+        md = self._model_data(inputs, t_in)
         it = self.integrator
         code = _compiled.radau_advance(
             t_end, st.sc, st.fl, st.cnt, st.y, st.f, st.jac, st.lu_r, st.piv_r, st.lu_c, st.piv_c,
@@ -383,12 +415,21 @@ class Simulator:
             raise StepFailure(f"step size fell below the minimum at t = {st.t:.9g} s")
 
     # ------------------------------------------------------------------------------------
-    def outputs(self, state: SimState, inputs: Inputs) -> np.ndarray:
-        """All outputs at ``state`` (order :data:`OUTPUT_NAMES`)."""
-        return self.outputs_batch(state.y[None, :], inputs)[0]
+    def outputs(self, state: SimState, inputs: Inputs, t_in: float | None = None) -> np.ndarray:
+        """All outputs at ``state`` (order :data:`OUTPUT_NAMES`).
 
-    def outputs_batch(self, Y: np.ndarray, inputs: Inputs) -> np.ndarray:
-        """Outputs (K, len(OUTPUT_NAMES)) at K states ``Y`` (K, n), inputs held."""
+        Input ramps are evaluated as from the start of the step that led to ``state``, or
+        from ``t_in`` when given (``t_in=state.t``: the inputs were just set)."""
+        t_in = state.t_in if t_in is None else t_in
+        if self.backend == "numba":
+            out = np.empty(len(OUTPUT_NAMES))
+            _compiled.flex_outputs(state.t, state.y, self._model_data(inputs, t_in), self._vol, self._clear, out)
+            return out
+        return self.outputs_batch(state.y[None, :], inputs, state.t, t_in)[0]
+
+    def outputs_batch(self, Y: np.ndarray, inputs: Inputs, t=0.0, t_in: float = 0.0) -> np.ndarray:
+        """Outputs (K, len(OUTPUT_NAMES)) at K states ``Y`` (K, n) at times ``t`` (scalar or
+        (K,); only needed with input ramps), inputs held from ``t_in``."""
         Y = np.atleast_2d(Y)
         K = Y.shape[0]
         out = np.zeros((K, len(OUTPUT_NAMES)))
@@ -396,12 +437,12 @@ class Simulator:
         flex = self.flex
         if self.model == "pinned":
             phi, om = Y[:, 0], Y[:, 1]
-            pr = np.broadcast_to(np.asarray(self._pressure(phi, inputs), dtype=float), (K,))
-            alpha = np.zeros(K)
+            pr = np.broadcast_to(np.asarray(self._pressure(phi, inputs, t, t_in), dtype=float), (K,))
+            alpha = np.full(K, float(inputs.speed_rate))
             if self.drive == "torque":
                 r0 = solve_pinned(p, phi, pr, om, 0.0).torque
                 r1 = solve_pinned(p, phi, pr, om, 1.0).torque
-                alpha = (self._torque(phi, inputs) - r0) / (r1 - r0)
+                alpha = (self._torque(phi, inputs, t, t_in) - r0) / (r1 - r0)
             r = solve_pinned(p, phi, pr, om, alpha)
             for b in BEARINGS:
                 i = OUT[f"bearing.{b}.force.x"]
@@ -416,12 +457,12 @@ class Simulator:
         else:
             q, v = Y[:, :NQ], Y[:, NQ:]
             phi, om = q[:, I_PHI], v[:, I_PHI]
-            pr = np.broadcast_to(np.asarray(self._pressure(phi, inputs), dtype=float), (K,))
+            pr = np.broadcast_to(np.asarray(self._pressure(phi, inputs, t, t_in), dtype=float), (K,))
             ev = flex.evaluate(q, v, pr, inputs.frame)
             if self.drive == "speed":
-                a, tau = flex.accelerations_speed(ev, 0.0)
+                a, tau = flex.accelerations_speed(ev, inputs.speed_rate)
             else:
-                tau = np.broadcast_to(np.asarray(self._torque(phi, inputs), dtype=float), (K,))
+                tau = np.broadcast_to(np.asarray(self._torque(phi, inputs, t, t_in), dtype=float), (K,))
                 a = flex.accelerations_torque(ev, tau)
             diss = np.zeros(K)
             for b in BEARINGS:
