@@ -275,29 +275,20 @@ class Simulator:
         """Bearing deflections that carry the rigid-mechanism loads at φ (derivation §5.1).
 
         Solve for the free coordinates such that the speed-driven accelerations equal the
-        rigid ones (a few Newton steps on an exactly linear-in-d problem), then take the
-        deflection rate from a central difference in φ.
+        rigid ones (Newton; the bearing forces are linear, so it converges in a few steps),
+        with the rigid velocities: the bearing forces then equal the pinned reactions.
+        Adding the deflection's rate Ω ∂δq/∂φ would add damping forces as large as the
+        elastic ones (C ḋ ~ K d at this speed) that the over-damped modes shed within
+        2e-5 s -- an initial spike of +40 % in the primary load, measured -- so it is not.
         """
-
-        def deflected(ph):
-            q, v, a = self.flex.rigid_state(ph, omega)
-            p = self._pressure(ph, inputs)
-            for _ in range(4):
-                r, Jr = self._qs_residual(q, v, a, p)
-                dq = np.linalg.solve(Jr, -r)
-                q[FREE] += dq
-                if np.max(np.abs(dq)) < 1e-15:
-                    break
-            return q, v
-
-        q, v = deflected(phi)
-        dphi = 1e-4
-        qp, _ = deflected(phi + dphi)
-        qm, _ = deflected(phi - dphi)
-        q0p, _, _ = self.flex.rigid_state(phi + dphi, omega)
-        q0m, _, _ = self.flex.rigid_state(phi - dphi, omega)
-        v = v + omega * ((qp - q0p) - (qm - q0m)) / (2 * dphi)
-        v[I_PHI] = omega
+        q, v, a = self.flex.rigid_state(phi, omega)
+        p = self._pressure(phi, inputs)
+        for _ in range(6):
+            r, Jr = self._qs_residual(q, v, a, p)
+            dq = np.linalg.solve(Jr, -r)
+            q[FREE] += dq
+            if np.max(np.abs(dq)) < 1e-15:
+                break
         return q, v
 
     def _qs_residual(self, q, v, a, p):
