@@ -49,13 +49,13 @@ BLOCK_INPUTS = INPUT_NAMES[3:12]
 # evaluates the pressure, the torque and the block motion of the current inputs;
 # everything else (speed included: it is imposed at the start of a step) comes
 # from the state. tests/test_fmu_compressor.py checks this table numerically.
-_LOADS = ("pin.force.", "shaft.torque", "block.force.", "block.moment.")
+_LOADS = ("pin.force.", "shaft.torque", "shaft.load_torque", "block.force.", "block.moment.")
 
 
 def _feedthrough(output: str) -> tuple:
     deps = []
     if output.startswith(_LOADS) or (output.startswith("bearing.") and ".force." in output):
-        deps += ["pressure", "torque", "pressure_rate", "torque_rate"]  # pinned / torque drive
+        deps += ["pressure", "torque", "pressure_rate", "torque_rate", "speed_rate"]  # pinned / torque drive / ramps
     if output == "cylinder.pressure":
         deps += ["pressure", "pressure_rate"]
     if output.startswith(_LOADS):

@@ -232,3 +232,17 @@ def test_bad_end_time_and_options_raise():
         Simulator(P, "rigid")
     with pytest.raises(ValueError, match="drive"):
         Simulator(P, drive="power")
+
+
+def test_load_torque_excludes_exactly_the_rotor_spin_inertia():
+    # Pinned, speed ramp α: τ = τ0 + J_eff α, and the load a motor carrying the rotor's
+    # polar inertia sees is τ - I_zz α (the rotor spins about its own z axis here).
+    sim = Simulator(P, "pinned", "speed", gas.IdealCycle(P))
+    for phi in (0.3, 2.0, 5.0):
+        st = sim.initial_state(Inputs(speed=P.speed), crank_angle=phi)
+        o0 = sim.outputs(st, Inputs(speed=P.speed))
+        o1 = sim.outputs(st, Inputs(speed=P.speed, speed_rate=1000.0))
+        d_tau = o1[OUT["shaft.torque"]] - o0[OUT["shaft.torque"]]
+        d_load = o1[OUT["shaft.load_torque"]] - o0[OUT["shaft.load_torque"]]
+        assert d_tau - d_load == pytest.approx(P.rotor.inertia[2, 2] * 1000.0, rel=1e-12)
+        assert o0[OUT["shaft.load_torque"]] == o0[OUT["shaft.torque"]]

@@ -783,6 +783,11 @@ if numba is not None:
             out[40 + i] = Fb[i]
             out[43 + i] = Mb[i]
         out[46] = diss
+        i_spin = 0.0
+        for i in range(3):
+            for j in range(3):
+                i_spin += bodies_Jw[ROTOR, i, I_PHI] * bodies_I[ROTOR, i, j] * bodies_Jw[ROTOR, j, I_PHI]
+        out[47] = tau - i_spin * qdd[I_PHI]
 
     # -------------------------------------------------------------------------------------
     # LU with partial pivoting in LAPACK's (getrf) layout: real or complex, and its solve.

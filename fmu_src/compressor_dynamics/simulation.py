@@ -58,6 +58,11 @@ def _output_table():
     for a in "xyz":
         add(f"block.moment.{a}", "N.m", f"moment about the block origin the mechanism exerts on the block, {a}")
     add("bearing.dissipation", "W", "power the bearings absorb from the mechanism, Σ -F·d'")
+    add(
+        "shaft.load_torque",
+        "N.m",
+        "shaft torque without the rotor's own spin inertia term I_spin φ'': the load a motor model that carries the rotor's polar inertia sees",
+    )
     return tuple(names), tuple(units), tuple(desc)
 
 
@@ -468,6 +473,9 @@ class Simulator:
             out[:, OUT["pin.force.x"] : OUT["pin.force.x"] + 3] = flex.pin_force(ev, a)
         F, Mo = flex.block_wrench(ev, a, tau)
         out[:, OUT["shaft.torque"]] = tau
+        c_spin = ev.bodies["rotor"].Jw[:, :, I_PHI]
+        i_spin = np.einsum("ki,kij,kj->k", c_spin, ev.bodies["rotor"].inertia, c_spin)
+        out[:, OUT["shaft.load_torque"]] = tau - i_spin * a[:, I_PHI]
         out[:, OUT["crank.angle"]] = phi
         out[:, OUT["crank.speed"]] = om
         out[:, OUT["piston.position"]] = q[:, I_XP]
