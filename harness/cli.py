@@ -169,7 +169,60 @@ def add_validate_command(subparsers) -> None:
     p.set_defaults(handler=cmd_validate)
 
 
-COMMANDS = (add_build_command, add_run_command, add_validate_command)
+# ---------------------------------------------------------------------- sweep
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .run import RunError
+    from .sweep import dry_run_text, run_sweep
+
+    log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
+    try:
+        if args.dry_run:
+            print(dry_run_text(args.spec, fmu=args.fmu, build_dir=args.build_dir))
+            return 0
+        res = run_sweep(args.spec, args.out, fmu=args.fmu, build_dir=args.build_dir, scheduler=args.scheduler,
+                        workers=args.workers, fresh=args.fresh, retry_failed=args.retry_failed,
+                        plots=not args.no_plots, progress=not args.quiet, log=log)
+    except RunError as exc:
+        return _fail("sweep", exc)
+    if res.interrupted:
+        print(f"compressor-fmu sweep: interrupted: {res.total - res.missing} of {res.total} points done "
+              f"(kept in {res.out}/points); rerun the same command to resume", file=sys.stderr)
+        return 130
+    if not args.quiet:
+        print(f"{res.total} points: {res.skipped} already done, {res.ran} run in {res.wall_time_s:.1f} s "
+              f"on {res.workers} worker(s); {res.ok} ok, {res.failed} failed")
+        print(f"wrote {res.out}/: results.csv, sweep.json, points/, "
+              + (f"plots/ ({len(res.plots)} PNG)" if res.plots else "no plots"))
+    return 0
+
+
+def add_sweep_command(subparsers) -> None:
+    p = subparsers.add_parser(
+        "sweep", help="run a parameter sweep of the FMU on Dask (grid, points, random, Latin hypercube)",
+        description=("Run the CompressorDynamics FMU to the periodic steady state at every point of the sweep "
+                     "SPEC (TOML; see docs/sweep.md) on a Dask cluster, collect the chosen summary figures "
+                     "into OUT/results.csv and plot them. A rerun resumes: finished points are not redone."))
+    p.add_argument("spec", type=Path, metavar="SPEC", help="sweep specification (.toml)")
+    p.add_argument("-o", "--out", type=Path,
+                   help="output folder (default: sweep_<SPEC stem>); kept between runs (resume)")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="LocalCluster: N single-threaded worker processes (default: one per core); "
+                        "with --scheduler: wait for N workers")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster)")
+    p.add_argument("--fresh", action="store_true", help="discard the finished points in OUT and start over")
+    p.add_argument("--retry-failed", action="store_true", help="rerun the points that failed before")
+    p.add_argument("--fmu", type=Path, metavar="FILE.fmu", help="use this FMU (default: build it into --build-dir)")
+    p.add_argument("--build-dir", type=Path, default=Path("build"),
+                   help="where the FMU is built/found (default: build)")
+    p.add_argument("--dry-run", action="store_true", help="validate SPEC and list its points; run nothing")
+    p.add_argument("--no-plots", action="store_true", help="do not draw the PNG plots")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary; errors only")
+    p.add_argument("--debug", action="store_true", help="tracebacks on errors")
+    p.set_defaults(handler=cmd_sweep)
+
+
+COMMANDS = (add_build_command, add_run_command, add_validate_command, add_sweep_command)
 
 
 # ---------------------------------------------------------------------- errors
