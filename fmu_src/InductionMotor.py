@@ -1,0 +1,142 @@
+"""InductionMotor FMU: the compressor's drive motor as an FMI 2.0 co-simulation slave.
+
+A thin facade over ``compressor_dynamics.motor``: FMI parameters are the fields of
+``motor.MotorParams`` (table ``motor.MOTOR_PARAMETER_INFO``), outputs are
+``motor.OUTPUT_NAMES``; the facade's ``state`` is one ``motor.MotorState``. All physics
+and validation are the library's. See docs/motor.md.
+
+Coupling: the motor carries the rotor's polar inertia. Feed ``load_torque`` from the
+compressor's ``shaft.load_torque`` (speed-driven compressor) and the compressor's
+``speed`` from this FMU's ``speed``. No output has direct feedthrough from
+``load_torque`` (all are functions of the state), so the loop has no algebraic loop.
+"""
+from __future__ import annotations
+
+import inspect
+
+from compressor_dynamics import motor
+from compressor_dynamics.stepping import StepFailure
+from fmu_support import UNITS, DefaultExperiment, Facade, FmuError, register_unit
+
+if "var" not in UNITS:  # reactive power: dimensionally W
+    register_unit("var", kg=1, m=2, s=-3)
+
+_DEFAULT = motor.motor_preset("hermetic-60Hz")
+_TUNABLE = ("voltage", "frequency")  # the supply may change between communication steps
+_SIM_DEFAULTS = {k: p.default for k, p in inspect.signature(motor.InductionMotor).parameters.items()}
+SOLVER = (  # name, InductionMotor keyword, start (the library's default), unit, description, bounds (exclusive)
+    ("solver.rtol", "rtol", _SIM_DEFAULTS["rtol"], "1", "integrator relative tolerance", 0.0, 1.0),
+    ("solver.atol", "atol", _SIM_DEFAULTS["atol"], "1",
+     "integrator absolute tolerance, relative to each state's natural scale (flux sqrt(2) V / omega_e, "
+     "synchronous speed)", 0.0, None),
+    ("solver.max_step", "max_step", _SIM_DEFAULTS["max_step"], "s", "largest internal integrator step", 0.0, None),
+)
+
+
+class InductionMotor(Facade):
+    description = ("Induction motor of a hermetic compressor (balanced two-phase equivalent of a 2-pole "
+                   "PSC motor): dq flux-linkage model or steady-state torque-speed curve; carries the "
+                   "rotor's polar inertia")
+    author = "compressor_dynamics team"
+    version = "0.1"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-4)
+    max_communication_step = 1.0  # s; a longer doStep is discarded
+    time_tolerance = 1e-9  # s, relative to max(1, |t|): currentCommunicationPoint vs the FMU's time
+    copy_state_on_step = False  # InductionMotor.advance returns a new MotorState; step() only rebinds
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        d = self.declare
+        defaults = _DEFAULT.to_flat()
+        for info in motor.MOTOR_PARAMETER_INFO:
+            tunable = info.name in _TUNABLE
+            d(info.name, "parameter", defaults[info.name], info.unit,
+              info.description + (" (tunable: may change between steps)" if tunable else ""),
+              min=info.min, max=info.max, strict=info.strict_min,
+              variability="tunable" if tunable else "fixed")
+        d("model", "parameter", "dq", None,
+          "'dq': two-axis model with electrical transients (flux linkages, synchronous frame); "
+          "'steady': equivalent-circuit torque at the current speed (electrical transients neglected)")
+        d("start", "parameter", "steady", None,
+          "initial state: 'steady' (electrical and mechanical steady state under start_load_torque) or "
+          "'standstill' (at rest, de-energised, supply switched on at the start time)")
+        d("start_load_torque", "parameter", motor.COMPRESSOR_MEAN_LOAD, "N.m",
+          "load torque the 'steady' start is computed for (default: the compressor's mean load at the "
+          "paper's conditions, not its instantaneous value)",
+          min=-motor.LOAD_TORQUE_LIMIT, max=motor.LOAD_TORQUE_LIMIT)
+        for name, _, start, unit, desc, lo, hi in SOLVER:
+            d(name, "parameter", start, unit, desc, min=lo, max=hi, strict=True)
+        d("load_torque", "input", motor.COMPRESSOR_MEAN_LOAD, "N.m",
+          "load torque on the rotor, > 0 opposing rotation (the compressor's shaft.load_torque, "
+          f"without the rotor's spin inertia term); |value| <= {motor.LOAD_TORQUE_LIMIT:g}",
+          min=-motor.LOAD_TORQUE_LIMIT, max=motor.LOAD_TORQUE_LIMIT)
+        for name, unit, desc in zip(motor.OUTPUT_NAMES, motor.OUTPUT_UNITS, motor.OUTPUT_DESCRIPTIONS):
+            d(name, "output", 0.0, unit, desc, depends_on=())
+        self._fixed_names = tuple(n for n, s in self.specs.items()
+                                  if s.causality == "parameter" and s.variability == "fixed")
+        self.sim = None
+        self._sim_key = None  # fixed-parameter values self.sim was built from
+
+    # ------------------------------------------------------------------ parameters
+    def _build_simulator(self) -> motor.InductionMotor:
+        v = self.values
+        try:
+            params = motor.MotorParams(**{i.name: v[i.name] for i in motor.MOTOR_PARAMETER_INFO})
+            if v["start"] not in motor.STARTS:
+                raise ValueError(f"start must be one of {', '.join(map(repr, motor.STARTS))}, got {v['start']!r}")
+            return motor.InductionMotor(params, model=v["model"], **{kw: v[name] for name, kw, *_ in SOLVER})
+        except ValueError as exc:
+            raise FmuError(str(exc)) from None
+
+    def _sync_simulator(self) -> None:
+        # the supply (tunable) is passed to every call; only fixed parameters rebuild
+        key = tuple(self.values[n] for n in self._fixed_names)
+        if key != self._sim_key:
+            self.sim = self._build_simulator()
+            self._sim_key = key
+
+    def _supply(self) -> dict:
+        return {"voltage": self.values["voltage"], "frequency": self.values["frequency"]}
+
+    def _publish(self, out) -> None:
+        self.values.update(zip(motor.OUTPUT_NAMES, out.tolist()))
+
+    # ------------------------------------------------------------------ Facade hooks
+    def initialize(self) -> None:
+        self._sync_simulator()
+        v = self.values
+        try:
+            state = self.sim.initial_state(v["start_load_torque"], t0=self.time, start=v["start"], **self._supply())
+            out = self.sim.outputs(state, v["load_torque"], **self._supply())
+        except (ValueError, StepFailure) as exc:
+            raise FmuError(str(exc)) from None
+        self.state = state
+        self._publish(out)
+
+    def step(self, t: float, dt: float) -> None:
+        if dt > self.max_communication_step:
+            raise FmuError(f"communication step size {dt:g} s exceeds the maximum of "
+                           f"{self.max_communication_step:g} s")
+        if abs(t - self.state.t) > self.time_tolerance * max(1.0, abs(t)):
+            raise FmuError(f"currentCommunicationPoint {t!r} s does not match the FMU's time "
+                           f"{self.state.t!r} s")
+        load = self.values["load_torque"]
+        try:
+            state = self.sim.advance(self.state, t + dt, load, **self._supply())
+            out = self.sim.outputs(state, load, **self._supply())
+        except (ValueError, StepFailure) as exc:
+            raise FmuError(str(exc)) from None
+        self.state = state  # the base class rolls back values and state if a check fails later
+        self._publish(out)
+
+    # ------------------------------------------------------------------ FMI overrides
+    def _set_fmu_state(self, state: dict) -> None:
+        before = self._snapshot()
+        super()._set_fmu_state(state)
+        try:
+            # a state from another instance (deserialized) may carry other parameters
+            if self.state is not None:
+                self._sync_simulator()
+        except Exception as exc:
+            self._restore(before)
+            self._fail("fmi2SetFMUstate", exc)
