@@ -1,0 +1,741 @@
+"""Co-simulation master for the compressor system (``compressor-fmu cosim``).
+
+Functions first; the command line (harness/cli.py) is a thin layer over them.
+
+* :func:`run_cosim` -- fixed-step Jacobi or Gauss-Seidel orchestration of the FMUs of a
+  :class:`harness.system.System` through fmpy, with input extrapolation of order 0, 1
+  or 2, the extrapolated slope optionally passed through ramp inputs (``*_rate``),
+  optional step rejection (get/set FMU state; a rejected step is redone in halves),
+  the power through every coupling seen from both sides and its energy residual over
+  every step, the time series streamed to CSV;
+* :func:`summarize` -- the figures of the last revolution (the same keys as
+  ``compressor-fmu run`` through ``steady.summarize``, plus speed, ripple, motor, block,
+  springs, energy balance, coupling residuals);
+* :func:`run_system` -- all of it into an atomic results folder (summary.json with
+  ``"complete": false`` and the error when an FMU failed), optionally with the
+  monolithic reference (harness/monolithic.py) compared figure by figure.
+
+Coupling polynomial. Past communication points of each source output give a polynomial
+of degree ``order`` (Lagrange through the last ``order + 1`` points, fewer at the start).
+Jacobi extrapolates it over the coming step [t, t+h]; Gauss-Seidel does the same for the
+sources not yet stepped and interpolates (through the new point t+h) for those already
+stepped. A held input (zero-order hold) receives the polynomial's *mean* over the step
+(Simpson's rule, exact to degree 3); an input with a ramp receives its value at t and the
+secant slope (p(t+h) - p(t)) / h, so the ramp ends where the polynomial does -- for the
+compressor's speed this makes the crank acceleration it assumes (``speed_rate``) the one
+that takes the crank to the motor's predicted speed at the end of the step.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time as _time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from compressor_dynamics import steady
+from compressor_dynamics.parameters import BEARINGS
+from compressor_dynamics.simulation import OUTPUT_NAMES
+
+from .run import FmuInstance, ResultsFolder, RunError, _atomic_write_text
+from .system import Component, Connection, System, split
+
+SCHEMES = ("jacobi", "gauss-seidel")
+ORDERS = (0, 1, 2)
+
+
+class CosimError(RunError):
+    """A co-simulation stopped; the message names the FMU, the call and the time."""
+
+
+@dataclass
+class CosimOptions:
+    step: float = 1e-4  # communication step [s]
+    stop: float = 0.1  # [s]
+    scheme: str = "gauss-seidel"
+    order: int = 1  # extrapolation order 0, 1, 2
+    rates: bool = True  # pass the polynomial's slope through ramp inputs
+    reject_tol: Optional[float] = None  # relative coupling-error tolerance; None: no rejection
+    max_halvings: int = 6  # a rejected step is halved at most this often
+    start: float = 0.0
+
+    def check(self) -> None:
+        if self.scheme not in SCHEMES:
+            raise RunError(f"scheme must be one of {', '.join(SCHEMES)}, got {self.scheme!r}")
+        if self.order not in ORDERS:
+            raise RunError(f"extrapolation order must be 0, 1 or 2, got {self.order!r}")
+        if not (math.isfinite(self.step) and self.step > 0):
+            raise RunError(f"step {self.step!r}: must be a positive time [s]")
+        if not (math.isfinite(self.stop) and self.stop > self.start + self.step * 0.5):
+            raise RunError(f"stop {self.stop!r}: must be after the start by at least half a step")
+        if self.reject_tol is not None and not self.reject_tol > 0:
+            raise RunError(f"reject tolerance {self.reject_tol!r}: must be > 0")
+
+
+@dataclass
+class CosimResult:
+    """Every accepted communication point: time, each component's outputs, coupling powers."""
+
+    system: System
+    options: CosimOptions
+    time: np.ndarray
+    outputs: dict  # component -> (N, n_out) array
+    output_names: dict  # component -> tuple of names
+    power: dict  # pair name -> (N, 2) side powers [W] at each point (a, b)
+    residual: dict  # pair name -> (N,) energy residual [J] of the step ending at each point
+    energy: dict  # pair name -> (N,) side-a energy of that step [J]
+    initial_inputs: dict  # "component.input" -> value used at the first step's start
+    complete: bool
+    error: Optional[str]
+    steps: int
+    rejected: int
+    wall_time_s: float
+    csv_path: Optional[Path] = None
+    messages: dict = field(default_factory=dict)
+
+    def series(self, var: str) -> np.ndarray:
+        comp, name = split(var)
+        return self.outputs[comp][:, self.output_names[comp].index(name)]
+
+    def has(self, var: str) -> bool:
+        comp, name = split(var)
+        return comp in self.output_names and name in self.output_names[comp]
+
+
+# ---------------------------------------------------------------------- polynomials
+def lagrange(ts, ys, t: float) -> float:
+    """The polynomial through the points (ts, ys) at t (degree len(ts) - 1)."""
+    total = 0.0
+    n = len(ts)
+    for i in range(n):
+        w = 1.0
+        for j in range(n):
+            if j != i:
+                w *= (t - ts[j]) / (ts[i] - ts[j])
+        total += w * ys[i]
+    return total
+
+
+def coupling_values(ts, ys, t: float, h: float, ramp: bool) -> tuple[float, float, float]:
+    """(value to set, its rate, predicted value at t+h) over [t, t+h] of the polynomial
+    through (ts, ys): held input -> its mean (rate 0); ramp -> value at t, secant slope."""
+    p0, pm, p1 = lagrange(ts, ys, t), lagrange(ts, ys, t + 0.5 * h), lagrange(ts, ys, t + h)
+    if ramp:
+        return p0, (p1 - p0) / h, p1
+    return (p0 + 4.0 * pm + p1) / 6.0, 0.0, p1
+
+
+def _pair_energy(e0, e1, f0, f1, h):
+    """∫ e f dt over a step, e and f linear in time (Simpson: exact for their product)."""
+    return h / 6.0 * (e0 * f0 + (e0 + e1) * (f0 + f1) + e1 * f1)
+
+
+# ---------------------------------------------------------------------- the master
+class _Slave:
+    def __init__(self, comp: Component, path: Path):
+        self.comp = comp
+        self.name = comp.name
+        self.path = Path(path)
+        self.inst = FmuInstance(path, comp.name)
+        md = self.inst.md
+        self.outputs = tuple(v.name for v in md.modelVariables if v.causality == "output")
+        self.inputs = tuple(v.name for v in md.modelVariables if v.causality == "input")
+        self.out_vrs = [self.inst.vr[n] for n in self.outputs]
+        self.can_state = bool(md.coSimulation.canGetAndSetFMUstate)
+        self.index = {n: i for i, n in enumerate(self.outputs)}
+
+    def call(self, what: str, fn, *args):
+        try:
+            return fn(*args)
+        except RunError as exc:
+            raise CosimError(f"FMU {self.name!r} ({self.path.name}): {exc}") from None
+        except Exception as exc:  # fmpy raises plain exceptions for some status codes
+            raise CosimError(f"FMU {self.name!r} ({self.path.name}): {what} failed: {exc}") from None
+
+    def read(self) -> np.ndarray:
+        return np.array(self.call("fmi2GetReal", self.inst.get, self.out_vrs), dtype=float)
+
+    def set_reals(self, values: dict) -> None:
+        if values:
+            names = list(values)
+            self.call("fmi2SetReal", self.inst._call, "fmi2SetReal", self.inst.fmu.setReal,
+                      [self.inst.vr[n] for n in names], [float(values[n]) for n in names])
+
+    def close(self):
+        self.inst.close()
+
+
+def _check_wiring(system: System, slaves: dict) -> None:
+    for k in system.connections:
+        sc, sv = split(k.src)
+        dc, dv = split(k.dst)
+        if sv not in slaves[sc].outputs:
+            raise CosimError(f"connection {k.src} -> {k.dst}: {slaves[sc].path.name} has no output {sv!r}")
+        if dv not in slaves[dc].inputs:
+            raise CosimError(f"connection {k.src} -> {k.dst}: {slaves[dc].path.name} has no input {dv!r}")
+    for c in system.components:
+        for inp, rate in c.rates.items():
+            if rate not in slaves[c.name].inputs:
+                raise CosimError(f"{c.name}: rate input {rate!r} of {inp!r} is not an input of the FMU")
+    for p in system.power_pairs:
+        for var in (*p.a, *p.b):
+            comp, name = split(var)
+            s = slaves[comp]
+            if name not in s.outputs and name not in s.inputs:
+                raise CosimError(f"power pair {p.name}: {s.path.name} has no variable {name!r}")
+
+
+def _instantiate(system: System, fmus: dict, passes: int = 2) -> tuple[dict, dict, dict]:
+    """Instantiate and initialize every component with consistent initial inputs.
+
+    Pass 1 goes in the system's order, each FMU initialized with the inputs its already
+    initialized sources give (else its own start values); pass 2 redoes it with the
+    outputs of pass 1 for the sources not yet redone. Returns (slaves, outputs, inputs)."""
+    outs: dict = {}
+    slaves: dict = {}
+    init_inputs: dict = {}
+    try:
+        for _ in range(passes):
+            for s in slaves.values():
+                s.close()
+            slaves = {}
+            new_outs: dict = {}
+            for c in system.components:
+                s = _Slave(c, fmus[c.name])
+                slaves[c.name] = s
+                values = dict(c.parameters)
+                for k in system.inputs_of(c.name):
+                    sc, sv = split(k.src)
+                    src = new_outs.get(sc, outs.get(sc))
+                    if src is not None:
+                        values[split(k.dst)[1]] = k.gain * src[slaves[sc].index[sv]] if sc in new_outs else \
+                            k.gain * src[sv]
+                        init_inputs[k.dst] = values[split(k.dst)[1]]
+                s.call("initialization", s.inst.initialize, values, 0.0)
+                new_outs[c.name] = s.read()
+            outs = {n: dict(zip(slaves[n].outputs, v)) for n, v in new_outs.items()}
+        _check_wiring(system, slaves)
+    except BaseException:
+        for s in slaves.values():
+            s.close()
+        raise
+    return slaves, {n: np.array(list(v.values())) for n, v in outs.items()}, init_inputs
+
+
+def run_cosim(system: System, fmus: dict, options: CosimOptions, csv_path=None,
+              progress: Optional[Callable[[float], None]] = None) -> CosimResult:
+    """Run ``system`` (FMU paths ``fmus[name]``) from ``options.start`` to ``options.stop``.
+
+    An FMU error stops the run: the result is returned with ``complete = False`` and the
+    error message (FMU, call, time); everything up to the last accepted point is kept.
+    """
+    options.check()
+    system.validate()
+    t_wall = _time.perf_counter()
+    slaves, y0, _ = _instantiate(system, fmus)
+    opt = options
+    H = opt.step
+    n_steps = int(round((opt.stop - opt.start) / H))
+    names = {n: s.outputs for n, s in slaves.items()}
+    order = [c.name for c in system.components]
+    if opt.reject_tol is not None:
+        bad = [n for n, s in slaves.items() if not s.can_state]
+        if bad:
+            for s in slaves.values():
+                s.close()
+            raise CosimError(f"step rejection needs fmi2GetFMUstate; {', '.join(bad)} cannot")
+    # history of each component's outputs at accepted points (the last 3)
+    hist_t: list = [opt.start]
+    hist_y: dict = {n: [y0[n]] for n in order}
+    times = [opt.start]
+    rec = {n: [y0[n]] for n in order}
+    pairs = system.power_pairs
+    power = {p.name: [] for p in pairs}
+    residual = {p.name: [0.0] for p in pairs}
+    energy = {p.name: [0.0] for p in pairs}
+    scale = {k.src: 0.0 for k in system.connections}
+    seen_inputs: dict = {}  # "comp.input" -> (value at t, value at t+h) of the last step
+    init_inputs: dict = {}
+    fh = writer = None
+    error = None
+    rejected = 0
+
+    def value_of(var, y_new, ends):
+        comp, name = split(var)
+        s = slaves[comp]
+        if name in s.index:
+            i = s.index[name]
+            return (hist_y[comp][-1][i], y_new[comp][i]) if ends else (y_new[comp][i],) * 2
+        return seen_inputs.get(var, (0.0, 0.0))
+
+    def side_powers(y_new):
+        out = []
+        for p in pairs:
+            ea, fa = (value_of(v, y_new, False)[1] for v in p.a)
+            eb, fb = (value_of(v, y_new, False)[1] for v in p.b)
+            out.append((p.scale_a * ea * fa, p.scale_b * eb * fb))
+        return out
+
+    if csv_path is not None:
+        fh = open(csv_path, "w", newline="", encoding="utf-8")
+        writer = csv.writer(fh)
+        header = ["time [s]", "step [s]"] + [f"{n}.{v}" for n in order for v in names[n]]
+        for p in pairs:
+            header += [f"power.{p.name}.a [W]", f"power.{p.name}.b [W]", f"energy_residual.{p.name} [J]"]
+        writer.writerow(header)
+
+    def write_row(t, h, y_new, pw, res):
+        if writer is None:
+            return
+        row = [f"{t:.10g}", f"{h:.6g}"] + [f"{v:.9g}" for n in order for v in y_new[n]]
+        for (a, b), r in zip(pw, res):
+            row += [f"{a:.9g}", f"{b:.9g}", f"{r:.6g}"]
+        writer.writerow(row)
+
+    first = {n: y0[n] for n in order}
+    p0 = side_powers(first) if pairs else []
+    # the first point's input-side values are not known until the first exchange: written after it
+    try:
+        t = opt.start
+        for n_done in range(n_steps):
+            t_target = opt.start + (n_done + 1) * H
+            halvings = 0
+            while t < t_target - 1e-6 * H:
+                h = H / 2 ** halvings
+                if t + h > t_target - 1e-6 * h:
+                    h = t_target - t  # land on the grid (no sliver step from rounding)
+                saved = {n: s.call("fmi2GetFMUstate", s.inst.fmu.getFMUstate) for n, s in slaves.items()} \
+                    if opt.reject_tol is not None else None
+                y_new, err, inputs_used = _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale)
+                if saved is not None and err > 1.0 and halvings < opt.max_halvings:
+                    for n, s in slaves.items():
+                        s.call("fmi2SetFMUstate", s.inst.fmu.setFMUstate, saved[n])
+                        s.inst.fmu.freeFMUstate(saved[n])
+                    halvings += 1
+                    rejected += 1
+                    continue
+                if saved is not None:
+                    for n, s in slaves.items():
+                        s.inst.fmu.freeFMUstate(saved[n])
+                seen_inputs.update(inputs_used)
+                if not init_inputs:
+                    init_inputs = {k: v[0] for k, v in inputs_used.items()}
+                    if writer is not None:
+                        write_row(opt.start, 0.0, first, side_powers(first), [0.0] * len(pairs))
+                    p0 = side_powers(first)
+                # energies through each pair over the step
+                res_step = []
+                for p in pairs:
+                    ea, fa = (value_of(v, y_new, True) for v in p.a)
+                    eb, fb = (value_of(v, y_new, True) for v in p.b)
+                    Ea = p.scale_a * _pair_energy(ea[0], ea[1], fa[0], fa[1], h)
+                    Eb = p.scale_b * _pair_energy(eb[0], eb[1], fb[0], fb[1], h)
+                    res_step.append(Ea - Eb)
+                    residual[p.name].append(Ea - Eb)
+                    energy[p.name].append(Ea)
+                pw = side_powers(y_new)
+                for p, w in zip(pairs, pw):
+                    power[p.name].append(w)
+                t = t_target if abs(t + h - t_target) < 1e-6 * h else t + h
+                hist_t.append(t)
+                for n in order:
+                    hist_y[n].append(y_new[n])
+                    rec[n].append(y_new[n])
+                    if len(hist_y[n]) > 3:
+                        del hist_y[n][0]
+                del hist_t[:-3]
+                for k in system.connections:
+                    sc, sv = split(k.src)
+                    scale[k.src] = max(scale[k.src], abs(y_new[sc][slaves[sc].index[sv]]))
+                times.append(t)
+                write_row(t, h, y_new, pw, res_step)
+                if halvings and abs((t - opt.start) / (H / 2 ** halvings) % 2) < 1e-9:
+                    halvings -= 1  # back towards the nominal step on its grid
+            if progress is not None:
+                progress(t)
+    except CosimError as exc:
+        error = str(exc)
+    finally:
+        if fh is not None:
+            fh.close()
+        messages = {n: list(s.inst.messages) for n, s in slaves.items()}
+        for s in slaves.values():
+            s.close()
+    for p, w in zip(pairs, p0):
+        power[p.name].insert(0, w)
+    return CosimResult(
+        system=system, options=opt, time=np.array(times),
+        outputs={n: np.array(rec[n]) for n in order}, output_names=names,
+        power={k: np.array(v) for k, v in power.items()},
+        residual={k: np.array(v) for k, v in residual.items()},
+        energy={k: np.array(v) for k, v in energy.items()},
+        initial_inputs=init_inputs, complete=error is None, error=error,
+        steps=len(times) - 1, rejected=rejected, wall_time_s=_time.perf_counter() - t_wall,
+        csv_path=Path(csv_path) if csv_path is not None else None, messages=messages)
+
+
+def _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale):
+    """One communication step [t, t+h] of every component (Jacobi or Gauss-Seidel).
+
+    Returns (outputs at t+h per component, coupling error estimate, inputs used)."""
+    y_new: dict = {}
+    used: dict = {}
+    err = 0.0
+    k_pts = opt.order + 1
+    jobs = [c.name for c in system.components]
+
+    def exchange(name):
+        comp = slaves[name].comp
+        values = {}
+        nonlocal err
+        for k in system.inputs_of(name):
+            sc, sv = split(k.src)
+            i = slaves[sc].index[sv]
+            ts = list(hist_t[-k_pts:])
+            ys = [k.gain * y[i] for y in hist_y[sc][-k_pts:]]
+            interp = sc in y_new
+            if interp:  # Gauss-Seidel: the source already reached t+h
+                ts = (ts + [t + h])[-k_pts:]
+                ys = (ys + [k.gain * y_new[sc][i]])[-k_pts:]
+            dv = split(k.dst)[1]
+            rate = comp.rates.get(dv) if opt.rates else None
+            u, r, pred = coupling_values(ts, ys, t, h, ramp=rate is not None)
+            values[dv] = u
+            if rate is not None:
+                values[rate] = r
+            used[k.dst] = (u, u + r * h)
+            if not interp:
+                used.setdefault("_pred", {})[k.src] = (pred, k.gain)
+        slaves[name].set_reals(values)
+
+    if opt.scheme == "jacobi":
+        for name in jobs:
+            exchange(name)
+        for name in jobs:
+            s = slaves[name]
+            s.call("fmi2DoStep", s.inst.do_step, t, h)
+        for name in jobs:
+            y_new[name] = slaves[name].read()
+    else:
+        for name in jobs:
+            exchange(name)
+            s = slaves[name]
+            s.call("fmi2DoStep", s.inst.do_step, t, h)
+            y_new[name] = s.read()
+    preds = used.pop("_pred", {})
+    if opt.reject_tol is not None:
+        for src, (pred, gain) in preds.items():
+            sc, sv = split(src)
+            actual = gain * y_new[sc][slaves[sc].index[sv]]
+            tol = opt.reject_tol * max(abs(gain) * scale.get(src, 0.0), abs(actual), 1e-12)
+            err = max(err, abs(pred - actual) / tol)
+    return y_new, err, used
+
+
+# ---------------------------------------------------------------------- summary
+def last_revolution(result: CosimResult, samples: int = 360) -> tuple[np.ndarray, dict]:
+    """Uniform-in-time resampling of the last full crank revolution: (times, {component: outputs})."""
+    t = result.time
+    phi = result.series("compressor.crank.angle")
+    if phi[-1] - phi[0] < 2 * math.pi:
+        raise RunError("the run is shorter than one revolution: no cycle to summarize")
+    t_a = float(np.interp(phi[-1] - 2 * math.pi, phi, t))
+    tt = t_a + (t[-1] - t_a) * np.arange(samples) / samples
+    out = {}
+    for n, y in result.outputs.items():
+        out[n] = np.column_stack([np.interp(tt, t, y[:, j]) for j in range(y.shape[1])])
+    return tt, out
+
+
+def _first(result, *names):
+    for n in names:
+        if result.has(n):
+            return n
+    return None
+
+
+def _vector(result, prefix):
+    """The three components of an output vector, e.g. suspension.displacement.{x,y,z}."""
+    comp, name = split(prefix)
+    if comp not in result.output_names:
+        return None
+    cols = [f"{name}.{a}" for a in "xyz"]
+    if all(c in result.output_names[comp] for c in cols):
+        return [f"{comp}.{c}" for c in cols]
+    return None
+
+
+def summarize(result: CosimResult, samples: int = 360) -> dict:
+    """Figures of the last revolution; the keys of ``compressor-fmu run`` plus the system's."""
+    tt, cyc = last_revolution(result, samples)
+    comp_names = result.output_names["compressor"]
+    if tuple(comp_names) != tuple(OUTPUT_NAMES):
+        idx = [comp_names.index(n) for n in OUTPUT_NAMES]
+        comp_y = cyc["compressor"][:, idx]
+    else:
+        comp_y = cyc["compressor"]
+    s = steady.summarize(comp_y, "flexible")
+    period = float(tt[1] - tt[0]) * samples
+    dt = period / samples
+
+    def col(var):
+        c, n = split(var)
+        return cyc[c][:, result.output_names[c].index(n)]
+
+    speed_var = _first(result, "motor.speed", "compressor.crank.speed")
+    w = col(speed_var)
+    fig = {
+        "rms_load_N": s["rms_load_N"], "max_load_N": s["max_load_N"], "torque_Nm": s["torque_Nm"],
+        "orbit_um": s.get("orbit_um"),
+        "mean_speed_rad_s": float(w.mean()),
+        "mean_speed_rpm": float(w.mean() * 60 / (2 * math.pi)),
+        "speed_ripple_rad_s": float(w.max() - w.min()),
+        "speed_ripple_rel": float((w.max() - w.min()) / w.mean()),
+        "revolution_s": period,
+        "warnings": list(s["warnings"]),
+    }
+    lt = col("compressor.shaft.load_torque")
+    fig["load_torque_Nm"] = {"mean": float(lt.mean()), "min": float(lt.min()), "max": float(lt.max())}
+    motor = {}
+    for name in ("current", "power", "loss", "torque"):
+        if result.has(f"motor.{name}"):
+            v = col(f"motor.{name}")
+            motor[name] = {"mean": float(v.mean()), "rms": float(np.sqrt(np.mean(v ** 2))),
+                           "min": float(v.min()), "max": float(v.max())}
+    if motor:
+        fig["motor"] = motor
+    block = {}
+    for prefix in ("suspension.displacement", "suspension.position", "suspension.rotation"):
+        vec = _vector(result, prefix)
+        if vec:
+            d = np.column_stack([col(v) for v in vec])
+            block[split(prefix)[1]] = {
+                "amplitude": [float(x) for x in (d.max(0) - d.min(0)) / 2],
+                "max_abs": [float(x) for x in np.abs(d).max(0)]}
+    if block:
+        fig["block"] = block
+    if "suspension" in result.output_names:
+        springs = {}
+        for n in result.output_names["suspension"]:
+            if "spring" in n:
+                v = col(f"suspension.{n}")
+                springs[n] = {"rms": float(np.sqrt(np.mean(v ** 2))), "max_abs": float(np.abs(v).max())}
+        if springs:
+            fig["spring_forces_N"] = springs
+    fig["energy_J"] = _energy_balance(result, col, dt, tt)
+    fig["coupling"] = coupling_summary(result, tt[0])
+    return fig
+
+
+def _energy_balance(result, col, dt, tt) -> dict:
+    """Energy over the last revolution [J] (rectangle rule on the uniform samples:
+    periodic signals, spectrally accurate)."""
+    e = {}
+    w_c = col("compressor.crank.speed")
+    e["shaft_work"] = float(np.sum(col("compressor.shaft.load_torque") * w_c) * dt)
+    e["shaft_work_with_spin_inertia"] = float(np.sum(col("compressor.shaft.torque") * w_c) * dt)
+    e["bearing_dissipation"] = float(np.sum(col("compressor.bearing.dissipation")) * dt)
+    p = col("compressor.cylinder.pressure") - float(result.system.component("compressor").parameters.get(
+        "shell_pressure", 0.0))
+    V = col("compressor.cylinder.volume")
+    e["gas_work"] = float(-np.sum(0.5 * (p + np.roll(p, -1)) * (np.roll(V, -1) - V)))
+    # shaft work (without the rotor's spin inertia) = gas work + bearing dissipation
+    # (+ the change of the rod's and piston's kinetic energy: zero over a periodic cycle)
+    e["mechanism_residual"] = e["shaft_work"] - e["gas_work"] - e["bearing_dissipation"]
+    if result.has("motor.power"):
+        e["electrical_input"] = float(np.sum(col("motor.power")) * dt)
+        J = result.system.component("motor").parameters.get("inertia")
+        w = col("motor.speed")
+        w_end = float(np.interp(tt[0] + dt * len(tt), result.time, result.series("motor.speed")))
+        e["rotor_kinetic_change"] = 0.5 * float(J) * (w_end ** 2 - w[0] ** 2) if J else 0.0
+        if result.has("motor.loss"):
+            # electrical input = shaft work + motor losses (+ the rotor's kinetic energy change)
+            e["motor_losses"] = float(np.sum(col("motor.loss")) * dt)
+            e["motor_residual"] = (e["electrical_input"] - e["shaft_work"] - e["motor_losses"]
+                                   - e["rotor_kinetic_change"])
+    return e
+
+
+def coupling_summary(result: CosimResult, t_from: float) -> dict:
+    """Per power pair: energy through it and the summed residual since ``t_from``, and
+    the largest per-step residual over the run."""
+    out = {}
+    sel = result.time > t_from
+    for name, r in result.residual.items():
+        E = float(np.sum(result.energy[name][sel]))
+        R = float(np.sum(r[sel]))
+        out[name] = {"energy_J": E, "residual_J": R,
+                     "residual_rel": abs(R) / max(abs(E), 1e-300) if E else None,
+                     "residual_abs_sum_J": float(np.sum(np.abs(r[sel]))),
+                     "max_step_residual_J": float(np.max(np.abs(r))) if r.size else 0.0}
+    return out
+
+
+# ---------------------------------------------------------------------- the main job
+def fmus_of(system: System, build_dir="build", overrides: Optional[dict] = None, log=None) -> dict:
+    """FMU path of every component: ``overrides[name]`` or ``<build_dir>/<fmu>.fmu`` (the
+    product FMUs are built first when they are missing or out of date)."""
+    from .build import FMU_SRC, build_all
+    from .fmu_build import build_fmu, fmu_up_to_date
+
+    overrides = dict(overrides or {})
+    try:
+        built = {p.stem: p for p in build_all(build_dir, log=log)}
+        for c in system.components:
+            script = FMU_SRC / f"{c.fmu}.py"
+            if c.name in overrides or c.fmu in built or not script.is_file():
+                continue
+            # a facade not (yet) among the product FMUs: build it the same way
+            res, reqs = [FMU_SRC / "compressor_dynamics"], ["numpy", "scipy"]
+            target = Path(build_dir) / f"{c.fmu}.fmu"
+            if not fmu_up_to_date(script, res, target, reqs):
+                target = build_fmu(script, Path(build_dir), res, reqs)
+                if log:
+                    log(f"built: {target}")
+            built[c.fmu] = target
+    except (RuntimeError, OSError, ValueError) as exc:
+        raise RunError(f"building the FMUs failed: {exc}") from None
+    paths = {}
+    for c in system.components:
+        path = Path(overrides.get(c.name) or built.get(c.fmu) or Path(build_dir) / f"{c.fmu}.fmu")
+        if not path.is_file():
+            raise RunError(f"component {c.name!r}: no FMU {path} (is fmu_src/{c.fmu}.py in the product "
+                           "FMUs of harness/build.py?)")
+        paths[c.name] = path
+    return paths
+
+
+def compare(cosim: dict, reference: dict) -> dict:
+    """Relative error of every figure of ``cosim`` against ``reference`` (same keys)."""
+    out = {}
+    for key, ref in reference.items():
+        val = cosim.get(key)
+        if isinstance(ref, dict) and isinstance(val, dict):
+            sub = compare(val, ref)
+            if sub:
+                out[key] = sub
+        elif isinstance(ref, list) and isinstance(val, list) and len(ref) == len(val):
+            out[key] = [abs(a - b) / abs(b) if b else None for a, b in zip(val, ref)]
+        elif isinstance(ref, (int, float)) and isinstance(val, (int, float)) and not isinstance(ref, bool):
+            out[key] = abs(val - ref) / abs(ref) if ref else None
+    return out
+
+
+def run_system(out="results_cosim", system: Optional[System] = None, options: Optional[CosimOptions] = None,
+               *, build_dir="build", fmus: Optional[dict] = None, reference: bool = False,
+               reference_factory=None, plots: bool = True, log=None, progress=None) -> dict:
+    """Run the co-simulation into the results folder ``out`` (atomically); return summary.json.
+
+    ``reference``: also solve the monolithic reference (harness/monolithic.py, or
+    ``reference_factory(system, result)`` returning a dict of the same figures) and add
+    "monolithic_reference" with the relative error of each figure.
+    """
+    from .system import compressor_system
+
+    system = system or compressor_system()
+    options = options or CosimOptions()
+    paths = fmus_of(system, build_dir, fmus, log=log)
+    with ResultsFolder(out) as tmp:
+        result = run_cosim(system, paths, options, csv_path=tmp / "cosim.csv", progress=progress)
+        summary = {
+            "complete": result.complete,
+            "error": result.error,
+            "system": system.name,
+            "components": {c.name: str(paths[c.name]) for c in system.components},
+            "connections": [[k.src, k.dst, k.gain] for k in system.connections],
+            "scheme": options.scheme, "order": options.order, "rates": options.rates,
+            "step_s": options.step, "stop_s": options.stop, "reject_tol": options.reject_tol,
+            "steps": result.steps, "rejected_steps": result.rejected,
+            "simulated_time_s": float(result.time[-1] - result.time[0]),
+            "wall_time_s": result.wall_time_s,
+            "csv": "cosim.csv",
+            "plots": [],
+        }
+        try:
+            summary.update(summarize(result))
+        except RunError as exc:
+            summary.setdefault("warnings", []).append(f"no cycle summary: {exc}")
+        if reference and result.complete:
+            if reference_factory is None:
+                from .monolithic import reference_figures as reference_factory
+            ref = reference_factory(system, result)
+            summary["monolithic_reference"] = {"figures": ref, "relative_error": compare(summary, ref)}
+        if plots and result.steps > 1:
+            summary["plots"] = [p.name for p in make_plots(tmp, result)]
+        _atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=2, default=float) + "\n")
+    return summary
+
+
+# ---------------------------------------------------------------------- plots
+COSIM_PLOTS = {"speed_torque.png": (1000, 700), "motor.png": (1000, 450), "block.png": (1000, 700),
+               "springs.png": (1000, 450), "coupling.png": (1000, 550)}
+
+
+def make_plots(out_dir, result: CosimResult) -> list:
+    """PNG plots of a co-simulation over the whole run (harness/plots.py's helpers)."""
+    from .plots import DPI, _plt, _save
+
+    plt = _plt()
+    out = []
+    t_ms = result.time * 1e3
+
+    def fig(name, rows):
+        w, h = COSIM_PLOTS[name]
+        f, ax = plt.subplots(rows, 1, figsize=(w / DPI, h / DPI), dpi=DPI, layout="constrained", sharex=True)
+        return f, np.atleast_1d(ax)
+
+    f, ax = fig("speed_torque.png", 2)
+    sp = _first(result, "motor.speed", "compressor.crank.speed")
+    ax[0].plot(t_ms, result.series(sp) * 60 / (2 * math.pi), lw=0.8)
+    ax[0].set_ylabel("speed [rpm]")
+    ax[1].plot(t_ms, result.series("compressor.shaft.load_torque"), lw=0.8, label="compressor shaft.load_torque")
+    if result.has("motor.torque"):
+        ax[1].plot(t_ms, result.series("motor.torque"), lw=0.8, label="motor electromagnetic torque")
+    ax[1].set_ylabel("torque [N·m]")
+    ax[1].set_xlabel("time [ms]")
+    ax[1].legend(loc="upper right")
+    out.append(_save(f, out_dir, "speed_torque.png"))
+    if result.has("motor.current"):
+        f, ax = fig("motor.png", 1)
+        ax[0].plot(t_ms, result.series("motor.current"), lw=0.8)
+        ax[0].set_ylabel("stator current RMS [A]")
+        ax[0].set_xlabel("time [ms]")
+        out.append(_save(f, out_dir, "motor.png"))
+    vecs = [v for v in (_vector(result, "suspension.displacement"), _vector(result, "suspension.rotation")) if v]
+    if vecs:
+        f, ax = fig("block.png", len(vecs))
+        for a, vec in zip(ax, vecs):
+            k = 1e6 if "displacement" in vec[0] else 1e3
+            for v in vec:
+                a.plot(t_ms, result.series(v) * k, lw=0.8, label=v.rsplit(".", 1)[1])
+            a.set_ylabel(("block displacement [µm]" if k == 1e6 else "block rotation [mrad]"))
+            a.legend(loc="upper right")
+        ax[-1].set_xlabel("time [ms]")
+        out.append(_save(f, out_dir, "block.png"))
+    springs = [n for n in result.output_names.get("suspension", ()) if "spring" in n]
+    if springs:
+        f, ax = fig("springs.png", 1)
+        for n in springs:
+            ax[0].plot(t_ms, result.series(f"suspension.{n}"), lw=0.6, label=n)
+        ax[0].set_ylabel("spring force [N]")
+        ax[0].set_xlabel("time [ms]")
+        ax[0].legend(loc="upper right", fontsize=7, ncol=3)
+        out.append(_save(f, out_dir, "springs.png"))
+    if result.residual:
+        f, ax = fig("coupling.png", 2)
+        for name, w in result.power.items():
+            ax[0].plot(t_ms, w[:, 0], lw=0.8, label=f"{name} (a)")
+        for name, r in result.residual.items():
+            ax[1].plot(t_ms, np.cumsum(r), lw=0.8, label=name)
+        ax[0].set_ylabel("coupling power [W]")
+        ax[1].set_ylabel("cumulative energy residual [J]")
+        ax[1].set_xlabel("time [ms]")
+        ax[0].legend(loc="upper right", fontsize=8)
+        ax[1].legend(loc="upper right", fontsize=8)
+        out.append(_save(f, out_dir, "coupling.png"))
+    return out
