@@ -75,7 +75,7 @@ FREQUENCY_MAX = 400.0  # Hz
 class MotorInfo:
     """Name, unit, description and bounds of one :class:`MotorParams` field (FMU table).
 
-    ``strict``: the bounds are exclusive."""
+    ``min`` is exclusive when ``strict_min`` (e.g. resistances > 0), ``max`` inclusive."""
 
     name: str
     unit: str
