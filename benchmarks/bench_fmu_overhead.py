@@ -20,7 +20,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(REPO), str(REPO / "fmu_src")]
 
 from compressor_dynamics import gas, parameters, simulation  # noqa: E402
-from harness.build import build_all  # noqa: E402
+from harness.build import build_one  # noqa: E402
 
 
 def bench_direct(model, n, h, omega, cycle):
@@ -75,7 +75,7 @@ def main(argv=None) -> int:
     h, omega = 1e-4, 3261 * 2 * math.pi / 60
     cycle = gas.IdealCycle(parameters.preset("kurka2012"))
     out_dir = args.out_dir or Path(tempfile.mkdtemp(prefix="bench_fmu_"))
-    (fmu,) = build_all(out_dir)
+    fmu = build_one("CompressorDynamics", out_dir)
     direct, ref = bench_direct(args.model, args.steps, h, omega, cycle)
     via_fmu, got = bench_fmpy(fmu, args.model, args.steps, h, omega, cycle)
     same = max(abs(a - b) for a, b in zip(ref, got)) <= 1e-9 * max(1.0, max(abs(a) for a in ref))

@@ -36,8 +36,18 @@ def fmu_path(product: ProductFmu, out_dir) -> Path:
     return Path(out_dir) / f"{product.script.stem}.fmu"
 
 
+def build_one(name: str, out_dir="build", force: bool = False,
+              log: Optional[Callable[[str], None]] = None) -> Path:
+    """Build (or find up to date) the product FMU whose model identifier is ``name``."""
+    for product in PRODUCT_FMUS:
+        if product.script.stem == name:
+            return build_all(out_dir, force, log, only=(product,))[0]
+    known = ", ".join(p.script.stem for p in PRODUCT_FMUS)
+    raise ValueError(f"no product FMU named {name!r} (known: {known})")
+
+
 def build_all(out_dir="build", force: bool = False,
-              log: Optional[Callable[[str], None]] = None) -> list[Path]:
+              log: Optional[Callable[[str], None]] = None, only=None) -> list[Path]:
     """Build every product FMU into ``out_dir``; return their paths.
 
     Parameters
@@ -48,9 +58,11 @@ def build_all(out_dir="build", force: bool = False,
         Rebuild even when an FMU is up to date with its sources.
     log : callable, optional
         Receives one line per FMU ("built ..." / "up to date ...").
+    only : sequence of ProductFmu, optional
+        Build only these (default: every product FMU).
     """
     out = []
-    for product in PRODUCT_FMUS:
+    for product in (PRODUCT_FMUS if only is None else only):
         target = fmu_path(product, out_dir)
         reqs = list(product.requirements)
         if not force and fmu_up_to_date(product.script, list(product.resources), target, reqs):

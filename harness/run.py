@@ -621,11 +621,11 @@ def run_paper(out="results", models=MODELS, *, build_dir="build", preset=paramet
     """
     from fmpy import read_model_description
 
-    from .build import build_all
+    from .build import build_one
 
     if fmu is None:
         try:
-            (fmu,) = [f for f in build_all(build_dir, log=log) if f.stem == "CompressorDynamics"]
+            fmu = build_one("CompressorDynamics", build_dir, log=log)
         except (RuntimeError, OSError, ValueError) as exc:
             raise RunError(f"building the FMU failed: {exc}") from None
     fmu = Path(fmu)

@@ -58,13 +58,23 @@ def test_compiled_jacobian_matches_differences():
 
 
 def test_compiled_run_reproduces_the_numpy_run():
-    a = steady.run_periodic(P, "flexible", "speed", cycles=3, backend="numpy", samples_per_cycle=120)
-    b = steady.run_periodic(P, "flexible", "speed", cycles=3, backend="numba", samples_per_cycle=120)
-    for k in parameters.BEARINGS:
-        assert abs(a.summary["rms_load_N"][k] / b.summary["rms_load_N"][k] - 1) < 1e-8
-        assert abs(a.summary["orbit_um"][k]["rms_radius"] / b.summary["orbit_um"][k]["rms_radius"] - 1) < 1e-7
-    scale = np.abs(a.outputs).max(axis=0) + 1e-30
-    assert np.max(np.abs(a.outputs - b.outputs) / scale) < 1e-6
+    # The two paths integrate the same equations with different linear algebra (the
+    # compiled Radau factorises m x m Schur complements, the reference the full n x n
+    # matrices), so their step sequences differ; their difference must then be the
+    # integration error, shrinking with the tolerance.
+    def pair(rtol, atol):
+        kw = dict(cycles=2, samples_per_cycle=90, rtol=rtol, atol=atol)
+        a = steady.run_periodic(P, "flexible", "speed", backend="numpy", **kw)
+        b = steady.run_periodic(P, "flexible", "speed", backend="numba", **kw)
+        rms = max(abs(a.summary["rms_load_N"][k] / b.summary["rms_load_N"][k] - 1) for k in parameters.BEARINGS)
+        out = np.max(np.abs(a.outputs - b.outputs) / (np.abs(a.outputs).max(axis=0) + 1e-30))
+        return rms, out
+
+    rms_tight, out_tight = pair(1e-8, 1e-6)
+    assert rms_tight < 1e-8 and out_tight < 1e-6
+    rms_default, out_default = pair(1e-6, 1e-4)
+    assert rms_default < 1e-5 and out_default < 1e-3
+    assert out_tight < 0.05 * out_default
 
 
 def test_compiled_state_copies_exactly_and_pickles():

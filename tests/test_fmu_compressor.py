@@ -1,6 +1,6 @@
 """Acceptance tests of the CompressorDynamics FMU (GitHub issue 3).
 
-The FMU is built once per session into a temporary folder (harness.build.build_all).
+The FMU is built once per session into a temporary folder (harness.build.build_one).
 pythonfmu FMUs run inside this process: never import fmu_support or the facade
 script here (the FMU would use that copy). The physics library itself is imported
 to drive a reference Simulator directly; the FMU then shares that module, which is
@@ -30,7 +30,7 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
         sys.path.insert(0, _p)
 from compressor_dynamics import gas, parameters, simulation  # noqa: E402
 from compressor_dynamics.flexible import Frame  # noqa: E402
-from harness.build import build_all, interface_markdown  # noqa: E402
+from harness.build import build_one, interface_markdown  # noqa: E402
 from harness.fmu_build import build_fmu  # noqa: E402
 
 NAMES = simulation.OUTPUT_NAMES
@@ -47,8 +47,7 @@ LOADS = {"primary": "xy", "secondary": "xy", "eccentric": "xy", "piston_skirt": 
 # ---------------------------------------------------------------------- fixtures and helpers
 @pytest.fixture(scope="session")
 def fmu(tmp_path_factory) -> Path:
-    (path,) = build_all(tmp_path_factory.mktemp("build"))
-    return path
+    return build_one("CompressorDynamics", tmp_path_factory.mktemp("build"))
 
 
 @pytest.fixture(scope="session")
@@ -276,7 +275,7 @@ def test_interface_document_is_generated_from_the_fmu(fmu):
 
 def test_build_skips_unchanged_fmu_and_cli(fmu, capsys):
     mtime = fmu.stat().st_mtime_ns
-    assert build_all(fmu.parent) == [fmu] and fmu.stat().st_mtime_ns == mtime
+    assert build_one("CompressorDynamics", fmu.parent) == fmu and fmu.stat().st_mtime_ns == mtime
     from harness.cli import main
 
     assert main(["build", "-o", str(fmu.parent)]) == 0

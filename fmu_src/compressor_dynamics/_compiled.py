@@ -138,10 +138,11 @@ class CompiledStepperState:
         self.y = np.array(y, dtype=float)
         self.f = np.zeros(n)
         self.jac = np.zeros((n, n))
-        self.lu_r = np.zeros((n, n))
-        self.piv_r = np.zeros(n, dtype=np.int64)
-        self.lu_c = np.zeros((n, n), dtype=np.complex128)
-        self.piv_c = np.zeros(n, dtype=np.int64)
+        m = n // 2  # y = (q, q'): the Newton matrices are factorised as m x m Schur complements
+        self.lu_r = np.zeros((m, m))
+        self.piv_r = np.zeros(m, dtype=np.int64)
+        self.lu_c = np.zeros((m, m), dtype=np.complex128)
+        self.piv_c = np.zeros(m, dtype=np.int64)
         self.y_old = np.zeros(n)
         self.Q = np.zeros((n, 3))
 
@@ -166,11 +167,9 @@ class CompiledStepperState:
         return self.copy()
 
     def forget_history(self) -> None:
-        """As StepperState.forget_history: inputs changed."""
+        """As StepperState.forget_history: inputs changed, f must be re-evaluated."""
         self.fl[0] = 0  # f
         self.fl[2] = 0  # jac current
-        self.fl[4] = 0  # polynomial
-        self.sc[3] = self.sc[4] = np.nan
 
 
 if numba is not None:
@@ -893,17 +892,42 @@ if numba is not None:
 
     @njit(cache=True)
     def _factor(jac, h, LUr, pivr, LUc, pivc):
-        n = jac.shape[0]
-        mr = _MU_REAL / h
-        mc = _MU_COMPLEX / h
-        for i in range(n):
-            for j in range(n):
-                LUr[i, j] = -jac[i, j]
-                LUc[i, j] = -jac[i, j]
-            LUr[i, i] += mr
-            LUc[i, i] += mc
+        """LU of the Schur complements of (μ/h I - J) for both Radau eigenvalues μ.
+
+        The state is y = (q, q'), so J = [[0, I], [A, B]] exactly, and
+        (γ I - J) x = r reduces to (γ² I - γ B - A) x_q = r_v + (γ I - B) r_q,
+        x_v = γ x_q - r_q: an m x m factorisation (m = n/2) instead of n x n, 8x fewer flops.
+        """
+        m = LUr.shape[0]
+        gr = _MU_REAL / h
+        gc = _MU_COMPLEX / h
+        for i in range(m):
+            for j in range(m):
+                a = jac[m + i, j]
+                b = jac[m + i, m + j]
+                LUr[i, j] = -gr * b - a
+                LUc[i, j] = -gc * b - a
+            LUr[i, i] += gr * gr
+            LUc[i, i] += gc * gc
         lu_factor(LUr, pivr)
         lu_factor(LUc, pivc)
+
+    @njit(cache=True)
+    def _solve_schur(LU, piv, jac, gamma, r):
+        """Solve (γ I - J) x = r with the factorised Schur complement (see _factor)."""
+        m = LU.shape[0]
+        t = np.empty(m, dtype=r.dtype)
+        for i in range(m):
+            acc = r[m + i] + gamma * r[i]
+            for j in range(m):
+                acc -= jac[m + i, m + j] * r[j]
+            t[i] = acc
+        xq = lu_solve(LU, piv, t)
+        x = np.empty(2 * m, dtype=r.dtype)
+        for i in range(m):
+            x[i] = xq[i]
+            x[m + i] = gamma * xq[i] - r[i]
+        return x
 
     @njit(cache=True)
     def radau_advance(t_end, sc, fl, cnt, y, f, jac, LUr, pivr, LUc, pivc, y_old, Q, md, rtol, atol, max_step, newton_tol, jac_rate, jac_every_step):
@@ -1004,8 +1028,8 @@ if numba is not None:
                                 + Fst[2, i] * (_TI[1, 2] + 1j * _TI[2, 2])
                                 - mc * (W[1, i] + 1j * W[2, i])
                             )
-                        dr = lu_solve(LUr, pivr, f_real)
-                        dc = lu_solve(LUc, pivc, f_cplx)
+                        dr = _solve_schur(LUr, pivr, jac, _MU_REAL / h, f_real)
+                        dc = _solve_schur(LUc, pivc, jac, _MU_COMPLEX / h, f_cplx)
                         acc = 0.0
                         for i in range(n):
                             dW[0, i] = dr[i]
@@ -1044,7 +1068,7 @@ if numba is not None:
                 for i in range(n):
                     y_new[i] = y[i] + Z[2, i]
                     f_real[i] = f[i] + (Z[0, i] * _E[0] + Z[1, i] * _E[1] + Z[2, i] * _E[2]) / h
-                ev = lu_solve(LUr, pivr, f_real)
+                ev = _solve_schur(LUr, pivr, jac, _MU_REAL / h, f_real)
                 for i in range(n):
                     scale[i] = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
                     err_v[i] = ev[i] / scale[i]
@@ -1057,7 +1081,7 @@ if numba is not None:
                     cnt[CN_NFEV] += 1
                     for i in range(n):
                         f_real[i] = fs[i] + (Z[0, i] * _E[0] + Z[1, i] * _E[1] + Z[2, i] * _E[2]) / h
-                    ev = lu_solve(LUr, pivr, f_real)
+                    ev = _solve_schur(LUr, pivr, jac, _MU_REAL / h, f_real)
                     for i in range(n):
                         err_v[i] = ev[i] / scale[i]
                     err = _rms(err_v)

@@ -113,7 +113,8 @@ class SimState:
         return self.stepper.y
 
     def copy(self) -> "SimState":
-        return copy.deepcopy(self)
+        # held is a tuple of floats and t_in a float: immutable, shared safely
+        return SimState(self.stepper.copy(), self.held, self.t_in)
 
 
 def _check_finite(name, v, lo=-math.inf, hi=math.inf):

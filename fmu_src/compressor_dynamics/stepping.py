@@ -100,11 +100,13 @@ class StepperState:
         return copy.deepcopy(self)
 
     def forget_history(self) -> None:
-        """Drop what depends on the right-hand side's inputs (call when they change)."""
+        """Drop what depends on the right-hand side's inputs (call when they change).
+
+        f(t, y) must be re-evaluated; the Jacobian, the step-size history and the last
+        collocation polynomial stay: they only steer the Newton iterations and the step
+        size, and the inputs of consecutive communication steps are close."""
         self.f = None
         self.jac_current = False
-        self.h_old = self.err_old = None
-        self.t_old = self.y_old = self.Q = None
 
 
 def _rms(x):

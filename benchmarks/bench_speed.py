@@ -1,0 +1,221 @@
+"""Speed of the flexible model: the issue-6 figures in one run.
+
+    python benchmarks/bench_speed.py            # everything (~3 min)
+    python benchmarks/bench_speed.py --quick    # skips the 100 s memory run and RK45
+
+Prints, on this machine:
+  * library (compiled and numpy backends): wall time per simulated second, flexible,
+    speed-driven, 1e-3 s communication steps, with the summary error against a tight run;
+  * the FMU through fmpy: internal cycle at 1e-3 s steps, pressure through the input port
+    (with its rate) at 1e-4 s steps; instantiation time; per-step overhead above the library;
+  * the pinned model: one cycle on a 1-degree grid;
+  * baselines: the same right-hand side (compiled) integrated by scipy's RK45, Radau, BDF;
+  * cost against simulated time (0.5, 1, 2 s) and peak memory of a streamed 10 s vs 100 s run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(REPO), str(REPO / "fmu_src")]
+
+from compressor_dynamics import _compiled, gas, parameters, pinned, steady  # noqa: E402
+from compressor_dynamics.simulation import OUT, OUTPUT_NAMES, Inputs, Simulator  # noqa: E402
+
+P = parameters.preset()
+OMEGA = P.speed
+T_REV = 2 * math.pi / OMEGA
+CYCLE = gas.IdealCycle(P)
+
+
+def last_cycle_summary(rows, h):
+    n = int(round(T_REV / h))
+    return steady.summarize(np.array(rows[-n:]), "flexible")
+
+
+def max_rel(a, b):
+    keys = [("rms_load_N", k) for k in parameters.BEARINGS] + [("max_load_N", k) for k in parameters.BEARINGS]
+    return max(abs(a[g][k] / b[g][k] - 1) for g, k in keys)
+
+
+def library_run(seconds, h, backend="numba", rtol=1e-6, atol=1e-4, outputs=True):
+    sim = Simulator(P, "flexible", "speed", CYCLE, backend=backend, rtol=rtol, atol=atol)
+    inp = Inputs(speed=OMEGA)
+    st = sim.initial_state(inp)
+    sim.advance(st, h, inp)  # load/compile kernels outside the timing
+    n = int(round(seconds / h))
+    rows = []
+    t0 = time.perf_counter()
+    for k in range(1, n + 1):
+        st = sim.advance(st, k * h, inp)
+        if outputs:
+            rows.append(sim.outputs(st, inp))
+    return time.perf_counter() - t0, rows, st
+
+
+def fmu_instance(fmu, **start):
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    t0 = time.perf_counter()
+    inst = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)), modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
+    inst.instantiate()
+    inst.setupExperiment(startTime=0.0)
+    inst.enterInitializationMode()
+    for name, value in start.items():
+        (inst.setString if isinstance(value, str) else inst.setReal)([vr[name]], [value])
+    inst.exitInitializationMode()
+    return inst, vr, time.perf_counter() - t0
+
+
+def fmu_run(fmu, seconds, h, port):
+    inst, vr, t_init = fmu_instance(fmu, pressure_source="input" if port else "cycle", speed=OMEGA)
+    out_vrs = [vr[n] for n in OUTPUT_NAMES]
+    in_vrs = [vr["pressure"], vr["pressure_rate"]]
+    n = int(round(seconds / h))
+    rows = []
+    phi = 0.0
+    t0 = time.perf_counter()
+    for k in range(n):
+        if port:
+            p0 = CYCLE.pressure(phi)
+            inst.setReal(in_vrs, [p0, (CYCLE.pressure(phi + OMEGA * h) - p0) / h])
+        inst.doStep(k * h, h)
+        out = inst.getReal(out_vrs)
+        phi = out[OUT["crank.angle"]]
+        rows.append(out)
+    wall = time.perf_counter() - t0
+    inst.terminate()
+    inst.freeInstance()
+    return wall, rows, t_init
+
+
+def scipy_baseline(method, seconds):
+    """The compiled right-hand side, integrated by scipy.integrate.solve_ivp."""
+    from scipy.integrate import solve_ivp
+
+    sim = Simulator(P, "flexible", "speed", CYCLE, backend="numba")
+    inp = Inputs(speed=OMEGA)
+    st = sim.advance(sim.initial_state(inp), 1e-4, inp)
+    md = sim._model_data(inp, 0.0)
+    out = np.empty(22)
+
+    def f(t, y):
+        _compiled.flex_rhs(t, y, md, out)
+        return out.copy()
+
+    J = np.empty((22, 22))
+
+    def jac(t, y):
+        f0 = f(t, y)
+        _compiled.hybrid_jacobian(t, y, f0, md, sim.integrator.atol, J)
+        return J.copy()
+
+    kw = dict(rtol=1e-6, atol=sim.integrator.atol)
+    if method != "RK45":
+        kw["jac"] = jac
+    t0 = time.perf_counter()
+    sol = solve_ivp(f, (0.0, seconds), st.y.copy(), method=method, **kw)
+    return time.perf_counter() - t0, sol
+
+
+def memory_run(seconds):
+    """Peak RSS [MB] of a child process that runs `seconds` and streams outputs to disk."""
+    code = f"""
+import sys, resource, tempfile, csv
+sys.path[:0] = [{str(REPO)!r}, {str(REPO / 'fmu_src')!r}]
+from compressor_dynamics import gas, parameters
+from compressor_dynamics.simulation import Inputs, Simulator
+p = parameters.preset(); sim = Simulator(p, 'flexible', 'speed', gas.IdealCycle(p)); inp = Inputs(speed=p.speed)
+st = sim.initial_state(inp)
+with tempfile.TemporaryFile('w') as fh:
+    w = csv.writer(fh)
+    for k in range(1, int(round({seconds} / 1e-3)) + 1):
+        st = sim.advance(st, k * 1e-3, inp)
+        w.writerow(sim.outputs(st, inp).tolist())
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+"""
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return float(r.stdout.strip()), time.perf_counter() - t0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="skip the 100 s memory run and RK45")
+    args = ap.parse_args(argv)
+    print(f"flexible model, speed-driven, {OMEGA * 60 / 2 / math.pi:.0f} rpm, ideal cycle; 1 s simulated = {1 / T_REV:.1f} revolutions")
+
+    # Reference summaries: tight tolerances, the same sampling.
+    _, ref_rows, _ = library_run(1.0, 1e-3 / 4, rtol=1e-8, atol=1e-6)
+    ref = last_cycle_summary(ref_rows[3::4], 1e-3)  # the same sample times as the 1e-3 s runs
+
+    wall, rows, st = library_run(1.0, 1e-3)
+    c = st.stepper.counters
+    err = max_rel(last_cycle_summary(rows, 1e-3), ref)
+    print(f"library, numba,  1e-3 s steps + outputs: {wall:7.3f} s per simulated s "
+          f"(target <= 0.02); summaries vs tight run {err * 100:.3f} %; {c.nstep} steps, {c.nfev} rhs, {c.njev} Jacobians")
+    wall_np, _, _ = library_run(0.05, 1e-3, backend="numpy", outputs=False)
+    print(f"library, numpy,  1e-3 s steps:           {wall_np / 0.05:7.3f} s per simulated s (the reference path)")
+    for loose in ((1e-5, 1e-3),):
+        wall_l, rows_l, st_l = library_run(1.0, 1e-3, rtol=loose[0], atol=loose[1])
+        err_l = max_rel(last_cycle_summary(rows_l, 1e-3), ref)
+        print(f"library, numba, rtol {loose[0]:g} atol {loose[1]:g}: {wall_l:7.3f} s per simulated s; summaries vs tight run {err_l * 100:.3f} %")
+    for secs in (0.5, 2.0):
+        w, _, _ = library_run(secs, 1e-3, outputs=False)
+        print(f"  cost for {secs:g} s simulated: {w:6.3f} s  ({w / secs:.3f} s per simulated s)")
+
+    from harness.build import build_one
+
+    fmu = build_one("CompressorDynamics", tempfile.mkdtemp(prefix="bench_speed_"))
+    wall_f, rows_f, t_init = fmu_run(fmu, 1.0, 1e-3, port=False)
+    err_f = max_rel(last_cycle_summary(rows_f, 1e-3), ref)
+    print(f"FMU (fmpy), internal cycle, 1e-3 s steps: {wall_f:7.3f} s per simulated s (target <= 0.05); summaries vs tight run {err_f * 100:.3f} %")
+    wall_p, rows_p, _ = fmu_run(fmu, 1.0, 1e-4, port=True)
+    ref4 = None
+    _, rl4, _ = library_run(1.0, 1e-4)
+    ref4 = last_cycle_summary(rl4, 1e-4)
+    err_p = max_rel(last_cycle_summary(rows_p, 1e-4), ref4)
+    print(f"FMU (fmpy), pressure input + rate, 1e-4 s: {wall_p:7.3f} s per simulated s (target <= 0.2); vs library with the internal cycle {err_p * 100:.3f} %")
+    w_lib4, _, _ = library_run(0.2, 1e-4)
+    w_fmu4, _, _ = fmu_run(fmu, 0.2, 1e-4, port=False)
+    n4 = int(round(0.2 / 1e-4))
+    print(f"FMU instantiation + initialisation: {t_init:.3f} s (target <= 0.5); per-step cost above the library "
+          f"(setReal+doStep+getReal of {len(OUTPUT_NAMES)} outputs): {(w_fmu4 - w_lib4) / n4 * 1e6:.1f} us (target <= 20)")
+
+    phi = np.radians(np.arange(360.0))
+    pr = CYCLE.pressure(phi)
+    pinned.solve_pinned(P, phi, pr)
+    t0 = time.perf_counter()
+    for _ in range(200):
+        pinned.solve_pinned(P, phi, pr)
+    print(f"pinned model, one cycle on a 1-degree grid: {(time.perf_counter() - t0) / 200 * 1e3:.3f} ms (target <= 1)")
+
+    seconds = 0.02
+    own, _, _ = library_run(seconds, seconds, outputs=False)
+    print(f"baselines over {seconds} s simulated (same compiled rhs; solve_ivp rtol 1e-6): this stepper {own:.3f} s")
+    for method in (("Radau", "BDF") if args.quick else ("Radau", "BDF", "RK45")):
+        w, sol = scipy_baseline(method, seconds)
+        print(f"  scipy {method:5s}: {w:7.3f} s, {sol.t.size - 1} steps ({(sol.t.size - 1) * T_REV / seconds:.0f} per revolution), "
+              f"{w / own:.1f}x this stepper, status {sol.status}")
+    if not args.quick:
+        for secs in (10.0, 100.0):
+            mb, w = memory_run(secs)
+            print(f"streamed run of {secs:g} s simulated: peak RSS {mb:.0f} MB, {w:.1f} s wall")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
