@@ -41,6 +41,7 @@ def main() -> int:
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     args = ap.parse_args()
     (fmu,) = [f for f in build_all(REPO / "build") if f.stem == "CompressorDynamics"]
+    print(f"load average before (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
     times = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -59,6 +60,8 @@ def main() -> int:
             print(f"{n} worker(s): {args.points} {args.model} points in {res.compute_s:6.2f} s "
                   f"({res.compute_s / args.points:.2f} s/point; with cluster start-up and warm-up {total:.2f} s)",
                   flush=True)
+    print(f"load average (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in os.getloadavg())} -- other processes "
+          "on the cores lower the speed-up")
     if 1 in times:
         for n in times:
             if n != 1:

@@ -697,7 +697,8 @@ class SweepResult:
     failed: int
     missing: int  # not done (interrupted)
     interrupted: bool
-    wall_time_s: float
+    wall_time_s: float  # this run, cluster start-up included
+    compute_s: float = 0.0  # first submission to last result
     plots: list = field(default_factory=list)
     workers: int = 0
 
@@ -771,6 +772,7 @@ def run_sweep(spec_path, out=None, *, fmu=None, build_dir="build", scheduler=Non
     t0 = time.perf_counter()
     interrupted = False
     n_workers = 0
+    compute = 0.0
     if todo:
         data = fmu.read_bytes()
         plugin = FmuPlugin(data, fmu.name)
@@ -782,6 +784,7 @@ def run_sweep(spec_path, out=None, *, fmu=None, build_dir="build", scheduler=Non
                 else len(cl.scheduler_info().get("workers", {}))
             log(f"dask: {n_workers} worker(s) at {cl.scheduler.address}")
             cl.register_plugin(plugin, name=plugin.name)
+            t_submit = time.perf_counter()
             writer = csv.writer(fh)
             base = {"model": spec.model, "step": spec.step, "cycles": spec.cycles,
                     "max_cycles": spec.max_cycles, "tol": spec.tol, "fmu_digest": plugin.digest,
@@ -826,6 +829,7 @@ def run_sweep(spec_path, out=None, *, fmu=None, build_dir="build", scheduler=Non
             finally:
                 if bar is not None:
                     bar.close()
+                compute = time.perf_counter() - t_submit
                 with contextlib.suppress(Exception):
                     cl.unregister_worker_plugin(plugin.name)
     wall = time.perf_counter() - t0
@@ -839,7 +843,7 @@ def run_sweep(spec_path, out=None, *, fmu=None, build_dir="build", scheduler=Non
     _atomic_write(folder.out / "sweep.json", json.dumps(meta, indent=2) + "\n")
     return SweepResult(out=folder.out, total=len(points), skipped=len(done), ran=len(records) - len(done),
                        ok=ok, failed=len(records) - ok, missing=len(points) - len(records),
-                       interrupted=interrupted, wall_time_s=wall, plots=pngs, workers=n_workers)
+                       interrupted=interrupted, wall_time_s=wall, compute_s=compute, plots=pngs, workers=n_workers)
 
 
 # ---------------------------------------------------------------------- plots
