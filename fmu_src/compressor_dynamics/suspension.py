@@ -303,7 +303,7 @@ def output_names(n_springs: int = 4) -> tuple:
     for grp in ("displacement", "rotation", "velocity", "acceleration", "angular_velocity", "angular_acceleration"):
         names += [f"block.{grp}.{a}" for a in _AXES]
     for i in range(1, n_springs + 1):
-        names += [f"spring.{i}.force.{a}" for a in _AXES]
+        names += [f"spring{i}.force.{a}" for a in _AXES]
     return tuple(names)
 
 
