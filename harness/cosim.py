@@ -619,7 +619,8 @@ def compare(cosim: dict, reference: dict) -> dict:
             sub = compare(val, ref)
             if sub:
                 out[key] = sub
-        elif isinstance(ref, list) and isinstance(val, list) and len(ref) == len(val):
+        elif (isinstance(ref, list) and isinstance(val, list) and len(ref) == len(val)
+              and all(isinstance(x, (int, float)) for x in (*ref, *val))):
             out[key] = [abs(a - b) / abs(b) if b else None for a, b in zip(val, ref)]
         elif isinstance(ref, (int, float)) and isinstance(val, (int, float)) and not isinstance(ref, bool):
             out[key] = abs(val - ref) / abs(ref) if ref else None

@@ -1,0 +1,204 @@
+"""SSP 1.0 export of the compressor system (``build/CompressorSystem.ssp``) and runners.
+
+:func:`export_ssp` writes ``SystemStructure.ssd`` (one system, one ssd:Component per
+harness/system.py component, component-to-component ssd:Connections -- libcosim needs
+them -- with an ssc:LinearTransformation where the gain is not 1, each component's
+parameter values inline as ssd:ParameterBindings) and the FMUs in ``resources/``.
+
+Runners: :func:`run_libcosim` (libcosimpy, ``CosimExecution.from_ssp_file``; its
+fixed-step algorithm is Jacobi with the outputs held) and :func:`run_fmpy`
+(``fmpy.ssp.simulation.simulate_ssp``, also Jacobi with outputs held). fmpy 0.3's SSP
+simulation has three gaps, which :func:`run_fmpy` bridges without changing the
+algorithm: its connectors start at 0 (so the first step would see speed 0 and pressure
+0: each connector starts from its FMU's value after initialization instead), it cannot
+set String parameters (``model``, ``pressure_source``: setString added), and it applies
+no LinearTransformation (gains): :func:`run_fmpy` refuses a system with a gain != 1.
+Both are compared with the harness master run as ``CosimOptions(scheme="jacobi",
+order=0)`` in tests/test_cosim.py.
+"""
+from __future__ import annotations
+
+import contextlib
+import zipfile
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from .system import System, split
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+}
+
+
+def _md(path):
+    from fmpy import read_model_description
+
+    return read_model_description(str(path), validate=False)
+
+
+def _value_xml(var, value) -> str:
+    if var.type == "Real":
+        return f"<ssv:Real value={quoteattr(repr(float(value)))}/>"
+    if var.type == "Integer":
+        return f"<ssv:Integer value=\"{int(value)}\"/>"
+    if var.type == "Boolean":
+        return f"<ssv:Boolean value=\"{'true' if value else 'false'}\"/>"
+    return f"<ssv:String value={quoteattr(str(value))}/>"
+
+
+def ssd_text(system: System, fmus: dict, start_values: dict | None = None) -> str:
+    """SystemStructure.ssd of ``system`` (FMUs at resources/<file>).
+
+    ``start_values``: extra {component: {variable: value}} (e.g. initial inputs)."""
+    start_values = start_values or {}
+    used = {c.name: set() for c in system.components}
+    for k in system.connections:
+        used[k.src_component].add(split(k.src)[1])
+        used[k.dst_component].add(split(k.dst)[1])
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>',
+             f'<ssd:SystemStructureDescription xmlns:ssd="{NS["ssd"]}" xmlns:ssc="{NS["ssc"]}" '
+             f'xmlns:ssv="{NS["ssv"]}" version="1.0" name="{system.name}">',
+             f'  <ssd:System name="{system.name}" description={quoteattr(system.description)}>',
+             "    <ssd:Elements>"]
+    for c in system.components:
+        md = _md(fmus[c.name])
+        vars_ = {v.name: v for v in md.modelVariables}
+        lines.append(f'      <ssd:Component name="{c.name}" type="application/x-fmu-sharedlibrary" '
+                     f'source="resources/{Path(fmus[c.name]).name}">')
+        lines.append("        <ssd:Connectors>")
+        for v in md.modelVariables:
+            if v.name in used[c.name] and v.causality in ("input", "output"):
+                lines.append(f'          <ssd:Connector name="{v.name}" kind="{v.causality}"><ssc:Real/></ssd:Connector>')
+        lines.append("        </ssd:Connectors>")
+        values = {**c.parameters, **start_values.get(c.name, {})}
+        if values:
+            lines += ["        <ssd:ParameterBindings>", "          <ssd:ParameterBinding>",
+                      "            <ssd:ParameterValues>",
+                      f'              <ssv:ParameterSet version="1.0" name="{c.name}"><ssv:Parameters>']
+            for name, value in values.items():
+                if name in vars_:
+                    lines.append(f"                <ssv:Parameter name={quoteattr(name)}>{_value_xml(vars_[name], value)}"
+                                 "</ssv:Parameter>")
+            lines += ["              </ssv:Parameters></ssv:ParameterSet>", "            </ssd:ParameterValues>",
+                      "          </ssd:ParameterBinding>", "        </ssd:ParameterBindings>"]
+        lines.append("      </ssd:Component>")
+    lines += ["    </ssd:Elements>", "    <ssd:Connections>"]
+    for k in system.connections:
+        (sc, sv), (dc, dv) = split(k.src), split(k.dst)
+        head = (f'      <ssd:Connection startElement="{sc}" startConnector="{sv}" '
+                f'endElement="{dc}" endConnector="{dv}"')
+        if k.gain != 1.0:
+            lines.append(head + f'><ssc:LinearTransformation factor="{k.gain!r}" offset="0"/></ssd:Connection>')
+        else:
+            lines.append(head + "/>")
+    lines += ["    </ssd:Connections>", "  </ssd:System>",
+              '  <ssd:DefaultExperiment startTime="0"/>', "</ssd:SystemStructureDescription>", ""]
+    return "\n".join(lines)
+
+
+def export_ssp(system: System, fmus: dict, path="build/CompressorSystem.ssp", start_values=None) -> Path:
+    """Write the SSP archive (atomically) and return its path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", ssd_text(system, fmus, start_values))
+        for c in system.components:
+            z.write(fmus[c.name], f"resources/{Path(fmus[c.name]).name}")
+    tmp.replace(path)
+    return path
+
+
+def extract(path, to) -> Path:
+    to = Path(to)
+    with zipfile.ZipFile(path) as z:
+        z.extractall(to)
+    return to
+
+
+# ---------------------------------------------------------------------- runners
+def run_libcosim(ssp_dir, step: float, stop: float, variables) -> dict:
+    """Run an extracted SSP with libcosim; ``variables`` ("component.variable") sampled
+    after every step: {"time": (N,), var: (N,)} (t = step, 2 step, ...)."""
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimObserver import CosimObserver
+
+    NSEC = 1_000_000_000
+    n = int(round(stop / step))
+    ex = CosimExecution.from_ssp_file(str(Path(ssp_dir).resolve()), step_size=int(round(step * NSEC)))
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(obs)
+    refs = {}
+    for var in variables:
+        comp, name = split(var)
+        idx = ex.slave_index_from_instance_name(comp)
+        ref = next(v.reference for v in ex.slave_variables(idx) if v.name.decode() == name)
+        refs[var] = (idx, ref)
+    out = {v: [] for v in variables}
+    times = []
+    for k in range(n):
+        if not ex.step():
+            raise RuntimeError(f"libcosim step {k} (t = {k * step:g} s) failed")
+        times.append((k + 1) * step)
+        for var, (idx, ref) in refs.items():
+            out[var].append(obs.last_real_values(idx, [ref])[0])
+    res = {v: np.array(x) for v, x in out.items()}
+    res["time"] = np.array(times)
+    del CosimVariableType
+    return res
+
+
+@contextlib.contextmanager
+def _fmpy_bridged(start_values: dict):
+    """fmpy.ssp.simulation with String parameters and connectors that start at the FMU's
+    own values (see the module notes); restored afterwards."""
+    import fmpy.ssp.simulation as sim
+
+    orig_set, orig_inst = sim.set_value, sim.instantiate_fmu
+
+    def set_value(component, name, value):
+        var = component.variables[name]
+        if var.type == "String":
+            component.fmu.setString([var.valueReference], [str(value)])
+        else:
+            orig_set(component, name, value)
+
+    def instantiate_fmu(component, ssp_unzipdir, start_time, stop_time=None, parameter_set=None):
+        orig_inst(component, ssp_unzipdir, start_time, stop_time, parameter_set)
+        for connector in component.connectors:
+            connector.value = sim.get_value(component, connector.name)
+
+    sim.set_value, sim.instantiate_fmu = set_value, instantiate_fmu
+    try:
+        yield sim
+    finally:
+        sim.set_value, sim.instantiate_fmu = orig_set, orig_inst
+
+
+class _Param:
+    def __init__(self, name, value):
+        self.name, self.value = name, value
+
+
+class _ParamSet:
+    def __init__(self, values: dict):
+        self.parameters = [_Param(k, v) for k, v in values.items()]
+
+
+def run_fmpy(ssp_path, system: System, step: float, stop: float, start_values=None) -> np.ndarray:
+    """fmpy.ssp.simulation.simulate_ssp of the archive; the structured array it returns
+    (row time t holds the values after the step from t)."""
+    if any(k.gain != 1.0 for k in system.connections):
+        raise ValueError("fmpy's SSP simulation ignores LinearTransformation: the system has gains != 1")
+    values = {}
+    for c in system.components:
+        for k, v in {**c.parameters, **(start_values or {}).get(c.name, {})}.items():
+            values[f"{c.name}.{k}"] = v
+    with _fmpy_bridged(values) as sim:
+        return sim.simulate_ssp(str(ssp_path), start_time=0.0, stop_time=stop - 0.5 * step, step_size=step,
+                                parameter_set=_ParamSet(values))
