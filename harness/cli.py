@@ -222,7 +222,75 @@ def add_sweep_command(subparsers) -> None:
     p.set_defaults(handler=cmd_sweep)
 
 
-COMMANDS = (add_build_command, add_run_command, add_validate_command, add_sweep_command)
+# ---------------------------------------------------------------------- cosim
+def cmd_cosim(args: argparse.Namespace) -> int:
+    from .cosim import CosimOptions, run_system
+    from .run import RunError, quiet_stderr
+    from .system import compressor_system
+
+    error = None
+    with quiet_stderr(not args.debug):
+        try:
+            system = compressor_system(args.preset, gas=args.gas, suspension=args.suspension)
+            options = CosimOptions(step=args.step, stop=args.stop, scheme=args.scheme, order=args.order,
+                                   rates=not args.no_rates, reject_tol=args.reject_tol)
+            summary = run_system(args.out, system, options, build_dir=args.build_dir, reference=args.reference,
+                                 plots=not args.no_plots, log=None if args.quiet else print)
+        except RunError as exc:
+            error = exc
+    if error is not None:
+        return _fail("cosim", error)
+    if not summary["complete"]:
+        print(f"compressor-fmu cosim: error: {summary['error']} (results up to then in {args.out}/, "
+              "marked incomplete)", file=sys.stderr)
+        return 1
+    if not args.quiet:
+        print(f"{summary['scheme']}, order {summary['order']}, step {summary['step_s']:g} s: "
+              f"mean speed {summary.get('mean_speed_rpm', float('nan')):.1f} rpm, ripple "
+              f"{summary.get('speed_ripple_rad_s', float('nan')):.3f} rad/s, {summary['steps']} steps "
+              f"({summary['rejected_steps']} rejected), {summary['wall_time_s']:.1f} s wall")
+        ref = summary.get("monolithic_reference")
+        if ref:
+            e = ref["relative_error"]
+            print(f"vs monolithic reference: mean speed {e.get('mean_speed_rad_s', float('nan')):.2e}, ripple "
+                  f"{e.get('speed_ripple_rad_s', float('nan')):.2e}, RMS loads "
+                  + ", ".join(f"{b} {v:.1e}" for b, v in e.get("rms_load_N", {}).items()))
+        print(f"wrote {args.out}/: summary.json, cosim.csv" + (", " + ", ".join(summary["plots"]) if summary["plots"] else ""))
+    return 0
+
+
+def add_cosim_command(subparsers) -> None:
+    from .cosim import ORDERS, SCHEMES
+
+    p = subparsers.add_parser(
+        "cosim", help="co-simulate motor + compressor (+ suspension, + gas) through fmpy",
+        description=("Co-simulate the compressor system of harness/system.py (fixed-step Jacobi or Gauss-Seidel, "
+                     "input extrapolation, optional step rejection); write cosim.csv, summary.json and plots "
+                     "into the output folder (atomically; an FMU error keeps the results up to then, marked "
+                     "incomplete). See docs/cosim.md."))
+    p.add_argument("--scheme", choices=SCHEMES, default="gauss-seidel", help="default: gauss-seidel")
+    p.add_argument("--order", type=int, choices=ORDERS, default=2, help="input extrapolation order (default: 2)")
+    p.add_argument("--no-rates", action="store_true", help="do not pass the extrapolated slope through *_rate inputs")
+    p.add_argument("--step", type=float, default=1e-4, help="communication step [s] (default: 1e-4)")
+    p.add_argument("--stop", type=float, default=0.1, help="stop time [s] (default: 0.1)")
+    p.add_argument("--reject-tol", type=float, metavar="REL",
+                   help="reject and halve a step whose coupling extrapolation error exceeds REL (relative)")
+    p.add_argument("--gas", action=argparse.BooleanOptionalAction, default=False,
+                   help="include the GasCycle FMU (default: no, the compressor's ideal cycle)")
+    p.add_argument("--suspension", action=argparse.BooleanOptionalAction, default=False,
+                   help="include the Suspension FMU (default: no, fixed housing)")
+    p.add_argument("--reference", action="store_true",
+                   help="also solve the monolithic reference and add the comparison to summary.json")
+    p.add_argument("--preset", default="kurka2012", help="compressor parameter preset (default: kurka2012)")
+    p.add_argument("-o", "--out", type=Path, default=Path("results_cosim"), help="output folder (default: results_cosim)")
+    p.add_argument("--build-dir", type=Path, default=Path("build"), help="where the FMUs are built/found")
+    p.add_argument("--no-plots", action="store_true", help="no PNG plots")
+    p.add_argument("-q", "--quiet", action="store_true", help="errors only")
+    p.add_argument("--debug", action="store_true", help="tracebacks and the FMUs' own stderr")
+    p.set_defaults(handler=cmd_cosim)
+
+
+COMMANDS = (add_build_command, add_run_command, add_validate_command, add_sweep_command, add_cosim_command)
 
 
 # ---------------------------------------------------------------------- errors
