@@ -57,9 +57,12 @@ def main() -> int:
             total = time.perf_counter() - t0
             assert res.ok == args.points, f"{res.failed} point(s) failed"
             times[n] = res.compute_s
+            busy = sum(r["wall_time_s"] for r in res.records)
+            cpu = sum(r["cpu_time_s"] for r in res.records)
             print(f"{n} worker(s): {args.points} {args.model} points in {res.compute_s:6.2f} s "
-                  f"({res.compute_s / args.points:.2f} s/point; with cluster start-up and warm-up {total:.2f} s)",
-                  flush=True)
+                  f"({res.compute_s / args.points:.2f} s/point; with cluster start-up and warm-up {total:.2f} s); "
+                  f"per point: {busy / args.points:.2f} s wall, {cpu / args.points:.2f} s CPU; "
+                  f"points running at once: {busy / res.compute_s:.2f}", flush=True)
     print(f"load average (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in os.getloadavg())} -- other processes "
           "on the cores lower the speed-up")
     if 1 in times:

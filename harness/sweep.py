@@ -521,7 +521,7 @@ def worker_id() -> str:
 def run_point(task: dict) -> dict:
     """Run one point (on a worker). Returns a record; a point the FMU rejects (or any
     other exception) is a record with status ``failed`` and the error."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rec = {"index": task["index"], "key": task["key"], "values": task["values"], "status": "failed",
            "error": "", "summary": None, "worker": worker_id()}
     fmu = _WORKER_FMUS.get(task["fmu_digest"]) or Path(task["fmu_path"])
@@ -538,6 +538,7 @@ def run_point(task: dict) -> dict:
         except Exception as exc:  # noqa: BLE001 -- recorded, the sweep goes on
             rec["error"] = f"{type(exc).__name__}: {exc}"
     rec["wall_time_s"] = time.perf_counter() - t0
+    rec["cpu_time_s"] = time.process_time() - c0  # the worker process's CPU time (all its threads)
     return rec
 
 
@@ -701,6 +702,7 @@ class SweepResult:
     compute_s: float = 0.0  # first submission to last result
     plots: list = field(default_factory=list)
     workers: int = 0
+    records: list = field(default_factory=list)  # the records of the points run now
 
 
 def prepare(spec_path, fmu=None, build_dir="build"):
@@ -843,7 +845,8 @@ def run_sweep(spec_path, out=None, *, fmu=None, build_dir="build", scheduler=Non
     _atomic_write(folder.out / "sweep.json", json.dumps(meta, indent=2) + "\n")
     return SweepResult(out=folder.out, total=len(points), skipped=len(done), ran=len(records) - len(done),
                        ok=ok, failed=len(records) - ok, missing=len(points) - len(records),
-                       interrupted=interrupted, wall_time_s=wall, compute_s=compute, plots=pngs, workers=n_workers)
+                       interrupted=interrupted, wall_time_s=wall, compute_s=compute, plots=pngs, workers=n_workers,
+                       records=[r for k, r in records.items() if k not in done])
 
 
 # ---------------------------------------------------------------------- plots
