@@ -118,6 +118,8 @@ class Frame:
         for n in ("acceleration", "omega", "alpha"):
             object.__setattr__(self, n, np.array(getattr(self, n), dtype=float).reshape(3))
         object.__setattr__(self, "is_fixed", not (self.acceleration.any() or self.omega.any() or self.alpha.any()))
+        # rows acceleration, omega, alpha: the layout the compiled kernels take
+        object.__setattr__(self, "matrix", np.array([self.acceleration, self.omega, self.alpha]))
 
 
 FIXED = Frame()

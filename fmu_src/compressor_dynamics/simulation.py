@@ -70,7 +70,7 @@ OUTPUT_NAMES, OUTPUT_UNITS, OUTPUT_DESCRIPTIONS = _output_table()
 OUT = {n: i for i, n in enumerate(OUTPUT_NAMES)}
 
 
-@dataclass
+@dataclass(frozen=True)
 class Inputs:
     """Values at the start of one communication step, held (or ramped) over it.
 
@@ -90,9 +90,14 @@ class Inputs:
     pressure_rate: float = 0.0
 
     def key(self) -> tuple:
-        fr = self.frame
-        return (self.speed, self.torque, self.pressure, self.speed_rate, self.torque_rate, self.pressure_rate,
-                tuple(fr.acceleration), tuple(fr.omega), tuple(fr.alpha))
+        """The values as a tuple (inputs are immutable: computed once)."""
+        k = self.__dict__.get("_key")
+        if k is None:
+            fr = self.frame
+            k = (self.speed, self.torque, self.pressure, self.speed_rate, self.torque_rate, self.pressure_rate,
+                 *fr.acceleration.tolist(), *fr.omega.tolist(), *fr.alpha.tolist())
+            object.__setattr__(self, "_key", k)
+        return k
 
 
 @dataclass
@@ -173,6 +178,8 @@ class Simulator:
         self.drive = drive
         self.source = pressure
         self.torque_source = torque
+        self._checked = None  # the last Inputs object validated
+        self._md = (None, None)  # (Inputs, model data) last built for the compiled kernels
         self.flex = FlexibleModel(params, laws)
         self.rtol, self.atol = rtol, atol
         self.integrator = Radau5(rtol=rtol, atol=self._atol(atol), max_step=max_step, first_step=1e-5)
@@ -241,6 +248,13 @@ class Simulator:
 
     def check_inputs(self, inputs: Inputs) -> Inputs:
         """Validate inputs; raise ValueError naming the bad one."""
+        if inputs is self._checked:  # immutable, validated already
+            return inputs
+        self._check_inputs(inputs)
+        self._checked = inputs
+        return inputs
+
+    def _check_inputs(self, inputs: Inputs) -> None:
         if self.drive == "speed":
             _check_finite("speed", inputs.speed, 0.0, 2e3)
         elif self.torque_source is None:
@@ -250,12 +264,12 @@ class Simulator:
         for name, v, lim in (("speed_rate", inputs.speed_rate, 1e6), ("torque_rate", inputs.torque_rate, 1e7), ("pressure_rate", inputs.pressure_rate, 1e12)):
             _check_finite(name, v, -lim, lim)
         fr = inputs.frame
-        for name, vec, lim in (("block acceleration", fr.acceleration, 1e4), ("block angular velocity", fr.omega, 1e3), ("block angular acceleration", fr.alpha, 1e6)):
-            for a, v in zip("xyz", vec):
-                _check_finite(f"{name} {a}", v, -lim, lim)
+        if not fr.is_fixed:
+            for name, vec, lim in (("block acceleration", fr.acceleration, 1e4), ("block angular velocity", fr.omega, 1e3), ("block angular acceleration", fr.alpha, 1e6)):
+                for a, v in zip("xyz", vec):
+                    _check_finite(f"{name} {a}", v, -lim, lim)
         if self.model == "pinned" and not fr.is_fixed:
             raise ValueError("block motion inputs need the flexible model (the pinned model assumes a fixed housing)")
-        return inputs
 
     def initial_state(self, inputs: Inputs, t0: float = 0.0, crank_angle: float = 0.0, start: str = "quasi-static") -> SimState:
         """A consistent start: the rigid mechanism at ``crank_angle`` turning at the input
@@ -390,16 +404,23 @@ class Simulator:
         return new
 
     def _model_data(self, inputs: Inputs, t_in: float):
-        """The tuple the compiled kernels take: drive, inputs, pressure source, parameters, workspace."""
-        if self._spec is not None:
-            kind, consts, xa, xp = self._spec
-        else:
-            consts = np.array([float(inputs.pressure), float(inputs.pressure_rate), t_in])
-            kind, xa, xp = 0, self._nowhere, self._nowhere
-        fr = inputs.frame
-        frame = np.array([fr.acceleration, fr.omega, fr.alpha], dtype=float)
-        drive = np.array([float(inputs.torque), float(inputs.torque_rate), float(inputs.speed_rate), t_in])
-        return (self.drive == "speed", drive, frame, kind, consts, xa, xp) + self._packed + (self._ws,)
+        """The tuple the compiled kernels take: drive, inputs, pressure source, parameters, workspace.
+
+        Built once per Inputs object (immutable); only the ramps' origin t_in is updated."""
+        last, md = self._md
+        if last is not inputs:
+            if self._spec is not None:
+                kind, consts, xa, xp = self._spec
+            else:
+                consts = np.array([float(inputs.pressure), float(inputs.pressure_rate), 0.0])
+                kind, xa, xp = 0, self._nowhere, self._nowhere
+            drive = np.array([float(inputs.torque), float(inputs.torque_rate), float(inputs.speed_rate), 0.0])
+            md = (self.drive == "speed", drive, inputs.frame.matrix, kind, consts, xa, xp) + self._packed + (self._ws,)
+            self._md = (inputs, md)
+        md[1][3] = t_in
+        if self._spec is None:
+            md[4][2] = t_in
+        return md
 
     def _advance_compiled(self, st, t_end, inputs: Inputs, t_in: float):
         md = self._model_data(inputs, t_in)
