@@ -597,10 +597,21 @@ class GasCycleModel:
 
     def outputs(self, state: GasCycleState, inputs: GasCycleInputs, t_in: float | None = None) -> np.ndarray:
         """Outputs (order :data:`OUTPUT_NAMES`) at ``state``, V extrapolated from ``t_in``
-        (default: the start of the step that led to ``state``; ``t_in=state.t``: inputs just set)."""
+        (default: the start of the step that led to ``state``; ``t_in=state.t``: inputs just set).
+
+        If that volume differs from ``state.v_end`` (the volume the state was advanced to)
+        the outputs show the state after the adiabatic take-up of the difference, as the next
+        :meth:`advance` will start from it. A caller that integrates ``state.stepper``
+        itself (e.g. with :meth:`rhs_driven`) must set ``state.v_end`` to the volume at
+        ``state.t``.
+        """
         t_in = state.t_in if t_in is None else t_in
         V = inputs.volume + inputs.volume_rate * (state.t - t_in)
         y = state.y
+        if state.v_end is not None and V != state.v_end:
+            # inputs set since the last step: show the state the next step will start from
+            y = y.copy()
+            self._volume_jump(y, state.v_end, float(V), float(inputs.volume_rate))
         f = self._fluxes(y[None, :], np.array([V]), np.array([float(inputs.volume_rate)]))
         a = self.n - N_ACC
         return np.array([f["p"][0], f["T"][0], f["m"][0], f["ms"][0], f["md"][0], f["xs"][0], f["xd"][0],
