@@ -28,6 +28,8 @@ class ProductFmu:
 
 PRODUCT_FMUS = (
     ProductFmu(FMU_SRC / "CompressorDynamics.py", (FMU_SRC / "compressor_dynamics",), ("numpy", "scipy")),
+    ProductFmu(FMU_SRC / "Suspension.py", (FMU_SRC / "compressor_dynamics",), ("numpy", "scipy")),
+    ProductFmu(FMU_SRC / "GasCycle.py", (FMU_SRC / "compressor_dynamics",), ("numpy", "scipy")),
     ProductFmu(FMU_SRC / "InductionMotor.py", (FMU_SRC / "compressor_dynamics",), ("numpy", "scipy")),
 )
 
