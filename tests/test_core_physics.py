@@ -246,3 +246,22 @@ def test_load_torque_excludes_exactly_the_rotor_spin_inertia():
         d_load = o1[OUT["shaft.load_torque"]] - o0[OUT["shaft.load_torque"]]
         assert d_tau - d_load == pytest.approx(P.rotor.inertia[2, 2] * 1000.0, rel=1e-12)
         assert o0[OUT["shaft.load_torque"]] == o0[OUT["shaft.torque"]]
+
+
+def test_pinned_block_wrench_from_reactions_equals_momentum_balance():
+    # Two independent routes to the load on the block: the housing's reactions reversed
+    # (pinned.block_wrench) and the momentum balance of the moving parts at the rigid state
+    # (flexible.block_wrench, derivation eq. 4.17).
+    from compressor_dynamics.flexible import FlexibleModel
+
+    src = gas.IdealCycle(P)
+    phi = np.linspace(0, 2 * math.pi, 25)
+    for alpha in (0.0, 3e3):
+        r = pinned.solve_pinned(P, phi, src.pressure(phi), alpha=alpha)
+        F, M = pinned.block_wrench(P, r)
+        flex = FlexibleModel(P)
+        rig = [flex.rigid_state(f, P.speed, alpha) for f in phi]
+        ev = flex.evaluate(np.array([x[0] for x in rig]), np.array([x[1] for x in rig]), src.pressure(phi))
+        F2, M2 = flex.block_wrench(ev, np.array([x[2] for x in rig]), r.torque)
+        np.testing.assert_allclose(F, F2, atol=1e-10 * np.abs(F2).max())
+        np.testing.assert_allclose(M, M2, atol=1e-10 * np.abs(M2).max())

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bearings import linear_laws
+from .kinematics import cross as _cross
 from .kinematics import slider_crank
 from .parameters import BEARINGS, CompressorParams
 
@@ -70,17 +71,6 @@ def _rot(axis: int, a):
     R[..., i, j] = -s
     R[..., j, i] = s
     return R
-
-
-def _cross(a, b):
-    """Row-wise cross product of (K, 3) arrays (either may broadcast)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a1 * b2 - a2 * b1
-    out[..., 1] = a2 * b0 - a0 * b2
-    out[..., 2] = a0 * b1 - a1 * b0
-    return out
 
 
 def _skew(r):

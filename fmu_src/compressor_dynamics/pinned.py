@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import slider_crank
+from .kinematics import cross, slider_crank
 from .parameters import CompressorParams
 
 
@@ -57,6 +57,7 @@ class PinnedResult:
     piston_top: np.ndarray
     pin: np.ndarray
     pin_moment: np.ndarray
+    roll_moment: np.ndarray
     axial: np.ndarray
     piston_position: np.ndarray
     piston_velocity: np.ndarray
@@ -104,7 +105,7 @@ def solve_pinned(p: CompressorParams, phi, pressure, omega=None, alpha=0.0) -> P
     F4[:, 1] = (G_rod[:, 2] + r3w_z + L * sb * F4[:, 0]) / (L * cb)
     F3 = F4 + w
     # Pin moment (x, y) closes the rod's out-of-plane moment equations    (3.7)
-    M4 = G_rod - (np.cross(rho3c, -F3) + np.cross(rho4c, F4))
+    M4 = G_rod - (cross(rho3c, -F3) + cross(rho4c, F4))
     M4[:, 2] = 0.0
 
     # Piston: F5, F6 (y, z) and the roll constraint moment from 5 equations (3.8)
@@ -118,7 +119,7 @@ def solve_pinned(p: CompressorParams, phi, pressure, omega=None, alpha=0.0) -> P
             [r5[0], 0.0, r6[0], 0.0, 0.0],
         ]
     )
-    m_pist = np.cross(np.broadcast_to(r4, (n, 3)), -F4) - M4
+    m_pist = cross(np.broadcast_to(r4, (n, 3)), -F4) - M4
     rhs = np.empty((n, 5))
     rhs[:, 0] = F4[:, 1] - pis.mass * g[1]  # piston y acceleration is zero
     rhs[:, 1] = F4[:, 2] - pis.mass * g[2]
@@ -145,7 +146,7 @@ def solve_pinned(p: CompressorParams, phi, pressure, omega=None, alpha=0.0) -> P
     A[:, 4, 4] = 1.0
     b = np.empty((n, 5))
     b[:, 0:2] = -F3[:, 0:2] - rot.mass * g[0:2]
-    b[:, 2:5] = G_rot - np.cross(rho3, F3)
+    b[:, 2:5] = G_rot - cross(rho3, F3)
     x = np.linalg.solve(A, b[..., None])[..., 0]
     F1 = np.zeros((n, 3))
     F2 = np.zeros((n, 3))
@@ -165,7 +166,37 @@ def solve_pinned(p: CompressorParams, phi, pressure, omega=None, alpha=0.0) -> P
         piston_top=F6,
         pin=F4,
         pin_moment=M4,
+        roll_moment=u[:, 4],
         axial=axial,
         piston_position=kin.x,
         piston_velocity=kin.x_d,
     )
+
+
+def block_wrench(p: CompressorParams, r: PinnedResult):
+    """Force [N] and moment about the block origin [N m] the mechanism exerts on the block.
+
+    The reactions of the housing reversed -- journals, axial bearing, piston supports and
+    the piston's roll constraint -- plus the gas force on the cylinder head, which acts
+    on the piston axis (derivation eq. 4.17, rigid case); without the motor's reaction.
+    Each (N, 3).
+    """
+    n = r.crank_angle.shape[0]
+    on_mech = r.primary + r.secondary + r.piston_skirt + r.piston_top
+    on_mech[:, 2] += r.axial
+    f_head = (r.pressure - p.shell_pressure) * p.cylinder.area
+    F = -on_mech
+    F[:, 0] += f_head
+    rho1 = _rot_z_apply(r.crank_angle, p.rotor.primary)
+    rho2 = _rot_z_apply(r.crank_angle, p.rotor.secondary)
+    cg = np.zeros((n, 3))
+    cg[:, 0] = r.piston_position
+    cg[:, 1] = p.cylinder.offset
+    cg[:, 2] = p.cylinder.height
+    M = -(cross(rho1, r.primary) + cross(rho2, r.secondary)
+          + cross(cg + p.piston.skirt, r.piston_skirt) + cross(cg + p.piston.top, r.piston_top))
+    M[:, 0] -= r.roll_moment
+    # the head force acts on the line y = Δy, z = Δz: (0, Δz f, -Δy f)
+    M[:, 1] += p.cylinder.height * f_head
+    M[:, 2] -= p.cylinder.offset * f_head
+    return F, M

@@ -22,6 +22,7 @@ from . import _compiled, kinematics
 from .flexible import FIXED, FREE, I_PHI, I_XP, NQ, FlexibleModel, Frame
 from .gas import ConstantPressure, PressureSource
 from .parameters import BEARINGS, JOURNALS, CompressorParams
+from .pinned import block_wrench as pinned_block_wrench
 from .pinned import solve_pinned
 from .stepping import Radau5, StepFailure, StepperState
 
@@ -394,7 +395,13 @@ class Simulator:
             if st.y[k] != inputs.speed:
                 st.y[k] = inputs.speed
                 st.forget_history()
-        if self.backend == "numba":
+        if self.model == "pinned" and self.drive == "speed":
+            # φ'' = speed_rate held: the rigid mechanism's motion is known exactly
+            h = t_end - st.t
+            st.y = np.array([st.y[0] + st.y[1] * h + 0.5 * inputs.speed_rate * h * h, st.y[1] + inputs.speed_rate * h])
+            st.t = t_end
+            st.forget_history()
+        elif self.backend == "numba":
             self._advance_compiled(st, t_end, inputs, new.t_in)
         else:
             f, jac = self.rhs(inputs, new.t_in)
@@ -467,11 +474,18 @@ class Simulator:
                 out[:, i : i + 3] = getattr(r, b)
             out[:, OUT["pin.force.x"] : OUT["pin.force.x"] + 3] = r.pin
             tau = r.torque
-            rig = [flex.rigid_state(phi[k], om[k], alpha[k]) for k in range(K)]
-            q = np.array([x[0] for x in rig])
-            v = np.array([x[1] for x in rig])
-            a = np.array([x[2] for x in rig])
-            ev = flex.evaluate(q, v, pr)
+            F, Mo = pinned_block_wrench(p, r)
+            out[:, OUT["shaft.torque"]] = tau
+            out[:, OUT["shaft.load_torque"]] = tau - p.rotor.inertia[2, 2] * alpha  # spin about e_z
+            out[:, OUT["crank.angle"]] = phi
+            out[:, OUT["crank.speed"]] = om
+            out[:, OUT["piston.position"]] = r.piston_position
+            out[:, OUT["piston.velocity"]] = r.piston_velocity
+            out[:, OUT["cylinder.volume"]] = kinematics.cylinder_volume(p, r.piston_position)
+            out[:, OUT["cylinder.pressure"]] = pr
+            out[:, OUT["block.force.x"] : OUT["block.force.x"] + 3] = F
+            out[:, OUT["block.moment.x"] : OUT["block.moment.x"] + 3] = Mo
+            return out
         else:
             q, v = Y[:, :NQ], Y[:, NQ:]
             phi, om = q[:, I_PHI], v[:, I_PHI]

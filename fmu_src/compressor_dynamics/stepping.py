@@ -97,7 +97,14 @@ class StepperState:
     counters: Counters = field(default_factory=Counters)
 
     def copy(self) -> "StepperState":
-        return copy.deepcopy(self)
+        new = copy.copy(self)
+        for k, v in self.__dict__.items():
+            if isinstance(v, np.ndarray):
+                new.__dict__[k] = v.copy()
+            elif isinstance(v, tuple):  # LU factors (lu, piv)
+                new.__dict__[k] = tuple(x.copy() for x in v)
+        new.counters = copy.copy(self.counters)
+        return new
 
     def forget_history(self) -> None:
         """Drop what depends on the right-hand side's inputs (call when they change).

@@ -118,6 +118,8 @@ class Facade(Fmi2Slave):
                                       setter=lambda v: self.values.__setitem__(name, v))
         self.register_variable(var, nested=False)
         self._by_vr[var.value_reference] = spec
+        if spec.is_real:
+            self.__dict__.setdefault("_real_names", {})[var.value_reference] = name
 
     def to_xml(self, model_options: Optional[Dict[str, Any]] = None):
         """pythonfmu's XML plus units, bounds, UnitDefinitions, ModelStructure."""
@@ -179,16 +181,34 @@ class Facade(Fmi2Slave):
         if problems:
             raise FmuError("; ".join(problems))
 
+    def _check_outputs(self) -> None:
+        # Per step: all Real outputs finite (one pass), bounds only where declared.
+        cache = self.__dict__.get("_out_check")
+        if cache is None:
+            reals = [s.name for s in self.specs.values() if s.causality == "output" and s.is_real]
+            bounded = [s for s in self.specs.values() if s.causality == "output" and s.bounded]
+            cache = self._out_check = (reals, bounded)
+        reals, bounded = cache
+        v = self.values
+        if not all(map(math.isfinite, [v[n] for n in reals])) or bounded:
+            self._check_values(("output",))
+
     def _check_step_values(self) -> None:
         # Fixed parameters cannot change after initialization (checked there):
-        # per step only inputs and tunable parameters need checking.
+        # per step only inputs and tunable parameters need checking, and only when
+        # their values differ from the last ones that passed.
         specs = self.__dict__.get("_step_specs")
         if specs is None:
             specs = self._step_specs = [s for s in self.specs.values() if s.causality == "input" or (
                 s.causality == "parameter" and s.variability == "tunable")]
+            self._step_names = [s.name for s in specs]
+        current = [self.values[n] for n in self._step_names]
+        if current == self.__dict__.get("_step_checked"):
+            return
         problems = [p for s in specs for p in [s.check_value(self.values[s.name])] if p]
         if problems:
             raise FmuError("; ".join(problems))
+        self._step_checked = current
 
     def _expect_phase(self, *phases: str) -> None:
         if self.phase not in phases:
@@ -234,7 +254,7 @@ class Facade(Fmi2Slave):
             self._check_step_values()
             self.validate()
             self.step(current_time, step_size)
-            self._check_values(("output",))
+            self._check_outputs()
             self.time = current_time + step_size
             return True
         except Exception as exc:
@@ -296,7 +316,15 @@ class Facade(Fmi2Slave):
             self._fail(f"fmi2Get{kind.capitalize()}", exc)
 
     def get_real(self, vrs):
-        return self._get("real", vrs)
+        try:
+            # pythonfmu's get_real calls one bound getter per variable; this reads the
+            # values directly (the same values, 3x faster for a few dozen outputs)
+            names = self._real_names
+            return [float(self.values[names[vr]]) for vr in vrs]
+        except KeyError:
+            return self._get("real", vrs)  # not a Real: pythonfmu raises the right error
+        except Exception as exc:
+            self._fail("fmi2GetReal", exc)
 
     def get_integer(self, vrs):
         return self._get("integer", vrs)

@@ -83,6 +83,10 @@ class VarSpec:
         return isinstance(self.start, float) or (
             isinstance(self.start, int) and not isinstance(self.start, bool) and self.unit is not None)
 
+    @property
+    def bounded(self) -> bool:
+        return self.min is not None or self.max is not None
+
     def pythonfmu_variable(self, getter, setter) -> ScalarVariable:
         """Build the pythonfmu variable object bound to ``getter``/``setter``."""
         if self.is_real:
