@@ -52,8 +52,12 @@ def _install_content_cache_locator() -> None:
         return
 
     here = os.path.abspath(__file__)
-    with open(here, "rb") as fh:
-        digest = hashlib.sha256(fh.read()).hexdigest()[:20]
+    sha = hashlib.sha256()
+    # the kernels also freeze stepping.py's Radau coefficients: both files key the cache
+    for name in (here, os.path.join(os.path.dirname(here), "stepping.py")):
+        with open(name, "rb") as fh:
+            sha.update(fh.read())
+    digest = sha.hexdigest()[:20]
 
     class _ContentCacheLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
         def __init__(self, py_func, py_file):
@@ -839,34 +843,8 @@ if numba is not None:
     # -------------------------------------------------------------------------------------
     # Radau IIA (order 5): the algorithm of stepping.Radau5, compiled, on flat state arrays.
 
-    _S6 = 6.0**0.5
-    _C = np.array([(4 - _S6) / 10, (4 + _S6) / 10, 1.0])
-    _E = np.array([-13 - 7 * _S6, -13 + 7 * _S6, -1.0]) / 3
-    _MU_REAL = 3 + 3 ** (2 / 3) - 3 ** (1 / 3)
-    _MU_COMPLEX = 3 + 0.5 * (3 ** (1 / 3) - 3 ** (2 / 3)) - 0.5j * (3 ** (5 / 6) + 3 ** (7 / 6))
-    _T = np.array(
-        [
-            [0.09443876248897524, -0.14125529502095421, 0.03002919410514742],
-            [0.25021312296533332, 0.20412935229379994, -0.38294211275726192],
-            [1.0, 1.0, 0.0],
-        ]
-    )
-    _TI = np.array(
-        [
-            [4.17871859155190428, 0.32768282076106237, 0.52337644549944951],
-            [-4.17871859155190428, -0.32768282076106237, 0.47662355450055044],
-            [0.50287263494578682, -2.57192694985560522, 0.59603920482822492],
-        ]
-    )
-    _P = np.array(
-        [
-            [13 / 3 + 7 * _S6 / 3, -23 / 3 - 22 * _S6 / 3, 10 / 3 + 5 * _S6],
-            [13 / 3 - 7 * _S6 / 3, -23 / 3 + 22 * _S6 / 3, 10 / 3 - 5 * _S6],
-            [1 / 3, -8 / 3, 10 / 3],
-        ]
-    )
-    _NEWTON_MAXITER = 6
-    _NEWTON_CAP_GROWTH = 1.1
+    # The method's coefficients, shared with the reference integrator.
+    from .stepping import _C, _E, _MU_COMPLEX, _MU_REAL, _NEWTON_CAP_GROWTH, _NEWTON_MAXITER, _P, _T, _TI
 
     # Scalars of a compiled stepper state (index into `sc`), flags (`fl`) and counters (`cnt`).
     SC_T, SC_H, SC_LU_H, SC_H_OLD, SC_ERR_OLD, SC_T_OLD, SC_H_NEWTON = range(7)
