@@ -258,6 +258,7 @@ if numba is not None:
             np.empty((4, 3, 3)),  # bodies: r, a, aw, w  (body index second)
             np.empty((2, 3, 3, NQ)),  # bodies: J, Jw
             np.empty((3, 3, 3)),  # bodies: world inertia
+            np.empty(NQ, dtype=np.int64),  # pivots
         )
 
     @njit(cache=True)
@@ -268,7 +269,7 @@ if numba is not None:
         the workspace ``ws`` (see :func:`workspace`, :func:`unpack`): M, h, s, D/DR/F (5, 3)
         and the per-body arrays (index 0 rotor, 1 rod, 2 piston).
         """
-        mats, vecs, pJ, G, IJ, M, hs, dfr, bvec, bjac, bodies_I = ws
+        mats, vecs, pJ, G, IJ, M, hs, dfr, bvec, bjac, bodies_I, _piv = ws
         h = hs[0]
         s = hs[1]
         D = dfr[0]
@@ -495,34 +496,6 @@ if numba is not None:
         out[2] = frame[0, 2] + al[0] * r[1] - al[1] * r[0] + w[0] * u1 - w[1] * u0 + 2.0 * (w[0] * vel[1] - w[1] * vel[0])
 
     @njit(cache=True)
-    def solve_inplace(A, b):
-        """Solve A x = b by Gaussian elimination with partial pivoting; b becomes x, A is destroyed."""
-        n = b.shape[0]
-        for c in range(n):
-            p = c
-            big = abs(A[c, c])
-            for r in range(c + 1, n):
-                if abs(A[r, c]) > big:
-                    big = abs(A[r, c])
-                    p = r
-            if p != c:
-                for k in range(n):
-                    A[c, k], A[p, k] = A[p, k], A[c, k]
-                b[c], b[p] = b[p], b[c]
-            inv = 1.0 / A[c, c]
-            for r in range(c + 1, n):
-                f = A[r, c] * inv
-                if f != 0.0:
-                    for k in range(c + 1, n):
-                        A[r, k] -= f * A[c, k]
-                    b[r] -= f * b[c]
-        for c in range(n - 1, -1, -1):
-            acc = b[c]
-            for k in range(c + 1, n):
-                acc -= A[c, k] * b[k]
-            b[c] = acc / A[c, c]
-
-    @njit(cache=True)
     def source_pressure(phi, t, kind, consts, xa, xp):
         """Cylinder pressure of a compiled source (gas.PressureSource.compiled_spec).
 
@@ -564,7 +537,7 @@ if numba is not None:
     # Right-hand side of the flexible model, y = (q, q'), and its finite-difference Jacobian.
 
     @njit(cache=True)
-    def _accelerations(drive_speed, drive, t, M, h, s):
+    def _accelerations(drive_speed, drive, t, M, h, s, piv):
         """Solve (4.15) or (4.12) in place: h becomes q''; returns τ.
 
         drive = (τ0, τ rate, φ'' , t0): torque τ0 + rate (t - t0) or speed ramp φ'' held."""
@@ -573,14 +546,14 @@ if numba is not None:
             for k in range(NQ):
                 h[k] -= M[k, I_PHI] * alpha
                 M[k, I_PHI] = -s[k]
-            solve_inplace(M, h)
+            solve_inplace(M, h, piv)
             tau = h[I_PHI]
             h[I_PHI] = alpha
             return tau
         tau = drive[0] + drive[1] * (t - drive[3])
         for k in range(NQ):
             h[k] += tau * s[k]
-        solve_inplace(M, h)
+        solve_inplace(M, h, piv)
         return tau
 
     @njit(cache=True)
@@ -594,24 +567,10 @@ if numba is not None:
         M = ws[5]
         h = ws[6][0]
         s = ws[6][1]
-        _accelerations(drive_speed, drive, t, M, h, s)
+        _accelerations(drive_speed, drive, t, M, h, s, ws[11])
         for k in range(NQ):
             out[k] = v[k]
             out[NQ + k] = h[k]
-
-    @njit(cache=True)
-    def fd_jacobian(t, y, f0, md, atol, J):
-        """Forward differences, steps as simulation._fd_jacobian."""
-        n = y.shape[0]
-        yy = y.copy()
-        fj = np.empty(n)
-        for j in range(n):
-            yy[j] = y[j] + max(abs(y[j]) * 1e-8, atol[j] * 1e-2 + 1e-14)
-            step = yy[j] - y[j]
-            flex_rhs(t, yy, md, fj)
-            for i in range(n):
-                J[i, j] = (fj[i] - f0[i]) / step
-            yy[j] = y[j]
 
     @njit(cache=True)
     def hybrid_jacobian(t, y, f0, md, atol, J):
@@ -704,7 +663,7 @@ if numba is not None:
         D, DR, F = ws[7][0], ws[7][1], ws[7][2]
         bodies_r, bodies_a, bodies_aw, bodies_w = ws[8][0], ws[8][1], ws[8][2], ws[8][3]
         bodies_J, bodies_Jw, bodies_I = ws[9][0], ws[9][1], ws[10]
-        tau = _accelerations(drive_speed, drive, t, M, h, s)
+        tau = _accelerations(drive_speed, drive, t, M, h, s, ws[11])
         qdd = h
         diss = 0.0
         for b in range(5):
@@ -819,9 +778,9 @@ if numba is not None:
                     A[r, k] -= f * A[c, k]
 
     @njit(cache=True)
-    def lu_solve(LU, piv, b):
-        n = b.shape[0]
-        x = b.copy()
+    def lu_solve_into(LU, piv, x):
+        """Solve in place: x holds the right-hand side on entry, the solution on exit."""
+        n = x.shape[0]
         for c in range(n):
             p = piv[c]
             if p != c:
@@ -838,7 +797,18 @@ if numba is not None:
             for k in range(r + 1, n):
                 acc -= LU[r, k] * x[k]
             x[r] = acc / LU[r, r]
+
+    @njit(cache=True)
+    def lu_solve(LU, piv, b):
+        x = b.copy()
+        lu_solve_into(LU, piv, x)
         return x
+
+    @njit(cache=True)
+    def solve_inplace(A, b, piv):
+        """Solve A x = b with partial pivoting; b becomes x, A its LU factors."""
+        lu_factor(A, piv)
+        lu_solve_into(A, piv, b)
 
     # -------------------------------------------------------------------------------------
     # Radau IIA (order 5): the algorithm of stepping.Radau5, compiled, on flat state arrays.
