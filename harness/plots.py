@@ -81,7 +81,7 @@ def _closed(a):
 def _deg_axis(ax):
     ax.set_xlim(0, 360)
     ax.set_xticks(range(0, 361, 60))
-    ax.set_xlabel("crank angle φ [deg]  (0 = top dead centre)")
+    ax.set_xlabel("crank angle φ [deg] from the cylinder axis (≈ top dead centre; offset piston: TDC at asin(Δy/(L+e)))")
 
 
 def plot_pressure(out_dir, runs) -> Path:
@@ -128,7 +128,7 @@ def _five_axes(fig):
     return axes[:5], axes[5]
 
 
-ANGLE_MARKS = ((0, "^", "φ = 0° (TDC)"), (90, "s", "φ = 90°"), (180, "o", "φ = 180° (BDC)"), (270, "D", "φ = 270°"))
+ANGLE_MARKS = ((0, "^", "φ = 0° (≈ TDC)"), (90, "s", "φ = 90°"), (180, "o", "φ = 180° (≈ BDC)"), (270, "D", "φ = 270°"))
 
 
 def _mark_angles(ax, deg, u, v):
