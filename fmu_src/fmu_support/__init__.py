@@ -9,8 +9,9 @@ from pythonfmu.default_experiment import DefaultExperiment
 
 from .facade import (INITIALIZING, INSTANTIATED, STEPPING, TERMINATED, Facade,
                      FmuError)
+from .simulator_facade import SimulatorFacade
 from .units import UNITS, register_unit
 from .variables import VarSpec
 
-__all__ = ["Facade", "FmuError", "VarSpec", "DefaultExperiment", "UNITS", "register_unit",
+__all__ = ["Facade", "SimulatorFacade", "FmuError", "VarSpec", "DefaultExperiment", "UNITS", "register_unit",
            "INSTANTIATED", "INITIALIZING", "STEPPING", "TERMINATED"]

@@ -1,0 +1,196 @@
+"""Facade over a library simulator: the machinery the product FMUs share.
+
+A :class:`SimulatorFacade` subclass declares its variables in ``__init__`` (as for
+:class:`~fmu_support.facade.Facade`) and provides a few hooks; the base class does
+the rest:
+
+* the communication-point checks of ``fmi2DoStep`` (``max_communication_step``,
+  ``time_tolerance``),
+* (re)building the library simulator ``self.sim`` whenever the parameter values it
+  is built from changed (initialization, FMU-state restore),
+* the inputs object of the current input values, rebuilt only when one changed,
+* ``initialize`` / ``step`` through the library contract, mapping the library's
+  errors (``library_errors``) to :class:`FmuError`,
+* direct feedthrough: after fmi2SetReal of an input, fmi2GetReal and
+  fmi2GetFMUstate see outputs evaluated with it (when an output depends on an input),
+* fmi2SetFMUstate of a state from another (deserialized) instance.
+
+Library contract (default hooks; override them where the library differs):
+``sim.initial_state(inputs, t0=...)``, ``sim.advance(state, t_end, inputs)`` returning
+a new state with a ``t`` attribute, ``sim.outputs(state, inputs, t_in=None)`` returning
+a numpy array in the order of ``output_names`` and ``sim.check_inputs(inputs)``
+returning the validated inputs.
+"""
+from __future__ import annotations
+
+from abc import abstractmethod
+from typing import Any, Sequence
+
+from .facade import Facade, FmuError
+
+
+class SimulatorFacade(Facade):
+    """An FMU whose physics is one library simulator object (``self.sim``).
+
+    Class attributes
+    ----------------
+    input_names : tuple of str
+        FMI inputs, in the order of the key given to :meth:`build_inputs`.
+    output_names : sequence of str
+        FMI outputs, in the order of the array the simulator's ``outputs`` returns.
+    call_parameters : tuple of str
+        Parameters passed to every simulator call (e.g. tunable ones) instead of
+        being built into the simulator: changing them does not rebuild it.
+    library_errors : tuple of exception types
+        The library's errors for bad parameters, inputs or a failed step; their
+        message is what the importer sees (other exceptions are reported as bugs).
+    max_communication_step, time_tolerance : float
+        A longer doStep is discarded [s]; tolerance of currentCommunicationPoint
+        against the FMU's time [s], relative to max(1, |t|).
+    """
+
+    input_names: Sequence[str] = ()
+    output_names: Sequence[str] = ()
+    call_parameters: Sequence[str] = ()
+    library_errors: tuple = (ValueError,)
+    max_communication_step = 1.0
+    time_tolerance = 1e-9
+    copy_state_on_step = False  # the simulator's advance returns a new state; step() only rebinds
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.sim = None
+        self._sim_key = None  # values of the parameters self.sim was built from
+        self._inputs_key = None  # input values self._inputs was built from
+        self._inputs = None
+        self._outputs_key = None  # input values the published outputs were computed with
+
+    # ------------------------------------------------------------------ subclass hooks
+    @abstractmethod
+    def build_simulator(self) -> Any:
+        """The library simulator of the current parameter values ``self.values``.
+
+        May raise one of ``library_errors`` (reported as the importer's error message).
+        """
+
+    def build_inputs(self, key: tuple) -> Any:
+        """The library's inputs object of the input values ``key`` (order ``input_names``)."""
+        return key
+
+    def initial_state(self, inputs: Any) -> Any:
+        return self.sim.initial_state(inputs, t0=self.time)
+
+    def advance(self, state: Any, t_end: float, inputs: Any) -> Any:
+        return self.sim.advance(state, t_end, inputs)
+
+    def outputs(self, state: Any, inputs: Any, t_in: float | None = None) -> Any:
+        return self.sim.outputs(state, inputs, t_in=t_in)
+
+    def check_inputs(self, inputs: Any) -> Any:
+        return self.sim.check_inputs(inputs)
+
+    def initialized(self) -> None:
+        """After the initial state: set calculated parameters (``self.sim`` and ``self.state`` are set)."""
+
+    # ------------------------------------------------------------------ simulator and inputs
+    def _sync_simulator(self) -> None:
+        names = self.__dict__.get("_sim_param_names")
+        if names is None:
+            names = self._sim_param_names = tuple(
+                n for n, s in self.specs.items() if s.causality == "parameter" and n not in self.call_parameters)
+        key = tuple(self.values[n] for n in names)
+        if key != self._sim_key:
+            try:
+                self.sim = self.build_simulator()
+            except self.library_errors as exc:
+                raise FmuError(str(exc)) from None
+            self._sim_key = key
+            self._inputs_key = None  # the inputs object may depend on the simulator's configuration
+
+    def _input_key(self) -> tuple:
+        v = self.values
+        return tuple(v[n] for n in self.input_names)
+
+    def _current_inputs(self, key: tuple) -> Any:
+        if key != self._inputs_key:  # rebuilt only when an input changed
+            self._inputs = self.build_inputs(key)
+            self._inputs_key = key
+        return self._inputs
+
+    def _publish(self, out, key: tuple) -> None:
+        self.values.update(zip(self.output_names, out.tolist()))
+        self._outputs_key = key
+
+    @property
+    def direct_feedthrough(self) -> bool:
+        """True when an output depends on an input within the step (declared ``depends_on``)."""
+        flag = self.__dict__.get("_feedthrough")
+        if flag is None:
+            flag = self._feedthrough = any(
+                s.causality == "output" and (s.depends_on is None or len(s.depends_on) > 0)
+                for s in self.specs.values())
+        return flag
+
+    # ------------------------------------------------------------------ Facade hooks
+    def initialize(self) -> None:
+        self._sync_simulator()
+        key = self._input_key()
+        try:
+            inputs = self._current_inputs(key)
+            state = self.initial_state(inputs)
+            out = self.outputs(state, inputs)
+        except self.library_errors as exc:
+            raise FmuError(str(exc)) from None
+        self.state = state
+        self.initialized()
+        self._publish(out, key)
+
+    def step(self, t: float, dt: float) -> None:
+        if dt > self.max_communication_step:
+            raise FmuError(f"communication step size {dt:g} s exceeds the maximum of "
+                           f"{self.max_communication_step:g} s")
+        if abs(t - self.state.t) > self.time_tolerance * max(1.0, abs(t)):
+            raise FmuError(f"currentCommunicationPoint {t!r} s does not match the FMU's time "
+                           f"{self.state.t!r} s")
+        key = self._input_key()
+        try:
+            inputs = self._current_inputs(key)
+            state = self.advance(self.state, t + dt, inputs)
+            out = self.outputs(state, inputs)
+        except self.library_errors as exc:
+            raise FmuError(str(exc)) from None
+        self.state = state  # the base class rolls back values and state if a check fails later
+        self._publish(out, key)
+
+    # ------------------------------------------------------------------ FMI overrides
+    def _refresh_outputs(self) -> None:
+        """Direct feedthrough: after fmi2SetReal of an input, outputs reflect it (no step)."""
+        if self._outputs_key is not None and self.state is not None and self.direct_feedthrough:
+            key = self._input_key()
+            if key != self._outputs_key:
+                try:
+                    inputs = self.check_inputs(self._current_inputs(key))
+                    # the new values hold from now: evaluate them at the current time
+                    self._publish(self.outputs(self.state, inputs, t_in=self.state.t), key)
+                except self.library_errors:
+                    pass  # invalid inputs: keep the outputs; the next fmi2DoStep reports the problem
+
+    def get_real(self, vrs):
+        self._refresh_outputs()
+        return super().get_real(vrs)
+
+    def _get_fmu_state(self) -> dict:
+        self._refresh_outputs()  # saved outputs always match the saved inputs
+        return super()._get_fmu_state()
+
+    def _set_fmu_state(self, state: dict) -> None:
+        before = self._snapshot()
+        super()._set_fmu_state(state)
+        try:
+            # a state from another instance (deserialized) may carry other parameters
+            if self.state is not None:
+                self._sync_simulator()
+            self._outputs_key = self._input_key() if self.state is not None else None
+        except Exception as exc:
+            self._restore(before)
+            self._fail("fmi2SetFMUstate", exc)
