@@ -16,12 +16,12 @@ import numpy as np
 from compressor_dynamics import gas, parameters, simulation
 from compressor_dynamics.flexible import Frame
 from compressor_dynamics.stepping import StepFailure
-from fmu_support import DefaultExperiment, Facade, FmuError
+from fmu_support import DefaultExperiment, SimulatorFacade
 
 _DEFAULT = parameters.preset("kurka2012")
 _AXES = "xyz"
 
-# (name, start, unit, description); the order is the order of the key in _input_key()
+# (name, start, unit, description); the order is the order of the key given to build_inputs()
 INPUTS = (
     ("speed", _DEFAULT.speed, "rad/s",
      "shaft speed imposed by the motor (drive = speed); must be >= 0"),
@@ -79,15 +79,16 @@ SOLVER = (  # name, Simulator keyword, start (the library's default), unit, desc
 )
 
 
-class CompressorDynamics(Facade):
+class CompressorDynamics(SimulatorFacade):
     description = ("Dynamic loads of a hermetic reciprocating compressor with flexible bearings "
                    "(Kurka, Izuka & Paulino 2012): bearing, pin and block loads, shaft torque")
     author = "compressor_dynamics team"
     version = "0.1"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=0.2, step_size=1e-4)
     max_communication_step = 1.0  # s; a longer doStep is discarded (see docs/fmu_interface.md)
-    time_tolerance = 1e-9  # s, relative to max(1, |t|): currentCommunicationPoint vs the FMU's time
-    copy_state_on_step = False  # Simulator.advance returns a new SimState; step() only rebinds
+    input_names = INPUT_NAMES
+    output_names = simulation.OUTPUT_NAMES
+    library_errors = (ValueError, StepFailure)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -115,128 +116,41 @@ class CompressorDynamics(Facade):
         for name, unit, desc in zip(simulation.OUTPUT_NAMES, simulation.OUTPUT_UNITS,
                                     simulation.OUTPUT_DESCRIPTIONS):
             d(name, "output", 0.0, unit, desc, depends_on=OUTPUT_DEPENDENCIES[name])
-        self._param_names = tuple(n for n, s in self.specs.items() if s.causality == "parameter")
-        self.sim = None
-        self._sim_key = None  # parameter values self.sim was built from
-        self._inputs_key = None  # input values self._inputs was built from
-        self._inputs = None
-        self._outputs_key = None  # input values the published outputs were computed with
 
-    # ------------------------------------------------------------------ parameters
-    def _build_simulator(self) -> simulation.Simulator:
+    # ------------------------------------------------------------------ SimulatorFacade hooks
+    def build_simulator(self) -> simulation.Simulator:
         v = self.values
         try:
-            try:
-                params = parameters.from_flat({i.name: v[name] for name, i in PARAMETERS})
-            except ValueError as exc:  # name the FMI variable, not the library's
-                msg = str(exc)
-                for lib, fmi in _RENAMED.items():
-                    if msg.startswith(lib + " "):
-                        msg = fmi + msg[len(lib):]
-                raise ValueError(msg) from None
-            source = v["pressure_source"]
-            if source == "input":
-                pressure = None
-            elif source == "cycle":
-                pressure = gas.IdealCycle(params)
-            elif source == "table":
-                pressure = gas.CrankAngleTable.from_csv(v["pressure_table"] or gas.IDEAL_CYCLE_CSV)
-            else:
-                raise ValueError(f"pressure_source must be one of {', '.join(map(repr, PRESSURE_SOURCES))}, "
-                                 f"got {source!r}")
-            return simulation.Simulator(params, model=v["model"], drive=v["drive"], pressure=pressure,
-                                        **{kw: v[name] for name, kw, *_ in SOLVER})
-        except ValueError as exc:
-            raise FmuError(str(exc)) from None
+            params = parameters.from_flat({i.name: v[name] for name, i in PARAMETERS})
+        except ValueError as exc:  # name the FMI variable, not the library's
+            msg = str(exc)
+            for lib, fmi in _RENAMED.items():
+                if msg.startswith(lib + " "):
+                    msg = fmi + msg[len(lib):]
+            raise ValueError(msg) from None
+        source = v["pressure_source"]
+        if source == "input":
+            pressure = None
+        elif source == "cycle":
+            pressure = gas.IdealCycle(params)
+        elif source == "table":
+            pressure = gas.CrankAngleTable.from_csv(v["pressure_table"] or gas.IDEAL_CYCLE_CSV)
+        else:
+            raise ValueError(f"pressure_source must be one of {', '.join(map(repr, PRESSURE_SOURCES))}, "
+                             f"got {source!r}")
+        return simulation.Simulator(params, model=v["model"], drive=v["drive"], pressure=pressure,
+                                    **{kw: v[name] for name, kw, *_ in SOLVER})
 
-    def _sync_simulator(self) -> None:
-        key = tuple(self.values[n] for n in self._param_names)
-        if key != self._sim_key:
-            self.sim = self._build_simulator()
-            self._sim_key = key
+    def build_inputs(self, key: tuple) -> simulation.Inputs:
+        sim = self.sim
+        frame = Frame(np.array(key[3:6]), np.array(key[6:9]), np.array(key[9:12]))
+        return simulation.Inputs(
+            speed=key[0] if sim.drive == "speed" else None,
+            torque=key[2] if sim.drive == "torque" else 0.0,
+            pressure=key[1] if sim.source is None else None, frame=frame,
+            speed_rate=key[12] if sim.drive == "speed" else 0.0,
+            pressure_rate=key[13] if sim.source is None else 0.0,
+            torque_rate=key[14] if sim.drive == "torque" else 0.0)
 
-    # ------------------------------------------------------------------ inputs / outputs
-    def _input_key(self) -> tuple:
-        v = self.values
-        return tuple(v[n] for n in INPUT_NAMES)
-
-    def _current_inputs(self, key: tuple) -> simulation.Inputs:
-        if key != self._inputs_key:  # rebuilt only when an input changed
-            sim = self.sim
-            frame = Frame(np.array(key[3:6]), np.array(key[6:9]), np.array(key[9:12]))
-            self._inputs = simulation.Inputs(
-                speed=key[0] if sim.drive == "speed" else None,
-                torque=key[2] if sim.drive == "torque" else 0.0,
-                pressure=key[1] if sim.source is None else None, frame=frame,
-                speed_rate=key[12] if sim.drive == "speed" else 0.0,
-                pressure_rate=key[13] if sim.source is None else 0.0,
-                torque_rate=key[14] if sim.drive == "torque" else 0.0)
-            self._inputs_key = key
-        return self._inputs
-
-    def _publish(self, out: np.ndarray, key: tuple) -> None:
-        self.values.update(zip(simulation.OUTPUT_NAMES, out.tolist()))
-        self._outputs_key = key
-
-    # ------------------------------------------------------------------ Facade hooks
-    def initialize(self) -> None:
-        self._sync_simulator()
-        key = self._input_key()
-        inputs = self._current_inputs(key)
-        try:
-            state = self.sim.initial_state(inputs, t0=self.time, crank_angle=self.values["initial_crank_angle"])
-            out = self.sim.outputs(state, inputs)
-        except (ValueError, StepFailure) as exc:
-            raise FmuError(str(exc)) from None
-        self.state = state
-        self._publish(out, key)
-
-    def step(self, t: float, dt: float) -> None:
-        if dt > self.max_communication_step:
-            raise FmuError(f"communication step size {dt:g} s exceeds the maximum of "
-                           f"{self.max_communication_step:g} s")
-        if abs(t - self.state.t) > self.time_tolerance * max(1.0, abs(t)):
-            raise FmuError(f"currentCommunicationPoint {t!r} s does not match the FMU's time "
-                           f"{self.state.t!r} s")
-        key = self._input_key()
-        inputs = self._current_inputs(key)
-        try:
-            state = self.sim.advance(self.state, t + dt, inputs)
-            out = self.sim.outputs(state, inputs)
-        except (ValueError, StepFailure) as exc:
-            raise FmuError(str(exc)) from None
-        self.state = state  # the base class rolls back values and state if a check fails later
-        self._publish(out, key)
-
-    # ------------------------------------------------------------------ FMI overrides
-    def _refresh_outputs(self) -> None:
-        """Direct feedthrough: after fmi2SetReal of an input, outputs reflect it (no step)."""
-        if self._outputs_key is not None and self.state is not None:
-            key = self._input_key()
-            if key != self._outputs_key:
-                try:
-                    inputs = self.sim.check_inputs(self._current_inputs(key))
-                    # the new values hold from now: evaluate them at the current time
-                    self._publish(self.sim.outputs(self.state, inputs, t_in=self.state.t), key)
-                except (ValueError, StepFailure):
-                    pass  # invalid inputs: keep the outputs; the next fmi2DoStep reports the problem
-
-    def get_real(self, vrs):
-        self._refresh_outputs()
-        return super().get_real(vrs)
-
-    def _get_fmu_state(self) -> dict:
-        self._refresh_outputs()  # saved outputs always match the saved inputs
-        return super()._get_fmu_state()
-
-    def _set_fmu_state(self, state: dict) -> None:
-        before = self._snapshot()
-        super()._set_fmu_state(state)
-        try:
-            # a state from another instance (deserialized) may carry other parameters
-            if self.state is not None:
-                self._sync_simulator()
-            self._outputs_key = self._input_key() if self.state is not None else None
-        except Exception as exc:
-            self._restore(before)
-            self._fail("fmi2SetFMUstate", exc)
+    def initial_state(self, inputs: simulation.Inputs) -> simulation.SimState:
+        return self.sim.initial_state(inputs, t0=self.time, crank_angle=self.values["initial_crank_angle"])

@@ -16,7 +16,7 @@ import inspect
 
 from compressor_dynamics import motor
 from compressor_dynamics.stepping import StepFailure
-from fmu_support import UNITS, DefaultExperiment, Facade, FmuError, register_unit
+from fmu_support import UNITS, DefaultExperiment, SimulatorFacade, register_unit
 
 if "var" not in UNITS:  # reactive power: dimensionally W
     register_unit("var", kg=1, m=2, s=-3)
@@ -33,16 +33,17 @@ SOLVER = (  # name, InductionMotor keyword, start (the library's default), unit,
 )
 
 
-class InductionMotor(Facade):
+class InductionMotor(SimulatorFacade):
     description = ("Induction motor of a hermetic compressor (balanced two-phase equivalent of a 2-pole "
                    "PSC motor): dq flux-linkage model or steady-state torque-speed curve; carries the "
                    "rotor's polar inertia")
     author = "compressor_dynamics team"
     version = "0.1"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-4)
-    max_communication_step = 1.0  # s; a longer doStep is discarded
-    time_tolerance = 1e-9  # s, relative to max(1, |t|): currentCommunicationPoint vs the FMU's time
-    copy_state_on_step = False  # InductionMotor.advance returns a new MotorState; step() only rebinds
+    input_names = ("load_torque",)
+    output_names = motor.OUTPUT_NAMES
+    call_parameters = _TUNABLE  # the supply is passed to every call; only fixed parameters rebuild
+    library_errors = (ValueError, StepFailure)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -72,71 +73,28 @@ class InductionMotor(Facade):
           min=-motor.LOAD_TORQUE_LIMIT, max=motor.LOAD_TORQUE_LIMIT)
         for name, unit, desc in zip(motor.OUTPUT_NAMES, motor.OUTPUT_UNITS, motor.OUTPUT_DESCRIPTIONS):
             d(name, "output", 0.0, unit, desc, depends_on=())
-        self._fixed_names = tuple(n for n, s in self.specs.items()
-                                  if s.causality == "parameter" and s.variability == "fixed")
-        self.sim = None
-        self._sim_key = None  # fixed-parameter values self.sim was built from
 
-    # ------------------------------------------------------------------ parameters
-    def _build_simulator(self) -> motor.InductionMotor:
+    # ------------------------------------------------------------------ SimulatorFacade hooks
+    # The library takes the load torque and the supply as arguments: inputs = load_torque.
+    def build_simulator(self) -> motor.InductionMotor:
         v = self.values
-        try:
-            params = motor.MotorParams(**{i.name: v[i.name] for i in motor.MOTOR_PARAMETER_INFO})
-            if v["start"] not in motor.STARTS:
-                raise ValueError(f"start must be one of {', '.join(map(repr, motor.STARTS))}, got {v['start']!r}")
-            return motor.InductionMotor(params, model=v["model"], **{kw: v[name] for name, kw, *_ in SOLVER})
-        except ValueError as exc:
-            raise FmuError(str(exc)) from None
+        params = motor.MotorParams(**{i.name: v[i.name] for i in motor.MOTOR_PARAMETER_INFO})
+        if v["start"] not in motor.STARTS:
+            raise ValueError(f"start must be one of {', '.join(map(repr, motor.STARTS))}, got {v['start']!r}")
+        return motor.InductionMotor(params, model=v["model"], **{kw: v[name] for name, kw, *_ in SOLVER})
 
-    def _sync_simulator(self) -> None:
-        # the supply (tunable) is passed to every call; only fixed parameters rebuild
-        key = tuple(self.values[n] for n in self._fixed_names)
-        if key != self._sim_key:
-            self.sim = self._build_simulator()
-            self._sim_key = key
+    def build_inputs(self, key: tuple) -> float:
+        return key[0]
 
     def _supply(self) -> dict:
         return {"voltage": self.values["voltage"], "frequency": self.values["frequency"]}
 
-    def _publish(self, out) -> None:
-        self.values.update(zip(motor.OUTPUT_NAMES, out.tolist()))
+    def initial_state(self, load_torque: float) -> motor.MotorState:
+        v = self.values  # the start is computed for start_load_torque, not the input
+        return self.sim.initial_state(v["start_load_torque"], t0=self.time, start=v["start"], **self._supply())
 
-    # ------------------------------------------------------------------ Facade hooks
-    def initialize(self) -> None:
-        self._sync_simulator()
-        v = self.values
-        try:
-            state = self.sim.initial_state(v["start_load_torque"], t0=self.time, start=v["start"], **self._supply())
-            out = self.sim.outputs(state, v["load_torque"], **self._supply())
-        except (ValueError, StepFailure) as exc:
-            raise FmuError(str(exc)) from None
-        self.state = state
-        self._publish(out)
+    def advance(self, state: motor.MotorState, t_end: float, load_torque: float) -> motor.MotorState:
+        return self.sim.advance(state, t_end, load_torque, **self._supply())
 
-    def step(self, t: float, dt: float) -> None:
-        if dt > self.max_communication_step:
-            raise FmuError(f"communication step size {dt:g} s exceeds the maximum of "
-                           f"{self.max_communication_step:g} s")
-        if abs(t - self.state.t) > self.time_tolerance * max(1.0, abs(t)):
-            raise FmuError(f"currentCommunicationPoint {t!r} s does not match the FMU's time "
-                           f"{self.state.t!r} s")
-        load = self.values["load_torque"]
-        try:
-            state = self.sim.advance(self.state, t + dt, load, **self._supply())
-            out = self.sim.outputs(state, load, **self._supply())
-        except (ValueError, StepFailure) as exc:
-            raise FmuError(str(exc)) from None
-        self.state = state  # the base class rolls back values and state if a check fails later
-        self._publish(out)
-
-    # ------------------------------------------------------------------ FMI overrides
-    def _set_fmu_state(self, state: dict) -> None:
-        before = self._snapshot()
-        super()._set_fmu_state(state)
-        try:
-            # a state from another instance (deserialized) may carry other parameters
-            if self.state is not None:
-                self._sync_simulator()
-        except Exception as exc:
-            self._restore(before)
-            self._fail("fmi2SetFMUstate", exc)
+    def outputs(self, state: motor.MotorState, load_torque: float, t_in=None):
+        return self.sim.outputs(state, load_torque, **self._supply())

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from compressor_dynamics import suspension
-from fmu_support import DefaultExperiment, Facade, FmuError
+from fmu_support import DefaultExperiment, SimulatorFacade
 
 _DEFAULT = suspension.suspension_preset("hermetic")
 _AXES = "xyz"
@@ -62,15 +62,14 @@ def _parameter_table():
 PARAMETERS = _parameter_table()
 
 
-class Suspension(Facade):
+class Suspension(SimulatorFacade):
     description = ("Compressor block on coil springs inside the hermetic shell: 6-DOF rigid body, linear, "
                    "small motions about the static equilibrium; block motion and spring forces on the shell")
     author = "compressor_dynamics team"
     version = "0.1"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-4)
-    max_communication_step = 1.0  # s
-    time_tolerance = 1e-9  # s, relative to max(1, |t|)
-    copy_state_on_step = False  # Suspension.advance returns a new state; step() only rebinds
+    input_names = INPUT_NAMES
+    output_names = NAMES
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -88,13 +87,9 @@ class Suspension(Facade):
             for a in _AXES:
                 d(f"spring{k + 1}.preload.{a}", "calculatedParameter", 0.0, "N",
                   f"static force of spring {k + 1} on the shell, {a} (included in spring{k + 1}.force.{a})")
-        self._param_names = tuple(r[0] for r in PARAMETERS)
-        self.model = None
-        self._model_key = None
-        self._outputs_key = None
 
-    # ------------------------------------------------------------------ parameters
-    def _build_model(self) -> suspension.Suspension:
+    # ------------------------------------------------------------------ SimulatorFacade hooks
+    def build_simulator(self) -> suspension.Suspension:
         v = self.values
 
         def vec(prefix):
@@ -103,95 +98,24 @@ class Suspension(Facade):
         inertia = np.zeros((3, 3))
         for n, i, j in _INERTIA:
             inertia[i, j] = inertia[j, i] = v[f"inertia.{n}"]
-        try:
-            params = suspension.SuspensionParams(
-                mass=v["mass"], cg=vec("cg"), inertia=inertia,
-                springs=[vec(f"spring{k + 1}.position") for k in range(_N_SPRINGS)],
-                axial_stiffness=v["axial_stiffness"], lateral_stiffness=v["lateral_stiffness"],
-                axial_damping=v["axial_damping"], lateral_damping=v["lateral_damping"], gravity=v["gravity"],
-                reference_force=vec("reference_force"), reference_moment=vec("reference_moment"))
-        except ValueError as exc:
-            raise FmuError(str(exc)) from None
+        params = suspension.SuspensionParams(
+            mass=v["mass"], cg=vec("cg"), inertia=inertia,
+            springs=[vec(f"spring{k + 1}.position") for k in range(_N_SPRINGS)],
+            axial_stiffness=v["axial_stiffness"], lateral_stiffness=v["lateral_stiffness"],
+            axial_damping=v["axial_damping"], lateral_damping=v["lateral_damping"], gravity=v["gravity"],
+            reference_force=vec("reference_force"), reference_moment=vec("reference_moment"))
         return suspension.Suspension(params)
 
-    def _sync_model(self) -> None:
-        key = tuple(self.values[n] for n in self._param_names)
-        if key != self._model_key:
-            self.model = self._build_model()
-            self._model_key = key
-
-    # ------------------------------------------------------------------ inputs / outputs
-    def _input_key(self) -> tuple:
-        return tuple(self.values[n] for n in INPUT_NAMES)
-
-    @staticmethod
-    def _inputs(key: tuple) -> suspension.SuspensionInputs:
+    def build_inputs(self, key: tuple) -> suspension.SuspensionInputs:
         return suspension.SuspensionInputs(force=np.array(key[0:3]), moment=np.array(key[3:6]), motor_torque=key[6])
 
-    def _publish(self, out: np.ndarray, key: tuple) -> None:
-        self.values.update(zip(NAMES, out.tolist()))
-        self._outputs_key = key
+    def initial_state(self, inputs: suspension.SuspensionInputs) -> suspension.SuspensionState:
+        self.sim.check_inputs(inputs)  # the initial state is the static equilibrium: no inputs
+        return self.sim.initial_state(t0=self.time)
 
-    # ------------------------------------------------------------------ Facade hooks
-    def initialize(self) -> None:
-        self._sync_model()
-        key = self._input_key()
-        try:
-            inputs = self.model.check_inputs(self._inputs(key))
-            state = self.model.initial_state(t0=self.time)
-            out = self.model.outputs(state, inputs)
-        except ValueError as exc:
-            raise FmuError(str(exc)) from None
-        self.state = state
-        for k, f in enumerate(suspension.natural_frequencies(self.model.params)):
+    def initialized(self) -> None:
+        for k, f in enumerate(suspension.natural_frequencies(self.sim.params)):
             self.values[f"natural_frequency{k + 1}"] = float(f)
         for k in range(_N_SPRINGS):
             for i, a in enumerate(_AXES):
-                self.values[f"spring{k + 1}.preload.{a}"] = float(self.model.spring_preload[k, i])
-        self._publish(out, key)
-
-    def step(self, t: float, dt: float) -> None:
-        if dt > self.max_communication_step:
-            raise FmuError(f"communication step size {dt:g} s exceeds the maximum of {self.max_communication_step:g} s")
-        if abs(t - self.state.t) > self.time_tolerance * max(1.0, abs(t)):
-            raise FmuError(f"currentCommunicationPoint {t!r} s does not match the FMU's time {self.state.t!r} s")
-        key = self._input_key()
-        inputs = self._inputs(key)
-        try:
-            state = self.model.advance(self.state, t + dt, inputs)
-            out = self.model.outputs(state, inputs)
-        except ValueError as exc:
-            raise FmuError(str(exc)) from None
-        self.state = state
-        self._publish(out, key)
-
-    # ------------------------------------------------------------------ FMI overrides
-    def _refresh_outputs(self) -> None:
-        """Direct feedthrough: after fmi2SetReal of an input the accelerations reflect it."""
-        if self._outputs_key is not None and self.state is not None:
-            key = self._input_key()
-            if key != self._outputs_key:
-                try:
-                    inputs = self.model.check_inputs(self._inputs(key))
-                    self._publish(self.model.outputs(self.state, inputs, t_in=self.state.t), key)
-                except ValueError:
-                    pass  # invalid inputs: keep the outputs; the next fmi2DoStep reports the problem
-
-    def get_real(self, vrs):
-        self._refresh_outputs()
-        return super().get_real(vrs)
-
-    def _get_fmu_state(self) -> dict:
-        self._refresh_outputs()  # saved outputs always match the saved inputs
-        return super()._get_fmu_state()
-
-    def _set_fmu_state(self, state: dict) -> None:
-        before = self._snapshot()
-        super()._set_fmu_state(state)
-        try:
-            if self.state is not None:  # a deserialized state may carry other parameters
-                self._sync_model()
-            self._outputs_key = self._input_key() if self.state is not None else None
-        except Exception as exc:
-            self._restore(before)
-            self._fail("fmi2SetFMUstate", exc)
+                self.values[f"spring{k + 1}.preload.{a}"] = float(self.sim.spring_preload[k, i])
