@@ -63,6 +63,13 @@ class CosimOptions:
     reject_tol: Optional[float] = None  # relative coupling-error tolerance; None: no rejection
     max_halvings: int = 6  # a rejected step is halved at most this often
     start: float = 0.0
+    # fixed-point iteration of the coupling at each communication point (get/set FMU
+    # state): after the first pass every FMU is restored and redone with its inputs
+    # interpolated through the previous pass's end values, until the coupled outputs
+    # change by less than iteration_tol (relative to their running max) or `iterations`
+    # extra passes are done. 0: plain Jacobi/Gauss-Seidel (the loop broken by extrapolation).
+    iterations: int = 0
+    iteration_tol: float = 1e-8
 
     def check(self) -> None:
         if self.scheme not in SCHEMES:
@@ -75,6 +82,8 @@ class CosimOptions:
             raise RunError(f"stop {self.stop!r}: must be after the start by at least half a step")
         if self.reject_tol is not None and not self.reject_tol > 0:
             raise RunError(f"reject tolerance {self.reject_tol!r}: must be > 0")
+        if not (isinstance(self.iterations, int) and self.iterations >= 0):
+            raise RunError(f"iterations {self.iterations!r}: must be an integer >= 0")
 
 
 @dataclass
@@ -97,6 +106,7 @@ class CosimResult:
     wall_time_s: float
     csv_path: Optional[Path] = None
     messages: dict = field(default_factory=dict)
+    init_values: dict = field(default_factory=dict)  # "component.input" -> value at FMU initialization
 
     def series(self, var: str) -> np.ndarray:
         comp, name = split(var)
@@ -190,21 +200,29 @@ def _check_wiring(system: System, slaves: dict) -> None:
                 raise CosimError(f"power pair {p.name}: {s.path.name} has no variable {name!r}")
 
 
-def _instantiate(system: System, fmus: dict, passes: int = 2) -> tuple[dict, dict, dict]:
+def _instantiate(system: System, fmus: dict, passes: int = 2, max_passes: int = 12,
+                 tol: float = 1e-9) -> tuple[dict, dict, dict]:
     """Instantiate and initialize every component with consistent initial inputs.
 
     Pass 1 goes in the system's order, each FMU initialized with the inputs its already
-    initialized sources give (else its own start values); pass 2 redoes it with the
-    outputs of pass 1 for the sources not yet redone. Returns (slaves, outputs, inputs)."""
+    initialized sources give (else its own start values); every further pass redoes it
+    with the outputs of the previous pass for the sources not yet redone -- a
+    Gauss-Seidel iteration of the initial exchange. At least ``passes`` passes, then until
+    no initial input changes by more than ``tol`` (relative) or ``max_passes``: with the
+    gas model (pressure <-> volume through the bearings' quasi-static deflection) and the
+    suspension (block acceleration <-> block force) two passes leave the initial inputs
+    inconsistent by up to 5 % (the compressor's start then jumps at the first step).
+    Returns (slaves, outputs, inputs)."""
     outs: dict = {}
     slaves: dict = {}
     init_inputs: dict = {}
     try:
-        for _ in range(passes):
+        for n_pass in range(max(passes, 1, max_passes)):
             for s in slaves.values():
                 s.close()
             slaves = {}
             new_outs: dict = {}
+            prev_inputs = dict(init_inputs)
             for c in system.components:
                 s = _Slave(c, fmus[c.name])
                 slaves[c.name] = s
@@ -219,6 +237,10 @@ def _instantiate(system: System, fmus: dict, passes: int = 2) -> tuple[dict, dic
                 s.call("initialization", s.inst.initialize, values, 0.0)
                 new_outs[c.name] = s.read()
             outs = {n: dict(zip(slaves[n].outputs, v)) for n, v in new_outs.items()}
+            if n_pass + 1 >= passes and prev_inputs.keys() == init_inputs.keys() and all(
+                    abs(init_inputs[k] - prev_inputs[k]) <= tol * max(abs(init_inputs[k]), 1e-12)
+                    for k in init_inputs):
+                break
         _check_wiring(system, slaves)
     except BaseException:
         for s in slaves.values():
@@ -237,18 +259,19 @@ def run_cosim(system: System, fmus: dict, options: CosimOptions, csv_path=None,
     options.check()
     system.validate()
     t_wall = _time.perf_counter()
-    slaves, y0, _ = _instantiate(system, fmus)
+    slaves, y0, init_values = _instantiate(system, fmus)
     opt = options
     H = opt.step
     n_steps = int(round((opt.stop - opt.start) / H))
     names = {n: s.outputs for n, s in slaves.items()}
     order = [c.name for c in system.components]
-    if opt.reject_tol is not None:
+    need_state = opt.reject_tol is not None or opt.iterations > 0
+    if need_state:
         bad = [n for n, s in slaves.items() if not s.can_state]
         if bad:
             for s in slaves.values():
                 s.close()
-            raise CosimError(f"step rejection needs fmi2GetFMUstate; {', '.join(bad)} cannot")
+            raise CosimError(f"step rejection / coupling iteration needs fmi2GetFMUstate; {', '.join(bad)} cannot")
     # history of each component's outputs at accepted points (the last 3)
     hist_t: list = [opt.start]
     hist_y: dict = {n: [y0[n]] for n in order}
@@ -264,6 +287,7 @@ def run_cosim(system: System, fmus: dict, options: CosimOptions, csv_path=None,
     fh = writer = None
     error = None
     rejected = 0
+    iter_count = []  # extra passes per accepted step (coupling iteration)
 
     def value_of(var, y_new, ends):
         comp, name = split(var)
@@ -310,8 +334,18 @@ def run_cosim(system: System, fmus: dict, options: CosimOptions, csv_path=None,
                 if t + h > t_target - 1e-6 * h:
                     h = t_target - t  # land on the grid (no sliver step from rounding)
                 saved = {n: s.call("fmi2GetFMUstate", s.inst.fmu.getFMUstate) for n, s in slaves.items()} \
-                    if opt.reject_tol is not None else None
+                    if need_state else None
                 y_new, err, inputs_used = _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale)
+                passes = 0
+                while passes < opt.iterations:
+                    for n, s in slaves.items():
+                        s.call("fmi2SetFMUstate", s.inst.fmu.setFMUstate, saved[n])
+                    y_prev = y_new
+                    y_new, _, inputs_used = _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale,
+                                                        guess=y_prev)
+                    passes += 1
+                    if _coupling_change(system, slaves, y_prev, y_new, scale) < opt.iteration_tol:
+                        break
                 if saved is not None and err > 1.0 and halvings < opt.max_halvings:
                     for n, s in slaves.items():
                         s.call("fmi2SetFMUstate", s.inst.fmu.setFMUstate, saved[n])
@@ -322,6 +356,7 @@ def run_cosim(system: System, fmus: dict, options: CosimOptions, csv_path=None,
                 if saved is not None:
                     for n, s in slaves.items():
                         s.inst.fmu.freeFMUstate(saved[n])
+                iter_count.append(passes)
                 seen_inputs.update(inputs_used)
                 if not init_inputs:
                     init_inputs = {k: v[0] for k, v in inputs_used.items()}
@@ -376,13 +411,29 @@ def run_cosim(system: System, fmus: dict, options: CosimOptions, csv_path=None,
         energy={k: np.array(v) for k, v in energy.items()},
         initial_inputs=init_inputs, complete=error is None, error=error,
         steps=len(times) - 1, rejected=rejected, wall_time_s=_time.perf_counter() - t_wall,
-        csv_path=Path(csv_path) if csv_path is not None else None, messages=messages)
+        csv_path=Path(csv_path) if csv_path is not None else None, init_values=dict(init_values),
+        messages={**messages, "_iterations": {"steps": len(iter_count), "extra_passes": int(sum(iter_count)),
+                                              "max_passes": int(max(iter_count, default=0))}})
 
 
-def _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale):
+def _coupling_change(system, slaves, y_a, y_b, scale) -> float:
+    """max over the connections' sources of |y_b - y_a| / running max |source|."""
+    worst = 0.0
+    for k in system.connections:
+        sc, sv = split(k.src)
+        i = slaves[sc].index[sv]
+        d = abs(y_b[sc][i] - y_a[sc][i])
+        worst = max(worst, d / max(scale.get(k.src, 0.0), abs(y_b[sc][i]), 1e-300))
+    return worst
+
+
+def _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale, guess=None):
     """One communication step [t, t+h] of every component (Jacobi or Gauss-Seidel).
 
-    Returns (outputs at t+h per component, coupling error estimate, inputs used)."""
+    ``guess``: end values of a previous pass over the same step (coupling iteration):
+    every source is then interpolated through them (or through its new value once it has
+    stepped in this pass, Gauss-Seidel). Returns (outputs at t+h per component, coupling
+    error estimate, inputs used)."""
     y_new: dict = {}
     used: dict = {}
     err = 0.0
@@ -398,13 +449,16 @@ def _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale):
             i = slaves[sc].index[sv]
             ts = list(hist_t[-k_pts:])
             ys = [k.gain * y[i] for y in hist_y[sc][-k_pts:]]
-            interp = sc in y_new
-            if interp:  # Gauss-Seidel: the source already reached t+h
+            end = y_new.get(sc, guess.get(sc) if guess is not None else None)
+            interp = end is not None
+            if interp:  # Gauss-Seidel (the source already reached t+h) or an iteration pass
                 ts = (ts + [t + h])[-k_pts:]
-                ys = (ys + [k.gain * y_new[sc][i]])[-k_pts:]
+                ys = (ys + [k.gain * end[i]])[-k_pts:]
             dv = split(k.dst)[1]
             rate = comp.rates.get(dv) if opt.rates else None
             u, r, pred = coupling_values(ts, ys, t, h, ramp=rate is not None)
+            if dv in comp.start_value_inputs:  # the FMU ramps it with its own rate input
+                u, r = lagrange(ts, ys, t), 0.0
             values[dv] = u
             if rate is not None:
                 values[rate] = r
@@ -510,13 +564,18 @@ def summarize(result: CosimResult, samples: int = 360) -> dict:
     if motor:
         fig["motor"] = motor
     block = {}
-    for prefix in ("suspension.displacement", "suspension.position", "suspension.rotation"):
+    # block amplitude over the last revolution, per axis: half the peak-to-peak ("amplitude"),
+    # the largest |value| ("max_abs", from the static equilibrium) and the RMS about the
+    # mean; "max_norm": the largest |displacement vector| (or |rotation vector|)
+    for prefix in ("suspension.block.displacement", "suspension.block.rotation"):
         vec = _vector(result, prefix)
         if vec:
             d = np.column_stack([col(v) for v in vec])
-            block[split(prefix)[1]] = {
+            block[prefix.rsplit(".", 1)[1]] = {
                 "amplitude": [float(x) for x in (d.max(0) - d.min(0)) / 2],
-                "max_abs": [float(x) for x in np.abs(d).max(0)]}
+                "max_abs": [float(x) for x in np.abs(d).max(0)],
+                "rms": [float(x) for x in np.sqrt(np.mean((d - d.mean(0)) ** 2, axis=0))],
+                "max_norm": float(np.linalg.norm(d, axis=1).max())}
     if block:
         fig["block"] = block
     if "suspension" in result.output_names:
@@ -547,6 +606,35 @@ def _energy_balance(result, col, dt, tt) -> dict:
     # shaft work (without the rotor's spin inertia) = gas work + bearing dissipation
     # (+ the change of the rod's and piston's kinetic energy: zero over a periodic cycle)
     e["mechanism_residual"] = e["shaft_work"] - e["gas_work"] - e["bearing_dissipation"]
+    if "suspension" in result.output_names:
+        # with a moving block the mechanism also works on it: F·v + M·ω (block axes);
+        # the stator receives -T_em about z
+        from compressor_dynamics import suspension as _susp
+
+        v = np.column_stack([col(f"suspension.block.velocity.{a}") for a in "xyz"]
+                            + [col(f"suspension.block.angular_velocity.{a}") for a in "xyz"])
+        W = np.column_stack([col(f"compressor.block.force.{a}") for a in "xyz"]
+                            + [col(f"compressor.block.moment.{a}") for a in "xyz"])
+        e["block_work_by_mechanism"] = float(np.sum(W * v) * dt)
+        e["mechanism_residual"] -= e["block_work_by_mechanism"]
+        sus = _susp.Suspension(_susp.suspension_preset())
+        stator = -col("motor.torque") * v[:, 5] if result.has("motor.torque") else 0.0 * v[:, 5]
+        e["stator_work"] = float(np.sum(stator) * dt)
+        e["suspension_reference_load_work"] = float(-np.sum(v @ sus.q_ref) * dt)
+        e["suspension_dissipation"] = float(np.sum(np.einsum("ki,ij,kj->k", v, sus.C, v)) * dt)
+
+        def mech_energy(tq):
+            q = np.array([np.interp(tq, result.time, result.series(f"suspension.block.{n}.{a}"))
+                          for n in ("displacement", "rotation") for a in "xyz"])
+            w = np.array([np.interp(tq, result.time, result.series(f"suspension.block.{n}.{a}"))
+                          for n in ("velocity", "angular_velocity") for a in "xyz"])
+            return 0.5 * w @ sus.M @ w + 0.5 * q @ sus.K @ q
+
+        e["suspension_energy_change"] = float(mech_energy(tt[0] + dt * len(tt)) - mech_energy(tt[0]))
+        # block: work in = energy change + damping
+        e["suspension_residual"] = (e["block_work_by_mechanism"] + e["stator_work"]
+                                    + e["suspension_reference_load_work"] - e["suspension_dissipation"]
+                                    - e["suspension_energy_change"])
     if result.has("motor.power"):
         e["electrical_input"] = float(np.sum(col("motor.power")) * dt)
         J = result.system.component("motor").parameters.get("inertia")
@@ -707,7 +795,7 @@ def make_plots(out_dir, result: CosimResult) -> list:
         ax[0].set_ylabel("stator current RMS [A]")
         ax[0].set_xlabel("time [ms]")
         out.append(_save(f, out_dir, "motor.png"))
-    vecs = [v for v in (_vector(result, "suspension.displacement"), _vector(result, "suspension.rotation")) if v]
+    vecs = [v for v in (_vector(result, "suspension.block.displacement"), _vector(result, "suspension.block.rotation")) if v]
     if vecs:
         f, ax = fig("block.png", len(vecs))
         for a, vec in zip(ax, vecs):

@@ -43,6 +43,10 @@ class Component:
     parameters: dict = field(default_factory=dict)
     rates: dict = field(default_factory=dict)  # input -> its rate (ramp) input
     description: str = ""
+    # inputs the FMU itself ramps over a step with a rate input fed by another connection
+    # (GasCycle: cylinder.volume + cylinder.volume_rate * tau): the master sets their value
+    # at the step start, not the mean over the step
+    start_value_inputs: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -135,13 +139,34 @@ def piston_area(preset: str = parameters.DEFAULT_PRESET) -> float:
     return parameters.preset(preset).cylinder.area
 
 
+SUBSYSTEMS = {  # name -> (gas, suspension): the variants `compressor-fmu cosim --system` offers
+    "motor+compressor": (False, False),
+    "+gas": (True, False),
+    "+suspension": (False, True),
+    "all": (True, True),
+}
+
+
 def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
-                      suspension: bool = True) -> System:
+                      suspension: bool = True, gas_model: str = "valves") -> System:
     """Motor + compressor (+ suspension, + gas model): the product co-simulation.
 
     The motor carries the rotor's polar inertia (its J is the compressor's rotor I_zz) and
     drives the compressor by speed; the compressor returns ``shaft.load_torque`` (the shaft
     torque without the rotor's own spin inertia term), so the inertia is counted once.
+
+    Gauss-Seidel order: motor, gas, compressor, suspension. The gas model steps with the
+    compressor's extrapolated volume (smooth) and the compressor with the gas pressure
+    interpolated through the new point; the suspension steps last with the mechanism's
+    block wrench interpolated, so the compressor uses the block motion extrapolated from
+    the previous steps -- this is where the algebraic loop block acceleration -> block
+    force -> block acceleration is broken (optionally iterated: CosimOptions.iterations).
+
+    Variable names are the FMUs' (checked against the modelDescriptions by the master):
+    Suspension inputs ``block.force.*``, ``block.moment.*``, ``motor.reaction_torque``
+    (= -electromagnetic torque: the stator's reaction about +z, docs/suspension.md);
+    GasCycle inputs ``cylinder.volume``, ``cylinder.volume_rate`` (= -A piston.velocity),
+    output ``cylinder.pressure``.
     """
     p = parameters.preset(preset)
     area = p.cylinder.area
@@ -157,30 +182,54 @@ def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
     ]
     pairs = [PowerPair("shaft", ("compressor.shaft.load_torque", "compressor.speed"),
                        ("motor.load_torque", "motor.speed"))]
-    comps = [motor, comp]
+    comps = [motor]
+    if gas:
+        gas_params = {"model": gas_model, "cylinder.bore": float(p.cylinder.bore)}
+        flat = p.to_flat()
+        for name in ("cycle.suction_pressure", "cycle.discharge_pressure", "cycle.polytropic_exponent",
+                     "cycle.clearance_fraction"):
+            if name in flat:
+                gas_params[name] = float(flat[name])
+        comps.append(Component("gas", "GasCycle", gas_params, start_value_inputs=("cylinder.volume",),
+                               description=f"cylinder pressure from volume ({gas_model})"))
+        conns += [
+            Connection("compressor.cylinder.volume", "gas.cylinder.volume"),
+            Connection("compressor.piston.velocity", "gas.cylinder.volume_rate", -area),
+            Connection("gas.cylinder.pressure", "compressor.pressure"),
+        ]
+        # power the gas receives: -p dV/dt; compressor side p * A * v_piston
+        pairs.append(PowerPair("gas", ("compressor.pressure", "compressor.piston.velocity"),
+                               ("gas.cylinder.pressure", "gas.cylinder.volume_rate"), scale_a=area, scale_b=-1.0))
+    comps.append(comp)
     if suspension:
         comps.append(Component("suspension", "Suspension", {}, description="6-DOF block on springs"))
         for a in AXES:
-            conns.append(Connection(f"compressor.block.force.{a}", f"suspension.force.{a}"))
-            conns.append(Connection(f"compressor.block.moment.{a}", f"suspension.moment.{a}"))
-            conns.append(Connection(f"suspension.acceleration.{a}", f"compressor.block.acceleration.{a}"))
-            conns.append(Connection(f"suspension.angular_velocity.{a}", f"compressor.block.angular_velocity.{a}"))
-            conns.append(Connection(f"suspension.angular_acceleration.{a}",
-                                    f"compressor.block.angular_acceleration.{a}"))
-            pairs.append(PowerPair(f"block.force.{a}", (f"compressor.block.force.{a}", f"suspension.velocity.{a}"),
-                                   (f"suspension.force.{a}", f"suspension.velocity.{a}")))
-        conns.append(Connection("motor.torque", "suspension.motor_torque", -1.0))
-    if gas:
-        comps.append(Component("gas", "GasCycle", {}, description="cylinder pressure from volume"))
-        conns += [
-            Connection("compressor.cylinder.volume", "gas.volume"),
-            Connection("compressor.piston.velocity", "gas.volume_rate", -area),
-            Connection("gas.pressure", "compressor.pressure"),
-        ]
-        pairs.append(PowerPair("gas", ("compressor.pressure", "compressor.piston.velocity"),
-                               ("gas.pressure", "gas.volume_rate"), scale_a=-area))
+            conns.append(Connection(f"compressor.block.force.{a}", f"suspension.block.force.{a}"))
+            conns.append(Connection(f"compressor.block.moment.{a}", f"suspension.block.moment.{a}"))
+        for a in AXES:
+            for q in ("acceleration", "angular_velocity", "angular_acceleration"):
+                conns.append(Connection(f"suspension.block.{q}.{a}", f"compressor.block.{q}.{a}"))
+        conns.append(Connection("motor.torque", "suspension.motor.reaction_torque", -1.0))
+        for a in AXES:
+            pairs.append(PowerPair(f"block.force.{a}",
+                                   (f"compressor.block.force.{a}", f"suspension.block.velocity.{a}"),
+                                   (f"suspension.block.force.{a}", f"suspension.block.velocity.{a}")))
+            pairs.append(PowerPair(f"block.moment.{a}",
+                                   (f"compressor.block.moment.{a}", f"suspension.block.angular_velocity.{a}"),
+                                   (f"suspension.block.moment.{a}", f"suspension.block.angular_velocity.{a}")))
+        pairs.append(PowerPair("stator", ("motor.torque", "suspension.block.angular_velocity.z"),
+                               ("suspension.motor.reaction_torque", "suspension.block.angular_velocity.z"),
+                               scale_a=-1.0))
     return System("CompressorSystem", tuple(comps), tuple(conns), tuple(pairs),
                   "hermetic compressor: induction motor, mechanism, suspension, gas")
+
+
+def subsystem(name: str, preset: str = parameters.DEFAULT_PRESET, gas_model: str = "valves") -> System:
+    """One of :data:`SUBSYSTEMS` ("motor+compressor", "+gas", "+suspension", "all")."""
+    if name not in SUBSYSTEMS:
+        raise ValueError(f"subsystem must be one of {', '.join(SUBSYSTEMS)}, got {name!r}")
+    g, s = SUBSYSTEMS[name]
+    return compressor_system(preset, gas=g, suspension=s, gas_model=gas_model)
 
 
 def nominal_period(system: System) -> float:
