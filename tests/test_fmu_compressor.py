@@ -18,10 +18,8 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
-from fmpy import calloc, extract, free, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy.validation import validate_fmu
 
 REPO = Path(__file__).resolve().parents[1]
@@ -32,6 +30,8 @@ from compressor_dynamics import gas, parameters, simulation  # noqa: E402
 from compressor_dynamics.flexible import Frame  # noqa: E402
 from harness.build import build_one, interface_markdown  # noqa: E402
 from harness.fmu_build import build_fmu  # noqa: E402
+from _fmi import expect_failure  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
+from _fmi import Instance as _Instance  # noqa: E402
 
 NAMES = simulation.OUTPUT_NAMES
 OUT = simulation.OUT
@@ -40,7 +40,6 @@ OMEGA = 3261 * 2 * math.pi / 60  # the paper's speed [rad/s]
 H = 1e-4  # communication step [s]
 N_REV = int(round(2 * math.pi / OMEGA / H))  # steps in one revolution (184)
 CYCLE = gas.IdealCycle(P0)
-NON_OK = (2, 3, 4)  # discard, error, fatal
 LOADS = {"primary": "xy", "secondary": "xy", "eccentric": "xy", "piston_skirt": "y", "piston_top": "y"}
 
 
@@ -55,58 +54,10 @@ def toy_fmu(tmp_path_factory) -> Path:
     return build_fmu(REPO / "fmu_src" / "ToyOscillator.py", tmp_path_factory.mktemp("toy"), [], ["numpy"])
 
 
-class Instance:
-    """An fmpy FMU2Slave of the FMU with a message-recording logger and its own clock."""
+class Instance(_Instance):
+    """The shared driver; outputs() = simulation.OUTPUT_NAMES (none for the toy FMU)."""
 
-    _extracted: dict = {}
-
-    def __init__(self, fmu: Path, name: str = "inst"):
-        self.md = read_model_description(str(fmu))
-        if fmu not in self._extracted:
-            self._extracted[fmu] = extract(str(fmu))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.out_vrs = [self.vr[n] for n in NAMES] if "crank.angle" in self.vr else []
-        self.messages: list[tuple[int, str, str]] = []
-        self._cb = fmi2CallbackFunctions()  # must outlive the instance
-        self._cb.logger = fmi2CallbackLoggerTYPE(self._log)
-        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._extracted[fmu],
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(loggingOn=True, callbacks=self._cb)
-        self.t = 0.0
-
-    def _log(self, env, instance, status, category, message):
-        self.messages.append((status, (category or b"").decode(), message.decode()))
-
-    def enter(self, **values):
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        self.set(**values)
-        return self
-
-    def init(self, **values):
-        self.enter(**values)
-        self.fmu.exitInitializationMode()
-        return self
-
-    def set(self, **values):
-        reals = {k: v for k, v in values.items() if not isinstance(v, str)}
-        strings = {k: v for k, v in values.items() if isinstance(v, str)}
-        if reals:
-            self.fmu.setReal([self.vr[k] for k in reals], [float(v) for v in reals.values()])
-        if strings:
-            self.fmu.setString([self.vr[k] for k in strings], list(strings.values()))
-
-    def get(self, *names):
-        return self.fmu.getReal([self.vr[n] for n in names])
-
-    def outputs(self) -> np.ndarray:
-        return np.array(self.fmu.getReal(self.out_vrs))
-
-    def step(self, h=H):
-        self.fmu.doStep(self.t, h)
-        self.t += h
+    output_names = NAMES
 
     def run(self, n, pressure=None, h=H) -> np.ndarray:
         """n steps; rows = outputs after each step. ``pressure(phi)`` feeds the input port."""
@@ -117,23 +68,6 @@ class Instance:
             self.step(h)
             rows.append(self.outputs())
         return np.array(rows)
-
-    def errors(self):
-        return [m for m in self.messages if m[0] >= 3]
-
-    def error_text(self) -> str:
-        return "\n".join(m[2] for m in self.errors())
-
-    def close(self):
-        self.fmu.terminate()
-        self.fmu.freeInstance()
-
-
-def expect_failure(call, *args) -> int:
-    with pytest.raises(FMICallException) as info:
-        call(*args)
-    assert info.value.status in NON_OK
-    return info.value.status
 
 
 def library_run(n, model="flexible", pressure="cycle", params=P0, speed=OMEGA, h=H, feed=None):

@@ -16,15 +16,14 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
-from fmpy import calloc, extract, free, read_model_description, simulate_fmu
-from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 from harness.fmu_build import build_fmu, fmu_up_to_date  # noqa: E402
+from _fmi import Instance as _Instance  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
+from _fmi import expect_failure as _expect_failure  # noqa: E402
 
 TOY = REPO / "fmu_src" / "ToyOscillator.py"
 TOY_GAIN_SRC = textwrap.dedent('''\
@@ -49,7 +48,6 @@ TOY_GAIN_SRC = textwrap.dedent('''\
         def step(self, t, dt):
             self.values["sig.out.y"] = self.values["gain"] * self.values["sig.in.u"]
     ''')
-FMI_ERROR_STATUSES = (2, 3, 4)  # discard, error, fatal: every non-ok status pythonfmu can return
 
 
 @pytest.fixture(scope="session")
@@ -69,42 +67,8 @@ def gain_fmu(tmp_path_factory, gain_script) -> Path:
     return build_fmu(gain_script, tmp_path_factory.mktemp("gain"), [], [])
 
 
-class Instance:
-    """An fmpy FMU2Slave with a logger that records (status, category, message)."""
-
-    _extracted: dict = {}
-
-    def __init__(self, fmu: Path, name: str = "inst", logging_on: bool = True, messages=None):
-        self.md = read_model_description(str(fmu))
-        if fmu not in self._extracted:
-            self._extracted[fmu] = extract(str(fmu))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.messages: list[tuple[int, str, str]] = [] if messages is None else messages
-        self._cb = fmi2CallbackFunctions()  # must outlive the instance
-        self._cb.logger = fmi2CallbackLoggerTYPE(self._log)
-        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._extracted[fmu],
-                             modelIdentifier=self.md.coSimulation.modelIdentifier,
-                             instanceName=name)
-        self.fmu.instantiate(loggingOn=logging_on, callbacks=self._cb)
-
-    def _log(self, env, instance, status, category, message):
-        self.messages.append((status, (category or b"").decode(), message.decode()))
-
-    def init(self, **params):
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        self.set(**params)
-        self.fmu.exitInitializationMode()
-        return self
-
-    def set(self, **values):
-        if values:
-            self.fmu.setReal([self.vr[k] for k in values], [float(v) for v in values.values()])
-
-    def get(self, *names):
-        return self.fmu.getReal([self.vr[n] for n in names])
+class Instance(_Instance):
+    """The shared driver (messages: (status, category, message)); run() from t0 without its clock."""
 
     def run(self, t0, n, h=0.01, outputs=("x", "v")):
         rows = []
@@ -113,12 +77,6 @@ class Instance:
             rows.append(self.get(*outputs))
         return np.array(rows)
 
-    def errors(self):
-        return [m for m in self.messages if m[0] >= 3]
-
-    def close(self):
-        self.fmu.terminate()
-        self.fmu.freeInstance()
 
 
 # ---------------------------------------------------------------------- model description
@@ -265,13 +223,6 @@ def test_two_different_fmus_in_one_process(toy_fmu, gain_fmu):
 
 
 # ---------------------------------------------------------------------- errors
-def _expect_failure(call, *args):
-    with pytest.raises(FMICallException) as info:
-        call(*args)
-    assert info.value.status in FMI_ERROR_STATUSES
-    return info.value.status
-
-
 def test_negative_mass_fails_exit_initialization_with_message(toy_fmu):
     inst = Instance(toy_fmu)
     inst.fmu.setupExperiment(startTime=0.0)

@@ -13,10 +13,8 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
-from fmpy import calloc, extract, free, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy.validation import validate_fmu
 
 REPO = Path(__file__).resolve().parents[1]
@@ -25,6 +23,7 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
         sys.path.insert(0, _p)
 from compressor_dynamics import gas, kinematics, parameters, valves  # noqa: E402
 from harness.fmu_build import build_fmu  # noqa: E402
+from _fmi import Instance as _Instance  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
 
 P0 = parameters.preset("kurka2012")
 CYCLE = gas.IdealCycle(P0)
@@ -210,57 +209,23 @@ def fmu(tmp_path_factory) -> Path:
                      [REPO / "fmu_src" / "compressor_dynamics"], ["numpy", "scipy"])
 
 
-class Instance:
-    _extracted: dict = {}
+class Instance(_Instance):
+    """The shared driver; messages are texts, get() returns an array, outputs() = valves.OUTPUT_NAMES."""
 
-    def __init__(self, fmu: Path, name="g"):
-        self.md = read_model_description(str(fmu))
-        if fmu not in self._extracted:
-            self._extracted[fmu] = extract(str(fmu))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.messages = []
-        self._cb = fmi2CallbackFunctions()
-        self._cb.logger = fmi2CallbackLoggerTYPE(lambda e, i, s, c, m: self.messages.append(m.decode()))
-        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._extracted[fmu],
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(loggingOn=True, callbacks=self._cb)
-        self.t = 0.0
-
-    def init(self, **values):
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        self.set(**values)
-        self.fmu.exitInitializationMode()
-        return self
-
-    def set(self, **values):
-        reals = {k: v for k, v in values.items() if not isinstance(v, str)}
-        strings = {k: v for k, v in values.items() if isinstance(v, str)}
-        if reals:
-            self.fmu.setReal([self.vr[k] for k in reals], [float(v) for v in reals.values()])
-        if strings:
-            self.fmu.setString([self.vr[k] for k in strings], list(strings.values()))
+    text_messages = True
+    output_names = valves.OUTPUT_NAMES
+    default_name = "g"
 
     def get(self, *names):
-        return np.array(self.fmu.getReal([self.vr[n] for n in names]))
-
-    def outputs(self):
-        return self.get(*valves.OUTPUT_NAMES)
+        return np.array(super().get(*names))
 
     def run(self, n, h=1e-4):
         rows = []
         for _ in range(n):
             self.set(**{"cylinder.volume": float(volume(self.t)), "cylinder.volume_rate": float(volume_rate(self.t))})
-            self.fmu.doStep(self.t, h)
-            self.t += h
+            self.step(h)
             rows.append(self.outputs())
         return np.array(rows)
-
-    def close(self):
-        self.fmu.terminate()
-        self.fmu.freeInstance()
 
 
 def test_fmu_validates_with_units_and_descriptions(fmu):

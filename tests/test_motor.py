@@ -17,10 +17,7 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
-from fmpy import calloc, extract, free, read_model_description
-from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 from scipy.optimize import minimize_scalar
 
@@ -32,13 +29,14 @@ from compressor_dynamics import motor, parameters  # noqa: E402
 from compressor_dynamics.stepping import StepFailure  # noqa: E402
 from harness.build import PRODUCT_FMUS  # noqa: E402
 from harness.fmu_build import build_fmu  # noqa: E402
+from _fmi import expect_failure  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
+from _fmi import Instance as _Instance  # noqa: E402
 
 P = motor.motor_preset()
 T_MEAN = 0.4721  # N m, the compressor's mean load at the paper's conditions
 RPM = 60.0 / (2.0 * math.pi)
 H = 1e-4  # communication step [s]
 NAMES = motor.OUTPUT_NAMES
-NON_OK = (2, 3, 4)  # discard, error, fatal
 
 
 def rel(a, b):
@@ -264,58 +262,10 @@ def fmu(fmus) -> Path:
     return fmus["InductionMotor"]
 
 
-class Instance:
-    """An fmpy FMU2Slave with a message-recording logger and its own clock."""
+class Instance(_Instance):
+    """The shared driver; outputs() = motor.OUTPUT_NAMES (none for other FMUs)."""
 
-    _extracted: dict = {}
-
-    def __init__(self, fmu: Path, name: str = "inst"):
-        self.md = read_model_description(str(fmu))
-        if fmu not in self._extracted:
-            self._extracted[fmu] = extract(str(fmu))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.out_vrs = [self.vr[n] for n in NAMES] if "slip" in self.vr else []
-        self.messages: list = []
-        self._cb = fmi2CallbackFunctions()  # must outlive the instance
-        self._cb.logger = fmi2CallbackLoggerTYPE(self._log)
-        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._extracted[fmu],
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(loggingOn=True, callbacks=self._cb)
-        self.t = 0.0
-
-    def _log(self, env, instance, status, category, message):
-        self.messages.append((status, (category or b"").decode(), message.decode()))
-
-    def enter(self, **values):
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        self.set(**values)
-        return self
-
-    def init(self, **values):
-        self.enter(**values)
-        self.fmu.exitInitializationMode()
-        return self
-
-    def set(self, **values):
-        reals = {k: v for k, v in values.items() if not isinstance(v, str)}
-        strings = {k: v for k, v in values.items() if isinstance(v, str)}
-        if reals:
-            self.fmu.setReal([self.vr[k] for k in reals], [float(v) for v in reals.values()])
-        if strings:
-            self.fmu.setString([self.vr[k] for k in strings], list(strings.values()))
-
-    def get(self, *names):
-        return self.fmu.getReal([self.vr[n] for n in names])
-
-    def outputs(self) -> np.ndarray:
-        return np.array(self.fmu.getReal(self.out_vrs))
-
-    def step(self, h=H):
-        self.fmu.doStep(self.t, h)
-        self.t += h
+    output_names = NAMES
 
     def run(self, n, loads=None, h=H) -> np.ndarray:
         rows = []
@@ -325,20 +275,6 @@ class Instance:
             self.step(h)
             rows.append(self.outputs())
         return np.array(rows)
-
-    def error_text(self) -> str:
-        return "\n".join(m[2] for m in self.messages if m[0] >= 3)
-
-    def close(self):
-        self.fmu.terminate()
-        self.fmu.freeInstance()
-
-
-def expect_failure(call, *args) -> int:
-    with pytest.raises(FMICallException) as info:
-        call(*args)
-    assert info.value.status in NON_OK
-    return info.value.status
 
 
 def pulsating(t):

@@ -13,11 +13,8 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CallbackAllocateMemoryTYPE, \
-    fmi2CallbackFreeMemoryTYPE
-from fmpy import calloc, free
 from fmpy.validation import validate_fmu
 from scipy.linalg import eigh
 from scipy.spatial.transform import Rotation
@@ -29,6 +26,7 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
 from compressor_dynamics import suspension as sus  # noqa: E402
 from compressor_dynamics.stepping import Radau5  # noqa: E402
 from harness.fmu_build import build_fmu  # noqa: E402
+from _fmi import Instance as _Instance  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
 
 P = sus.suspension_preset("hermetic")
 F_RUN = 3261 / 60  # running frequency [Hz]
@@ -211,38 +209,18 @@ def fmu(tmp_path_factory) -> Path:
                      [REPO / "fmu_src" / "compressor_dynamics"], ["numpy", "scipy"])
 
 
-class Instance:
-    _extracted: dict = {}
+class Instance(_Instance):
+    """The shared driver; messages are texts, get() returns an array."""
 
-    def __init__(self, fmu: Path, name="s"):
-        self.md = read_model_description(str(fmu))
-        if fmu not in self._extracted:
-            self._extracted[fmu] = extract(str(fmu))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+    text_messages = True
+    default_name = "s"
+
+    def __init__(self, fmu: Path, name=None):
+        super().__init__(fmu, name)
         self.outs = [v.name for v in self.md.modelVariables if v.causality == "output"]
-        self.messages = []
-        self._cb = fmi2CallbackFunctions()
-        self._cb.logger = fmi2CallbackLoggerTYPE(lambda e, i, s, c, m: self.messages.append(m.decode()))
-        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._extracted[fmu],
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(loggingOn=True, callbacks=self._cb)
-        self.t = 0.0
-
-    def init(self, **values):
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        self.set(**values)
-        self.fmu.exitInitializationMode()
-        return self
-
-    def set(self, **values):
-        if values:
-            self.fmu.setReal([self.vr[k] for k in values], [float(v) for v in values.values()])
 
     def get(self, *names):
-        return np.array(self.fmu.getReal([self.vr[n] for n in names]))
+        return np.array(super().get(*names))
 
     def run(self, n, h=1e-4):
         rows = []
@@ -250,14 +228,9 @@ class Instance:
             t = self.t
             self.set(**{"block.force.x": 20 * math.sin(340 * t), "block.force.z": -10 + 5 * math.cos(340 * t),
                         "block.moment.y": 0.3 * math.sin(340 * t), "motor.reaction_torque": -0.47})
-            self.fmu.doStep(self.t, h)
-            self.t += h
+            self.step(h)
             rows.append(self.get(*self.outs))
         return np.array(rows)
-
-    def close(self):
-        self.fmu.terminate()
-        self.fmu.freeInstance()
 
 
 def test_fmu_validates_with_units_and_descriptions(fmu):
