@@ -226,14 +226,16 @@ def add_sweep_command(subparsers) -> None:
 def cmd_cosim(args: argparse.Namespace) -> int:
     from .cosim import CosimOptions, run_system
     from .run import RunError, quiet_stderr
-    from .system import compressor_system
+    from .system import SUBSYSTEMS, compressor_system
 
     error = None
     with quiet_stderr(not args.debug):
         try:
-            system = compressor_system(args.preset, gas=args.gas, suspension=args.suspension)
+            gas, susp = SUBSYSTEMS[args.system] if args.system else (args.gas, args.suspension)
+            system = compressor_system(args.preset, gas=gas, suspension=susp, gas_model=args.gas_model)
             options = CosimOptions(step=args.step, stop=args.stop, scheme=args.scheme, order=args.order,
-                                   rates=not args.no_rates, reject_tol=args.reject_tol)
+                                   rates=not args.no_rates, reject_tol=args.reject_tol,
+                                   iterations=args.iterations)
             summary = run_system(args.out, system, options, build_dir=args.build_dir, reference=args.reference,
                                  plots=not args.no_plots, log=None if args.quiet else print)
         except RunError as exc:
@@ -261,6 +263,7 @@ def cmd_cosim(args: argparse.Namespace) -> int:
 
 def add_cosim_command(subparsers) -> None:
     from .cosim import ORDERS, SCHEMES
+    from .system import SUBSYSTEMS
 
     p = subparsers.add_parser(
         "cosim", help="co-simulate motor + compressor (+ suspension, + gas) through fmpy",
@@ -275,6 +278,13 @@ def add_cosim_command(subparsers) -> None:
     p.add_argument("--stop", type=float, default=0.1, help="stop time [s] (default: 0.1)")
     p.add_argument("--reject-tol", type=float, metavar="REL",
                    help="reject and halve a step whose coupling extrapolation error exceeds REL (relative)")
+    p.add_argument("--system", choices=tuple(SUBSYSTEMS),
+                   help="subsystem: motor+compressor, +gas, +suspension, all (overrides --gas/--suspension; "
+                        "default: from --gas/--suspension, i.e. motor+compressor)")
+    p.add_argument("--gas-model", choices=("valves", "ideal"), default="valves",
+                   help="GasCycle model when the gas FMU is in (default: valves)")
+    p.add_argument("--iterations", type=int, default=0,
+                   help="fixed-point passes of the coupling per step (get/set FMU state; default 0)")
     p.add_argument("--gas", action=argparse.BooleanOptionalAction, default=False,
                    help="include the GasCycle FMU (default: no, the compressor's ideal cycle)")
     p.add_argument("--suspension", action=argparse.BooleanOptionalAction, default=False,

@@ -11,8 +11,15 @@ fixed-step algorithm is Jacobi with the outputs held) and :func:`run_fmpy`
 simulation has three gaps, which :func:`run_fmpy` bridges without changing the
 algorithm: its connectors start at 0 (so the first step would see speed 0 and pressure
 0: each connector starts from its FMU's value after initialization instead), it cannot
-set String parameters (``model``, ``pressure_source``: setString added), and it applies
-no LinearTransformation (gains): :func:`run_fmpy` refuses a system with a gain != 1.
+set String parameters (``model``, ``pressure_source``: setString added), and it reads
+but does not apply the LinearTransformation factor (gains -1 and -A of the full system):
+the factor is applied where the input is set.
+
+libcosim's start differs from the master's: its initial exchange copies outputs to
+inputs *during initialization mode*, when the InductionMotor FMU (and the others) still
+report their output start values (motor speed 0: the compressor is initialized at speed
+0, load torque 0.3706 instead of 0.3230 N·m, and jumps to the motor's speed at the first
+step). Reproduced with fmpy alone (tests/test_cosim.py); see docs/cosim.md.
 Both are compared with the harness master run as ``CosimOptions(scheme="jacobi",
 order=0)`` in tests/test_cosim.py.
 """
@@ -154,24 +161,35 @@ def run_libcosim(ssp_dir, step: float, stop: float, variables) -> dict:
 
 
 @contextlib.contextmanager
-def _fmpy_bridged(start_values: dict):
-    """fmpy.ssp.simulation with String parameters and connectors that start at the FMU's
-    own values (see the module notes); restored afterwards."""
+def _fmpy_bridged(start_values: dict, gains: dict | None = None):
+    """fmpy.ssp.simulation with String parameters, connectors that start at the FMU's
+    own values, and the connections' gains (LinearTransformation factor, which fmpy reads
+    but does not apply: applied here when the input is set; ``gains`` = {(component,
+    input): factor}); see the module notes. Restored afterwards."""
     import fmpy.ssp.simulation as sim
 
+    gains = dict(gains or {})
     orig_set, orig_inst = sim.set_value, sim.instantiate_fmu
+    instantiating = [False]  # start values (parameter bindings) are the inputs' own values: no gain
 
     def set_value(component, name, value):
         var = component.variables[name]
         if var.type == "String":
             component.fmu.setString([var.valueReference], [str(value)])
         else:
-            orig_set(component, name, value)
+            g = gains.get((component.name, name)) if var.causality == "input" and not instantiating[0] else None
+            orig_set(component, name, value * g if g is not None else value)
 
     def instantiate_fmu(component, ssp_unzipdir, start_time, stop_time=None, parameter_set=None):
-        orig_inst(component, ssp_unzipdir, start_time, stop_time, parameter_set)
+        instantiating[0] = True
+        try:
+            orig_inst(component, ssp_unzipdir, start_time, stop_time, parameter_set)
+        finally:
+            instantiating[0] = False
         for connector in component.connectors:
-            connector.value = sim.get_value(component, connector.name)
+            v = sim.get_value(component, connector.name)
+            g = gains.get((component.name, connector.name)) if connector.kind == "input" else None
+            connector.value = v / g if g else v  # the connector holds the source's (ungained) value
 
     sim.set_value, sim.instantiate_fmu = set_value, instantiate_fmu
     try:
@@ -193,12 +211,11 @@ class _ParamSet:
 def run_fmpy(ssp_path, system: System, step: float, stop: float, start_values=None) -> np.ndarray:
     """fmpy.ssp.simulation.simulate_ssp of the archive; the structured array it returns
     (row time t holds the values after the step from t)."""
-    if any(k.gain != 1.0 for k in system.connections):
-        raise ValueError("fmpy's SSP simulation ignores LinearTransformation: the system has gains != 1")
+    gains = {tuple(split(k.dst)): k.gain for k in system.connections if k.gain != 1.0}
     values = {}
     for c in system.components:
         for k, v in {**c.parameters, **(start_values or {}).get(c.name, {})}.items():
             values[f"{c.name}.{k}"] = v
-    with _fmpy_bridged(values) as sim:
+    with _fmpy_bridged(values, gains) as sim:
         return sim.simulate_ssp(str(ssp_path), start_time=0.0, stop_time=stop - 0.5 * step, step_size=step,
                                 parameter_set=_ParamSet(values))
