@@ -168,7 +168,8 @@ def test_full_system_agreement_with_monolithic_reference_at_1e_4(full_runs, full
     assert err["motor"]["power"]["mean"] < 5e-3
     # block amplitude (half peak-to-peak of the block displacement over the last revolution,
     # per axis) and the largest |displacement|: measured 1.0 %, 0.18 %, 0.16 % and 0.2 % at
-    # 1e-4 s -- first order in the step (docs/cosim.md), so x misses the 0.5 % goal at 1e-4
+    # 1e-4 s over 0-0.03 s (1.1 %, 0.05 %, 0.08 % over 0-0.04 s) -- first order in the step
+    # (docs/cosim.md), so x misses the 0.5 % goal at 1e-4
     for e in err["block"]["displacement"]["amplitude"]:
         assert e < 2e-2
     assert err["block"]["displacement"]["max_norm"] < 5e-3
