@@ -8,6 +8,7 @@ compared with the monolithic reference over the same window). See docs/cosim.md.
 """
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -98,8 +99,10 @@ def test_ssp_fmpy_and_libcosim_match_the_master(system, fmus, tmp_path):
         np.testing.assert_allclose(fm[v], master.series(v)[1:], rtol=1e-9, atol=1e-9)
     lc = ssp.run_libcosim(ssp.extract(path, tmp_path / "ssp"), h, T, variables)
     assert len(lc["motor.speed"]) == master.steps
-    # libcosim runs the same SSP; its start differs slightly (docs/cosim.md): close, not equal
-    np.testing.assert_allclose(lc["motor.speed"], master.series("motor.speed")[1:], rtol=5e-4)
+    # libcosim runs the same SSP; it propagates outputs to inputs during initialization
+    # mode, where the FMUs now publish the outputs of their initial state
+    err = np.max(np.abs(np.asarray(lc["motor.speed"]) / master.series("motor.speed")[1:] - 1))
+    assert err < 1e-9
 
 
 def test_fmu_error_stops_the_run_and_keeps_results(system, tmp_path):
@@ -221,21 +224,33 @@ def test_full_system_ssp_fmpy_matches_the_master(full, full_fmus):
     for v in ("motor.speed", "compressor.shaft.load_torque", "gas.cylinder.pressure",
               "suspension.block.acceleration.x", "suspension.block.angular_velocity.z"):
         np.testing.assert_allclose(fm[v], master.series(v)[1:], rtol=1e-6, atol=1e-6 * np.abs(fm[v]).max())
+    variables = ["motor.speed", "compressor.shaft.load_torque", "gas.cylinder.pressure", "suspension.block.acceleration.x"]
+    lc = ssp.run_libcosim(ssp.extract(path, Path("build") / "ssp_full"), h, T, variables)
+    for v in variables:
+        got = np.asarray(lc[v])
+        np.testing.assert_allclose(got, master.series(v)[1:], rtol=1e-6, atol=1e-6 * np.abs(got).max())
 
 
-def test_libcosim_start_difference_is_the_init_mode_exchange(system):
-    """libcosim copies outputs to inputs during initialization mode, where the motor FMU
-    still reports speed 0: the compressor initialized at speed 0 has the 0.371 N·m load
-    torque libcosim showed (vs 0.323 at the motor's steady speed)."""
-    from harness.run import FmuInstance
+def test_outputs_in_initialization_mode_are_those_of_the_initial_state(full_fmus):
+    """Importers that propagate outputs to inputs during initialization (libcosim) must see
+    the initial state's outputs, not the start values (a motor at speed 0, pressure 0)."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
 
-    lt = {}
-    for w in (0.0, 341.5034322647227):
-        c = FmuInstance("build/CompressorDynamics.fmu", "c")
-        try:
-            c.initialize({**system.component("compressor").parameters, "speed": w}, 0.0)
-            lt[w] = c.get([c.vr["shaft.load_torque"]])[0]
-        finally:
-            c.close()
-    assert lt[0.0] == pytest.approx(0.3706, abs=1e-3)
-    assert lt[341.5034322647227] == pytest.approx(0.3230, abs=1e-3)
+    for name, outs in (("motor", ["speed", "torque"]), ("gas", ["cylinder.pressure"]),
+                       ("compressor", ["shaft.load_torque"]), ("suspension", ["block.acceleration.z"])):
+        fmu = full_fmus[name]
+        md = read_model_description(str(fmu))
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        inst = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
+                         modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        inst.instantiate()
+        inst.setupExperiment(startTime=0.0)
+        inst.enterInitializationMode()
+        during = inst.getReal([vr[o] for o in outs])
+        inst.exitInitializationMode()
+        after = inst.getReal([vr[o] for o in outs])
+        inst.terminate()
+        inst.freeInstance()
+        assert during == after, name
+        assert any(x != 0.0 for x in during), name

@@ -26,7 +26,7 @@ from __future__ import annotations
 from abc import abstractmethod
 from typing import Any, Sequence
 
-from .facade import Facade, FmuError
+from .facade import INITIALIZING, Facade, FmuError
 
 
 class SimulatorFacade(Facade):
@@ -175,8 +175,34 @@ class SimulatorFacade(Facade):
                 except self.library_errors:
                     pass  # invalid inputs: keep the outputs; the next fmi2DoStep reports the problem
 
+    def _preview_outputs(self) -> None:
+        """Initialization mode: outputs of the initial state the current values give.
+
+        An importer that propagates outputs to inputs during initialization (libcosim
+        does) must not see the start values of the outputs (a motor at speed 0, a gas
+        model at pressure 0). Computed on demand, cached by the parameter and input
+        values; nothing is committed (exitInitializationMode computes it again). With
+        values that are not valid yet the start values stay: the error surfaces at
+        exitInitializationMode.
+        """
+        key = (tuple(self.values[n] for n, s in self.specs.items() if s.causality == "parameter"), self._input_key())
+        if key == self.__dict__.get("_preview_key"):
+            return
+        self._preview_key = key
+        try:
+            self._check_values(("parameter", "input"))
+            self._sync_simulator()
+            inputs = self._current_inputs(key[1])
+            out = self.outputs(self.initial_state(inputs), inputs)
+        except (FmuError,) + tuple(self.library_errors):
+            return
+        self.values.update(zip(self.output_names, out.tolist()))
+
     def get_real(self, vrs):
-        self._refresh_outputs()
+        if self.phase == INITIALIZING:
+            self._preview_outputs()
+        else:
+            self._refresh_outputs()
         return super().get_real(vrs)
 
     def _get_fmu_state(self) -> dict:
