@@ -1,16 +1,19 @@
 """Suspension FMU: the compressor block as a 6-DOF rigid body on coil springs (FMI 2.0 CS).
 
 A thin facade over ``compressor_dynamics.suspension``: FMI parameters map to
-``SuspensionParams`` (same names, vectors split into .x/.y/.z), inputs to
-``SuspensionInputs``, outputs are ``Suspension.output_names``; the facade's ``state`` is one
-``SuspensionState``. All physics and validation are the library's. See docs/suspension.md.
+``SuspensionParams`` (same names, vectors split into .x/.y/.z), inputs (the loads and their
+``*_rate``, first-order hold) to ``SuspensionInputs``, outputs are ``Suspension.output_names``;
+the facade's ``state`` is one ``SuspensionState``. All physics and validation are the library's. See docs/suspension.md.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from compressor_dynamics import suspension
-from fmu_support import DefaultExperiment, SimulatorFacade
+from fmu_support import UNITS, DefaultExperiment, SimulatorFacade, register_unit
+
+if "N/s" not in UNITS:  # the rate of a force (block.force_rate.*)
+    register_unit("N/s", kg=1, m=1, s=-3)
 
 _DEFAULT = suspension.suspension_preset("hermetic")
 _AXES = "xyz"
@@ -24,13 +27,20 @@ INPUTS = (
        f"(CompressorDynamics output block.moment.{a})") for a in _AXES),
     ("motor.reaction_torque", "N.m", "torque the motor's stator receives about +z (shaft axis) = -(electromagnetic "
      "torque on the rotor); speed-driven CompressorDynamics: -shaft.torque"),
+    # First-order hold, as CompressorDynamics' *_rate inputs: over the coming step the load is
+    # value + rate * (t - t_step); 0 holds the value. The step stays exact (matrix exponential).
+    *((f"block.force_rate.{a}", "N/s", f"rate of block.force.{a} over the coming step (0 = held)") for a in _AXES),
+    *((f"block.moment_rate.{a}", "N.m/s", f"rate of block.moment.{a} over the coming step (0 = held)") for a in _AXES),
+    ("motor.reaction_torque_rate", "N.m/s", "rate of motor.reaction_torque over the coming step (0 = held)"),
 )
 INPUT_NAMES = tuple(i[0] for i in INPUTS)
+LOAD_INPUTS = INPUT_NAMES[:7]  # the values; INPUT_NAMES[7:] are their rates
 NAMES = suspension.output_names(_N_SPRINGS)
 UNITS = suspension.output_units(_N_SPRINGS)
 DESCRIPTIONS = suspension.output_descriptions(_N_SPRINGS)
-# Only the accelerations follow the loads within the step (M q'' = Q - C q' - K q).
-FEEDTHROUGH = {n: (INPUT_NAMES if ".acceleration." in n or ".angular_acceleration." in n else ()) for n in NAMES}
+# Only the accelerations follow the loads within the step (M q'' = Q - C q' - K q); the rates
+# act over the coming step only (at the communication point t - t_step = 0): no feedthrough.
+FEEDTHROUGH = {n: (LOAD_INPUTS if ".acceleration." in n or ".angular_acceleration." in n else ()) for n in NAMES}
 
 
 def _parameter_table():
@@ -107,7 +117,9 @@ class Suspension(SimulatorFacade):
         return suspension.Suspension(params)
 
     def build_inputs(self, key: tuple) -> suspension.SuspensionInputs:
-        return suspension.SuspensionInputs(force=np.array(key[0:3]), moment=np.array(key[3:6]), motor_torque=key[6])
+        return suspension.SuspensionInputs(force=np.array(key[0:3]), moment=np.array(key[3:6]), motor_torque=key[6],
+                                           force_rate=np.array(key[7:10]), moment_rate=np.array(key[10:13]),
+                                           motor_torque_rate=key[13])
 
     def initial_state(self, inputs: suspension.SuspensionInputs) -> suspension.SuspensionState:
         self.sim.check_inputs(inputs)  # the initial state is the static equilibrium: no inputs

@@ -344,3 +344,104 @@ def test_fmu_bad_parameter_fails_initialization_with_its_name(fmu):
     with pytest.raises(FMICallException):
         inst2.fmu.exitInitializationMode()
     assert any("mass must be > 0" in m for m in inst2.messages), inst2.messages
+
+
+# ---------------------------------------------------------------------- first-order hold (ramped inputs)
+_RAMP = sus.Inputs(force=(30.0, -20.0, -8.0), moment=(0.4, -0.2, 0.05), motor_torque=-0.47,
+                   force_rate=(4e4, -1e4, 2e4), moment_rate=(300.0, 100.0, -50.0), motor_torque_rate=80.0)
+
+
+@pytest.mark.parametrize("h", [1e-4, 3e-3, 0.04])
+def test_ramped_step_is_exact_against_radau5(h):
+    """y(h) = Φ y0 + Γ0 g0 + Γ1 g1 (Van Loan: exp of [[A, I, 0], [0, 0, I], [0, 0, 0]] h) vs Radau5
+    on the same rhs with the load ramped u0 + u̇ (t - t0), to near round-off."""
+    s = sus.Suspension(P)
+    st = s.initial_state(t0=0.25, displacement=(1e-5, 0, -2e-5), velocity=(0.001, 0, 0), angular_velocity=(0, 0.01, 0))
+    exact = s.advance(st, 0.25 + h, _RAMP)
+    held = s.advance(st, 0.25 + h, sus.Inputs(force=_RAMP.force, moment=_RAMP.moment, motor_torque=_RAMP.motor_torque))
+    f, jac = s.rhs(_RAMP, t_in=0.25)
+    rk = Radau5(rtol=1e-13, atol=1e-18)
+    y = rk.advance(rk.start(0.25, st.y), 0.25 + h, f, jac).y
+    scale = np.abs(exact.y - st.y).max()
+    assert np.abs(y - exact.y).max() < 1e-8 * scale
+    assert np.abs(held.y - exact.y).max() > 1e-3 * scale  # the ramp matters
+    assert exact.t_in == 0.25  # end-of-step outputs evaluate the ramp at t_end
+    # the end-of-step acceleration sees the load at the end of the ramp
+    q0, q1 = _RAMP.wrench()
+    a = np.linalg.solve(s.M, q0 + q1 * h - s.q_ref - s.C @ exact.y[6:] - s.K @ exact.y[:6])
+    np.testing.assert_allclose(s.accelerations(exact, _RAMP), a, rtol=1e-10, atol=1e-12 * np.abs(a).max())
+
+
+def test_ramped_steps_compose():
+    """Two half steps of the same ramp (the second starting at the midpoint value) = one step."""
+    s = sus.Suspension(P)
+    st = s.initial_state(velocity=(0.001, 0, 0))
+    one = s.advance(st, 2e-3, _RAMP)
+    mid = sus.Inputs(force=np.add(_RAMP.force, 1e-3 * np.asarray(_RAMP.force_rate)),
+                     moment=np.add(_RAMP.moment, 1e-3 * np.asarray(_RAMP.moment_rate)),
+                     motor_torque=_RAMP.motor_torque + 1e-3 * _RAMP.motor_torque_rate,
+                     force_rate=_RAMP.force_rate, moment_rate=_RAMP.moment_rate, motor_torque_rate=_RAMP.motor_torque_rate)
+    two = s.advance(s.advance(st, 1e-3, _RAMP), 2e-3, mid)
+    np.testing.assert_allclose(two.y, one.y, rtol=1e-10, atol=1e-12 * np.abs(one.y).max())
+
+
+_RATES = ([f"block.force_rate.{a}" for a in "xyz"] + [f"block.moment_rate.{a}" for a in "xyz"]
+          + ["motor.reaction_torque_rate"])
+
+
+def _run_with_rates(inst, n, h=1e-4):
+    rows = []
+    for k in range(n):
+        t = inst.t
+        inst.set(**{"block.force.x": 20 * math.sin(340 * t), "block.force_rate.x": 6800 * math.cos(340 * t),
+                    "block.moment.y": 0.3 * math.sin(340 * t), "block.moment_rate.y": 102 * math.cos(340 * t),
+                    "motor.reaction_torque": -0.47, "motor.reaction_torque_rate": 3.0})
+        inst.step(h)
+        rows.append(inst.get(*inst.outs))
+    return np.array(rows)
+
+
+def test_fmu_rate_inputs_declared_and_match_the_library(fmu):
+    md = read_model_description(str(fmu), validate_model_structure=True)
+    svs = {v.name: v for v in md.modelVariables}
+    for n in _RATES:
+        assert svs[n].causality == "input" and float(svs[n].start) == 0.0 and svs[n].description, n
+        assert svs[n].unit == ("N/s" if "force" in n else "N.m/s"), n
+    deps = {u.variable.name: {d.name for d in u.dependencies} for u in md.outputs}
+    assert not deps["block.acceleration.x"] & set(_RATES)  # a rate acts over the coming step only
+    inst = Instance(fmu).init()
+    rows = _run_with_rates(inst, 30)
+    inst.close()
+    s = sus.Suspension(P)
+    st = s.initial_state()
+    for k in range(30):
+        t = k * 1e-4
+        inputs = sus.Inputs(force=(20 * math.sin(340 * t), 0, 0), moment=(0, 0.3 * math.sin(340 * t), 0),
+                            motor_torque=-0.47, force_rate=(6800 * math.cos(340 * t), 0, 0),
+                            moment_rate=(0, 102 * math.cos(340 * t), 0), motor_torque_rate=3.0)
+        st = s.advance(st, t + 1e-4, inputs)
+        np.testing.assert_allclose(rows[k], s.outputs(st, inputs), rtol=1e-12, atol=1e-18)
+    # rate 0 is the held input, bit for bit
+    a, b = Instance(fmu, "a").init(), Instance(fmu, "b").init()
+    held = a.run(5)
+    b.set(**{n: 0.0 for n in _RATES})
+    assert np.array_equal(b.run(5), held)
+    a.close(), b.close()
+
+
+def test_fmu_state_and_serialization_with_rates_are_bit_for_bit(fmu):
+    inst = Instance(fmu).init()
+    _run_with_rates(inst, 5)
+    state, t = inst.fmu.getFMUstate(), inst.t
+    blob = inst.fmu.serializeFMUstate(state)
+    first = _run_with_rates(inst, 6)
+    inst.fmu.setFMUstate(state)
+    inst.t = t
+    assert np.array_equal(_run_with_rates(inst, 6), first)
+    inst.fmu.freeFMUstate(state)
+    inst.close()
+    b = Instance(fmu, "b").init()
+    b.fmu.setFMUstate(b.fmu.deSerializeFMUstate(blob))
+    b.t = t
+    assert np.array_equal(_run_with_rates(b, 6), first)
+    b.close()
