@@ -172,9 +172,10 @@ def test_full_system_agreement_with_monolithic_reference_at_1e_4(full_runs, full
     # block amplitude (half peak-to-peak of the block displacement over the last revolution,
     # per axis) and the largest |displacement|: measured 1.0 %, 0.18 %, 0.16 % and 0.2 % at
     # 1e-4 s over 0-0.03 s (1.1 %, 0.05 %, 0.08 % over 0-0.04 s) -- first order in the step
-    # (docs/cosim.md), so x misses the 0.5 % goal at 1e-4
+    # (docs/cosim.md), so x misses the 0.5 % goal at 1e-4. Not the Suspension's held inputs:
+    # ramping them (its *_rate inputs) is worse in isolation and unstable in the loop (docs/cosim.md)
     for e in err["block"]["displacement"]["amplitude"]:
-        assert e < 2e-2
+        assert e < 1.5e-2
     assert err["block"]["displacement"]["max_norm"] < 5e-3
 
 
