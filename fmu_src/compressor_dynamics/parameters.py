@@ -69,6 +69,22 @@ def _finite(name: str, value) -> float:
     return v
 
 
+def check_number(name: str, value, lo=None, strict: bool = False, hi=None) -> float:
+    """``value`` as a finite float within [lo, hi] (``strict``: lo excluded), else a ValueError
+    naming ``name`` and the rule. Shared by the models' parameter classes."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {v!r}")
+    if lo is not None and (v <= lo if strict else v < lo):
+        raise ValueError(f"{name} must be {'>' if strict else '>='} {lo:g}, got {v!r}")
+    if hi is not None and v > hi:
+        raise ValueError(f"{name} must be <= {hi:g}, got {v!r}")
+    return v
+
+
 def _inertia(name: str, value) -> np.ndarray:
     arr = _frozen_array(name, value, (3, 3))
     if not np.allclose(arr, arr.T, rtol=0, atol=1e-12 * max(1.0, np.abs(arr).max())):

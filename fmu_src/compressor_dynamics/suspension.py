@@ -49,6 +49,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import eigh, expm, lu_factor, lu_solve
 
+from .parameters import check_number
+
 __all__ = [
     "SuspensionParams",
     "SuspensionInputs",
@@ -85,16 +87,7 @@ def _arr(name, value, shape) -> np.ndarray:
     return a
 
 
-def _num(name, value, lo=None, strict=False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {v!r}")
-    if lo is not None and (v <= lo if strict else v < lo):
-        raise ValueError(f"{name} must be {'>' if strict else '>='} {lo:g}, got {v!r}")
-    return v
+_num = check_number  # one rule for every model's parameters
 
 
 # ---------------------------------------------------------------------------------- parameters

@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import gas
-from .parameters import CompressorParams, preset
+from .parameters import CompressorParams, check_number, preset
 from .stepping import Radau5, StepFailure, StepperState
 
 __all__ = [
@@ -71,18 +71,7 @@ R134A_GAMMA = 1.12  # cp/cv of R134a vapour near the suction state (the ideal cy
 _LINEAR_BAND = 1e-3
 
 
-def _num(name, value, lo=None, strict=False, hi=None) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {v!r}")
-    if lo is not None and (v <= lo if strict else v < lo):
-        raise ValueError(f"{name} must be {'>' if strict else '>='} {lo:g}, got {v!r}")
-    if hi is not None and v > hi:
-        raise ValueError(f"{name} must be <= {hi:g}, got {v!r}")
-    return v
+_num = check_number  # one rule for every model's parameters
 
 
 # ---------------------------------------------------------------------------------- parameters
