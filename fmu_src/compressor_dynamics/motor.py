@@ -55,7 +55,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from . import parameters as _parameters
-from .stepping import Radau5, StepFailure, StepperState
+from .stepping import Radau5, StepFailure, SteppedState, StepperState
 
 MODELS = ("dq", "steady")
 STARTS = ("steady", "standstill")
@@ -424,21 +424,13 @@ STATE_NAMES = {"dq": ("psi_ds", "psi_qs", "psi_dr", "psi_qr", "speed"), "steady"
 
 
 @dataclass
-class MotorState:
+class MotorState(SteppedState):
     """All mutable state: the integrator's (time, y, memory) and the inputs its memory
     was built for. ``y`` = ``STATE_NAMES[model]`` (fluxes [Wb] in the synchronous frame,
     speed [rad/s]). Copyable (``copy()``) and picklable."""
 
     stepper: StepperState
     held: tuple = ()
-
-    @property
-    def t(self) -> float:
-        return self.stepper.t
-
-    @property
-    def y(self) -> np.ndarray:
-        return self.stepper.y
 
     @property
     def speed(self) -> float:

@@ -24,7 +24,7 @@ from .gas import ConstantPressure, PressureSource
 from .parameters import BEARINGS, JOURNALS, CompressorParams
 from .pinned import block_wrench as pinned_block_wrench
 from .pinned import solve_pinned
-from .stepping import Radau5, StepFailure, StepperState
+from .stepping import Radau5, StepFailure, SteppedState, StepperState
 
 MODELS = ("pinned", "flexible")
 DRIVES = ("speed", "torque")
@@ -102,21 +102,13 @@ class Inputs:
 
 
 @dataclass
-class SimState:
+class SimState(SteppedState):
     """All mutable simulation state: the integrator's (time, y = [q, q'], memory) and the
     inputs the memory was built for."""
 
     stepper: StepperState
     held: tuple = ()
     t_in: float = 0.0  # the time the held input values refer to (the start of the last step)
-
-    @property
-    def t(self) -> float:
-        return self.stepper.t
-
-    @property
-    def y(self) -> np.ndarray:
-        return self.stepper.y
 
     def copy(self) -> "SimState":
         # held is a tuple of floats and t_in a float: immutable, shared safely

@@ -116,6 +116,19 @@ class StepperState:
         self.jac_current = False
 
 
+class SteppedState:
+    """Base of the models' simulation states: they hold a ``stepper`` (the integrator's
+    memory) and read time and solution through it."""
+
+    @property
+    def t(self) -> float:
+        return self.stepper.t
+
+    @property
+    def y(self) -> np.ndarray:
+        return self.stepper.y
+
+
 def _rms(x):
     return float(np.sqrt(np.mean(x * x)))
 

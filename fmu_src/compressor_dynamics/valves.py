@@ -44,7 +44,7 @@ import numpy as np
 
 from . import gas
 from .parameters import CompressorParams, check_number, preset
-from .stepping import Radau5, StepFailure, StepperState
+from .stepping import Radau5, StepFailure, SteppedState, StepperState
 
 __all__ = [
     "ValveParams",
@@ -346,21 +346,13 @@ Inputs = GasCycleInputs
 
 
 @dataclass
-class GasCycleState:
+class GasCycleState(SteppedState):
     """Integrator state (time, y, solver memory) and t_in, the time the last inputs refer to."""
 
     stepper: StepperState
     t_in: float = 0.0
     held: tuple = ()
     v_end: float | None = None  # the extrapolated volume at stepper.t, where the next step starts
-
-    @property
-    def t(self) -> float:
-        return self.stepper.t
-
-    @property
-    def y(self) -> np.ndarray:
-        return self.stepper.y
 
     def copy(self) -> "GasCycleState":
         return copy.deepcopy(self)
