@@ -82,7 +82,9 @@ def test_energy_balance_and_coupling_residual(system, fmus, best_runs):
     assert c["residual_rel"] < 1e-3
 
 
-def test_ssp_fmpy_and_libcosim_match_the_master(system, fmus, tmp_path):
+
+def _export_ssp(system, fmus):
+    """The system as build/CompressorSystem.ssp, with the master's initial exchange as start values."""
     slaves, _, init = _instantiate(system, fmus)
     for s in slaves.values():
         s.close()
@@ -90,7 +92,10 @@ def test_ssp_fmpy_and_libcosim_match_the_master(system, fmus, tmp_path):
     for k, v in init.items():
         c, n = k.split(".", 1)
         start.setdefault(c, {})[n] = v
-    path = ssp.export_ssp(system, fmus, "build/CompressorSystem.ssp", start)
+    return ssp.export_ssp(system, fmus, "build/CompressorSystem.ssp", start), start
+
+def test_ssp_fmpy_and_libcosim_match_the_master(system, fmus, tmp_path):
+    path, start = _export_ssp(system, fmus)
     h, T = 1e-4, 0.01
     master = run_cosim(system, fmus, CosimOptions(step=h, stop=T, scheme="jacobi", order=0))
     fm = ssp.run_fmpy(path, system, h, T, start)
@@ -211,14 +216,7 @@ def test_full_system_summary_json(full, tmp_path):
 
 
 def test_full_system_ssp_fmpy_matches_the_master(full, full_fmus):
-    slaves, _, init = _instantiate(full, full_fmus)
-    for s in slaves.values():
-        s.close()
-    start = {}
-    for k, v in init.items():
-        c, n = k.split(".", 1)
-        start.setdefault(c, {})[n] = v
-    path = ssp.export_ssp(full, full_fmus, "build/CompressorSystem.ssp", start)
+    path, start = _export_ssp(full, full_fmus)
     h, T = 1e-4, 0.01
     master = run_cosim(full, full_fmus, CosimOptions(step=h, stop=T, scheme="jacobi", order=0))
     fm = ssp.run_fmpy(path, full, h, T, start)
