@@ -878,7 +878,7 @@ if numba is not None:
         return x
 
     @njit(cache=True)
-    def radau_advance(t_end, sc, fl, cnt, y, f, jac, LUr, pivr, LUc, pivc, y_old, Q, md, rtol, atol, max_step, newton_tol, jac_rate, jac_every_step):
+    def radau_advance(t_end, sc, fl, cnt, y, f, jac, LUr, pivr, LUc, pivc, y_old, Q, md, rtol, atol, max_step, newton_tol, jac_rate):
         """Integrate in place to exactly t_end. Returns 0 on success, 1 on step-size underflow."""
         n = y.shape[0]
         if not fl[FL_F]:
@@ -904,11 +904,6 @@ if numba is not None:
         err_v = np.empty(n)
         while sc[SC_T] < t_end:
             t = sc[SC_T]
-            if jac_every_step and not fl[FL_JAC_CURRENT]:
-                hybrid_jacobian(t, y, f, md, atol, jac)
-                cnt[CN_NJEV] += 1
-                fl[FL_JAC_CURRENT] = 1
-                fl[FL_LU] = 0
             min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
             h = min(sc[SC_H], max_step)
             if sc[SC_H] > max_step:

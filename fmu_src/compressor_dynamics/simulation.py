@@ -426,7 +426,7 @@ class Simulator:
         it = self.integrator
         code = _compiled.radau_advance(
             t_end, st.sc, st.fl, st.cnt, st.y, st.f, st.jac, st.lu_r, st.piv_r, st.lu_c, st.piv_c,
-            st.y_old, st.Q, md, it.rtol, it.atol, it.max_step, it.newton_tol, it.jac_rate, it.jac_every_step,
+            st.y_old, st.Q, md, it.rtol, it.atol, it.max_step, it.newton_tol, it.jac_rate,
         )
         if code != 0:
             raise StepFailure(f"step size fell below the minimum at t = {st.t:.9g} s")

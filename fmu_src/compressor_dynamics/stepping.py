@@ -137,11 +137,10 @@ class Radau5:
     """Radau IIA (order 5) with error control: ``rtol``, ``atol`` (scalar or per component).
 
     ``max_step`` bounds the step [s]; ``first_step`` is the initial try [s]; ``jac_rate``
-    the Newton contraction rate above which the Jacobian is recomputed; ``jac_every_step``
-    evaluates a fresh Jacobian at the start of every step.
+    the Newton contraction rate above which the Jacobian is recomputed.
     """
 
-    def __init__(self, rtol=1e-6, atol=1e-9, max_step=np.inf, first_step=1e-5, jac_rate=1e-3, jac_every_step=False):
+    def __init__(self, rtol=1e-6, atol=1e-9, max_step=np.inf, first_step=1e-5, jac_rate=1e-3):
         if not (rtol > 0 and np.all(np.asarray(atol) > 0)):
             raise ValueError("rtol and atol must be > 0")
         if not max_step > 0:
@@ -155,10 +154,6 @@ class Radau5:
         # Recompute the Jacobian after a step whose Newton iterations contracted slower
         # than this (Hairer's THET; 1e-3 as RADAU5 and scipy).
         self.jac_rate = float(jac_rate)
-        # For systems whose Jacobian turns with a large rotation (the crank), a Jacobian one
-        # step old makes the simplified Newton fail more often than not; then a fresh one at
-        # every step is cheaper than the failed iterations.
-        self.jac_every_step = bool(jac_every_step)
         self.newton_tol = max(10 * np.finfo(float).eps / self.rtol, min(0.03, self.rtol**0.5))
 
     def start(self, t: float, y) -> StepperState:
@@ -186,11 +181,6 @@ class Radau5:
 
     def _step(self, st, t_end, fun, jac, eye):
         t, y, f = st.t, st.y, st.f
-        if self.jac_every_step and not st.jac_current:
-            st.jac = jac(t, y)
-            st.counters.njev += 1
-            st.jac_current = True
-            st.lu_h = None
         min_step = 10 * abs(np.nextafter(t, np.inf) - t)
         h = min(st.h, self.max_step)
         if st.h > self.max_step:
