@@ -573,6 +573,16 @@ if numba is not None:
             out[NQ + k] = h[k]
 
     @njit(cache=True)
+    def _sub_gtxg(G, X, XG, out):
+        """out -= Gᵀ X G for one bearing (G: 3 x NQ, X: its K or C; XG: scratch 3 x NQ)."""
+        for i in range(3):
+            for k in range(NQ):
+                XG[i, k] = X[i, 0] * G[0, k] + X[i, 1] * G[1, k] + X[i, 2] * G[2, k]
+        for j in range(NQ):
+            for k in range(NQ):
+                out[j, k] -= G[0, j] * XG[0, k] + G[1, j] * XG[1, k] + G[2, j] * XG[2, k]
+
+    @njit(cache=True)
     def hybrid_jacobian(t, y, f0, md, atol, J):
         """∂f/∂y with the bearings' linear part analytic and only the angle columns by differences.
 
@@ -601,18 +611,8 @@ if numba is not None:
         colK = np.zeros((NQ, NQ))
         colC = np.zeros((NQ, NQ))
         for b in range(5):
-            for i in range(3):
-                for k in range(NQ):
-                    KG[i, k] = Kb[b, i, 0] * G[b, 0, k] + Kb[b, i, 1] * G[b, 1, k] + Kb[b, i, 2] * G[b, 2, k]
-            for j in range(NQ):
-                for k in range(NQ):
-                    colK[j, k] -= G[b, 0, j] * KG[0, k] + G[b, 1, j] * KG[1, k] + G[b, 2, j] * KG[2, k]
-            for i in range(3):
-                for k in range(NQ):
-                    KG[i, k] = Cb[b, i, 0] * G[b, 0, k] + Cb[b, i, 1] * G[b, 1, k] + Cb[b, i, 2] * G[b, 2, k]
-            for j in range(NQ):
-                for k in range(NQ):
-                    colC[j, k] -= G[b, 0, j] * KG[0, k] + G[b, 1, j] * KG[1, k] + G[b, 2, j] * KG[2, k]
+            _sub_gtxg(G[b], Kb[b], KG, colK)
+            _sub_gtxg(G[b], Cb[b], KG, colC)
         for i in range(n):
             for j in range(n):
                 J[i, j] = 0.0

@@ -33,7 +33,8 @@ PISTON_SUPPORTS = ("piston_skirt", "piston_top")
 _AXES = "xyz"
 
 
-def _frozen_array(name: str, value, shape) -> np.ndarray:
+def check_array(name: str, value, shape) -> np.ndarray:
+    """``value`` as a read-only finite float array of ``shape``, else a ValueError naming ``name``."""
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -85,8 +86,16 @@ def check_number(name: str, value, lo=None, strict: bool = False, hi=None) -> fl
     return v
 
 
+def _set_body(body, prefix: str, points) -> None:
+    """Validate a body's mass, inertia and point vectors in place (frozen dataclass)."""
+    object.__setattr__(body, "mass", _positive(f"{prefix}.mass", body.mass))
+    object.__setattr__(body, "inertia", _inertia(f"{prefix}.inertia", body.inertia))
+    for n in points:
+        object.__setattr__(body, n, check_array(f"{prefix}.{n}", getattr(body, n), (3,)))
+
+
 def _inertia(name: str, value) -> np.ndarray:
-    arr = _frozen_array(name, value, (3, 3))
+    arr = check_array(name, value, (3, 3))
     if not np.allclose(arr, arr.T, rtol=0, atol=1e-12 * max(1.0, np.abs(arr).max())):
         raise ValueError(f"{name} must be symmetric positive definite (it is not symmetric)")
     eig = np.linalg.eigvalsh(arr)
@@ -114,10 +123,7 @@ class Rotor:
     eccentric: np.ndarray
 
     def __post_init__(self):
-        object.__setattr__(self, "mass", _positive("rotor.mass", self.mass))
-        object.__setattr__(self, "inertia", _inertia("rotor.inertia", self.inertia))
-        for n in ("primary", "secondary", "eccentric"):
-            object.__setattr__(self, n, _frozen_array(f"rotor.{n}", getattr(self, n), (3,)))
+        _set_body(self, "rotor", ("primary", "secondary", "eccentric"))
         if self.eccentric[0] <= 0:
             raise ValueError(f"rotor.eccentric.x (crank radius) must be > 0, got {self.eccentric[0]}")
         if abs(self.eccentric[1]) > 0:
@@ -140,10 +146,7 @@ class Rod:
     pin: np.ndarray
 
     def __post_init__(self):
-        object.__setattr__(self, "mass", _positive("rod.mass", self.mass))
-        object.__setattr__(self, "inertia", _inertia("rod.inertia", self.inertia))
-        for n in ("big_end", "pin"):
-            object.__setattr__(self, n, _frozen_array(f"rod.{n}", getattr(self, n), (3,)))
+        _set_body(self, "rod", ("big_end", "pin"))
         d = self.pin - self.big_end
         if d[0] <= 0 or abs(d[1]) > 0 or abs(d[2]) > 0:
             raise ValueError(
@@ -171,10 +174,7 @@ class Piston:
     top: np.ndarray
 
     def __post_init__(self):
-        object.__setattr__(self, "mass", _positive("piston.mass", self.mass))
-        object.__setattr__(self, "inertia", _inertia("piston.inertia", self.inertia))
-        for n in ("pin", "skirt", "top"):
-            object.__setattr__(self, n, _frozen_array(f"piston.{n}", getattr(self, n), (3,)))
+        _set_body(self, "piston", ("pin", "skirt", "top"))
         if self.skirt[0] == self.top[0]:
             raise ValueError("piston.skirt.x and piston.top.x must differ (two supports carry the tilt)")
 
@@ -194,8 +194,8 @@ class Bearing:
 
     def __post_init__(self):
         p = f"bearing.{self.name}"
-        object.__setattr__(self, "stiffness", _frozen_array(f"{p}.stiffness", self.stiffness, (3, 3)))
-        object.__setattr__(self, "damping", _frozen_array(f"{p}.damping", self.damping, (3, 3)))
+        object.__setattr__(self, "stiffness", check_array(f"{p}.stiffness", self.stiffness, (3, 3)))
+        object.__setattr__(self, "damping", check_array(f"{p}.damping", self.damping, (3, 3)))
         object.__setattr__(self, "clearance", _positive(f"{p}.clearance", self.clearance))
         # Energy can only be dissipated: the symmetric part of C must be positive semidefinite.
         cs = 0.5 * (self.damping + self.damping.T)

@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import eigh, expm, lu_factor, lu_solve
 
-from .parameters import check_number
+from .parameters import check_array, check_number
 
 __all__ = [
     "SuspensionParams",
@@ -74,17 +74,7 @@ def _skew(v) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-def _arr(name, value, shape) -> np.ndarray:
-    try:
-        a = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be numeric with shape {shape}, got {value!r}") from None
-    if a.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite, got {a.tolist()}")
-    a.setflags(write=False)
-    return a
+_arr = check_array  # the rule of every model's parameters
 
 
 _num = check_number  # one rule for every model's parameters
