@@ -70,6 +70,15 @@ def _parameter_table():
 
 
 PARAMETERS = _parameter_table()
+# Start values of the states (default 0: the block at rest in its static equilibrium); a
+# master sets them to start the block on its periodic response (harness.system, docs/cosim.md).
+INITIAL_STATE = (
+    ("initial_displacement", "m", "initial displacement of the block origin from its static equilibrium"),
+    ("initial_rotation", "rad", "initial small rotation of the block from its static equilibrium"),
+    ("initial_velocity", "m/s", "initial velocity of the block origin"),
+    ("initial_angular_velocity", "rad/s", "initial angular velocity of the block"),
+)
+INITIAL_STATE_NAMES = tuple(f"{g}.{a}" for g, _, _ in INITIAL_STATE for a in _AXES)
 
 
 class Suspension(SimulatorFacade):
@@ -80,12 +89,16 @@ class Suspension(SimulatorFacade):
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-4)
     input_names = INPUT_NAMES
     output_names = NAMES
+    call_parameters = INITIAL_STATE_NAMES  # used by initial_state only: no rebuild of the simulator
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         d = self.declare
         for name, start, unit, desc, lo, strict in PARAMETERS:
             d(name, "parameter", float(start), unit, desc, min=lo, strict=strict)
+        for group, unit, desc in INITIAL_STATE:
+            for a in _AXES:
+                d(f"{group}.{a}", "parameter", 0.0, unit, f"{desc}, {a} (start value of the state; default 0)")
         for name, unit, desc in INPUTS:
             d(name, "input", 0.0, unit, desc)
         for name, unit, desc in zip(NAMES, UNITS, DESCRIPTIONS):
@@ -122,8 +135,12 @@ class Suspension(SimulatorFacade):
                                            motor_torque_rate=key[13])
 
     def initial_state(self, inputs: suspension.SuspensionInputs) -> suspension.SuspensionState:
-        self.sim.check_inputs(inputs)  # the initial state is the static equilibrium: no inputs
-        return self.sim.initial_state(t0=self.time)
+        self.sim.check_inputs(inputs)  # the initial state does not depend on the inputs
+        v = self.values
+        start = {g: [v[f"{g}.{a}"] for a in _AXES] for g, _, _ in INITIAL_STATE}
+        return self.sim.initial_state(t0=self.time, displacement=start["initial_displacement"],
+                                      rotation=start["initial_rotation"], velocity=start["initial_velocity"],
+                                      angular_velocity=start["initial_angular_velocity"])
 
     def initialized(self) -> None:
         for k, f in enumerate(suspension.natural_frequencies(self.sim.params)):

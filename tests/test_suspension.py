@@ -445,3 +445,98 @@ def test_fmu_state_and_serialization_with_rates_are_bit_for_bit(fmu):
     b.t = t
     assert np.array_equal(_run_with_rates(b, 6), first)
     b.close()
+
+
+# ---------------------------------------------------------------------- periodic start
+def _pinned_wrench(samples=720):
+    """The kurka2012 mechanism's block load over one revolution (pinned, ideal cycle), with
+    the stator's mean reaction: a realistic, non-smooth periodic load."""
+    from compressor_dynamics import gas, parameters
+    from compressor_dynamics.pinned import block_wrench, solve_pinned
+
+    p = parameters.preset("kurka2012")
+    phi = 2 * math.pi * np.arange(samples) / samples
+    r = solve_pinned(p, phi, gas.IdealCycle(p).pressure(phi))
+    F, M = block_wrench(p, r)
+    Q = np.hstack([F, M])
+    Q[:, 5] -= r.torque.mean()
+    return Q, 2 * math.pi / p.speed
+
+
+def test_periodic_start_returns_after_one_revolution_against_scipy():
+    """Started from periodic_state, an independent integration (scipy DOP853 of M q'' + C q' +
+    K q = Q(t) - Q_ref, Q the truncated Fourier series of the samples) ends the revolution
+    where it started; a start at rest does not (the free vibration it excites)."""
+    from scipy.integrate import solve_ivp
+
+    Q, T = _pinned_wrench()
+    nh = 30
+    s = sus.Suspension(P)
+    st = s.periodic_state(Q, T, harmonics=nh)
+    c = np.fft.rfft(Q, axis=0) / len(Q)
+    w = 2 * math.pi / T
+    ks = np.arange(1, nh + 1)
+    Minv = np.linalg.inv(s.M)
+
+    def load(t):
+        return c[0].real + 2 * (c[1:nh + 1] * np.exp(1j * ks * w * t)[:, None]).real.sum(0) - s.q_ref
+
+    def f(t, y):
+        return np.concatenate([y[6:], Minv @ (load(t) - s.C @ y[6:] - s.K @ y[:6])])
+
+    scale = np.abs(s.periodic_response(Q, T, harmonics=nh)).max(0)
+    for y0, periodic in ((st.y, True), (np.zeros(12), False)):
+        sol = solve_ivp(f, (0.0, T), y0, method="DOP853", rtol=1e-11, atol=1e-14 * scale.max())
+        assert sol.success
+        err = np.abs(sol.y[:, -1] - y0) / scale
+        if periodic:
+            assert err.max() < 1e-7, err
+        else:
+            assert err.max() > 0.1, err
+    # the samples in between lie on the same orbit (the exact stepper, load held between them)
+    resp = s.periodic_response(Q, T, harmonics=nh)
+    sol = solve_ivp(f, (0.0, T), st.y, method="DOP853", rtol=1e-11, atol=1e-14 * scale.max(),
+                    t_eval=np.arange(len(Q)) / len(Q) * T)
+    np.testing.assert_allclose(sol.y.T, resp, atol=1e-7 * scale.max(), rtol=0)
+    q = resp[:, :6]  # q' is the derivative of q (periodic central differences)
+    np.testing.assert_allclose(resp[:, 6:], (np.roll(q, -1, 0) - np.roll(q, 1, 0)) / (2 * T / len(Q)),
+                               atol=2e-3 * scale[6:].max())
+
+
+def test_periodic_response_of_one_harmonic_is_steady_harmonic():
+    s = sus.Suspension(P)
+    n, T = 64, 1 / F_RUN
+    t = np.arange(n) / n * T
+    amp = np.array([20.0, -5.0, 3.0, 0.1, 0.4, -0.2])
+    Q = s.q_ref + np.outer(np.cos(2 * math.pi * F_RUN * t), amp)
+    y = s.periodic_response(Q, T)
+    z = s.steady_harmonic(amp, F_RUN)
+    np.testing.assert_allclose(y[:, :6], (z[None, :] * np.exp(2j * math.pi * F_RUN * t)[:, None]).real, rtol=0,
+                               atol=1e-12 * np.abs(z).max())
+    with pytest.raises(ValueError, match="loads"):
+        s.periodic_response(np.zeros((5, 3)), T)
+    with pytest.raises(ValueError, match="harmonics"):
+        s.periodic_response(Q, T, harmonics=40)
+    with pytest.raises(ValueError, match="period"):
+        s.periodic_response(Q, 0.0)
+
+
+def test_fmu_initial_state_parameters(fmu):
+    """initial_displacement/rotation/velocity/angular_velocity.* are the state's start
+    values: the outputs at the start are them, and stepping continues the library's state."""
+    start = dict(zip(("displacement", "rotation", "velocity", "angular_velocity"),
+                     ([1e-5, -2e-5, 3e-6], [1e-4, 2e-4, -3e-4], [1e-3, 2e-3, -1e-3], [0.01, -0.02, 0.03])))
+    values = {f"initial_{g}.{a}": v[i] for g, v in start.items() for i, a in enumerate("xyz")}
+    inst = Instance(fmu).init(**values)
+    got = inst.get(*(f"block.{g}.{a}" for g in start for a in "xyz"))
+    np.testing.assert_array_equal(got, np.concatenate(list(start.values())))
+    rows = inst.run(20)
+    s = sus.Suspension(P)
+    st = s.initial_state(0.0, *start.values())
+    for k in range(20):
+        t = k * 1e-4
+        inputs = sus.Inputs(force=(20 * math.sin(340 * t), 0, -10 + 5 * math.cos(340 * t)),
+                            moment=(0, 0.3 * math.sin(340 * t), 0), motor_torque=-0.47)
+        st = s.advance(st, t + 1e-4, inputs)
+    np.testing.assert_allclose(rows[-1], s.outputs(st, inputs), rtol=1e-12, atol=1e-18)
+    inst.close()

@@ -537,3 +537,43 @@ class Suspension:
         """Complex amplitude (6,) of q for a load Re(Q̂ e^{iωt}) [N, N m], ω = 2π frequency [Hz]."""
         w = 2 * math.pi * frequency
         return np.linalg.solve(self.K - w * w * self.M + 1j * w * self.C, np.asarray(load_amplitude, dtype=complex))
+
+    def periodic_response(self, loads, period: float, harmonics: int | None = None) -> np.ndarray:
+        """The periodic state (q, q̇) (N, 12) under a periodic load, at the load's sample times.
+
+        Harmonic balance: ``loads`` (N, 6) are the total generalised load Q = (F, M_O +
+        τ_stator e_z) [N, N m] sampled uniformly over one period [s] (sample j at
+        t0 + j·period/N, the period's end excluded), as the :class:`SuspensionInputs` give
+        it (Q_ref included: it is subtracted here). Its discrete Fourier series,
+        Q(t) = Σ_k Q̂_k e^{i k Ω (t - t0)}, Ω = 2π/period, |k| ≤ ``harmonics`` (default
+        all below the Nyquist index N/2), is answered harmonic by harmonic:
+        q̂_k = (K − (kΩ)² M + i kΩ C)⁻¹ Q̂_k (k = 0: K⁻¹ (Q̂_0 − Q_ref)), q̇̂_k = i kΩ q̂_k.
+        Exact (the unique periodic solution) for the trigonometric interpolant of the
+        samples; a start from row 0 excites no free vibration for that load.
+        """
+        Q = np.asarray(loads, dtype=float)
+        if Q.ndim != 2 or Q.shape[1] != 6 or Q.shape[0] < 2 or not np.all(np.isfinite(Q)):
+            raise ValueError(f"loads must be a finite (N, 6) array with N >= 2, got shape {Q.shape}")
+        period = _num("period", period, 0.0, strict=True)
+        n = Q.shape[0]
+        kmax = (n - 1) // 2 if harmonics is None else int(harmonics)
+        if not 0 <= kmax <= (n - 1) // 2:
+            raise ValueError(f"harmonics must be within [0, {(n - 1) // 2}] for {n} samples, got {harmonics!r}")
+        c = np.fft.rfft(Q, axis=0) / n  # Q_j = Σ_k c_k e^{2πi jk/N} (two-sided, c_-k = conj c_k)
+        w = 2 * math.pi / period
+        tau = np.arange(n) / n * period
+        q = np.tile(np.linalg.solve(self.K, c[0].real - self.q_ref), (n, 1))
+        v = np.zeros((n, 6))
+        for k in range(1, kmax + 1):
+            wk = k * w
+            qk = np.linalg.solve(self.K - wk * wk * self.M + 1j * wk * self.C, c[k])
+            e = np.exp(1j * wk * tau)[:, None]
+            q += 2.0 * (qk[None, :] * e).real
+            v += 2.0 * (1j * wk * qk[None, :] * e).real
+        return np.hstack([q, v])
+
+    def periodic_state(self, loads, period: float, t0: float = 0.0, harmonics: int | None = None) -> SuspensionState:
+        """The state at ``t0`` on the periodic response to ``loads`` (row 0 at t0): see
+        :meth:`periodic_response`. Started from it, the block has no start transient."""
+        y = self.periodic_response(loads, period, harmonics)[0]
+        return self.initial_state(t0, y[0:3], y[3:6], y[6:9], y[9:12])
