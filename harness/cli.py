@@ -232,7 +232,8 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     with quiet_stderr(not args.debug):
         try:
             gas, susp = SUBSYSTEMS[args.system] if args.system else (args.gas, args.suspension)
-            system = compressor_system(args.preset, gas=gas, suspension=susp, gas_model=args.gas_model)
+            system = compressor_system(args.preset, gas=gas, suspension=susp, gas_model=args.gas_model,
+                                       suspension_start=args.suspension_start)
             options = CosimOptions(step=args.step, stop=args.stop, scheme=args.scheme, order=args.order,
                                    rates=not args.no_rates, reject_tol=args.reject_tol,
                                    iterations=args.iterations)
@@ -263,7 +264,7 @@ def cmd_cosim(args: argparse.Namespace) -> int:
 
 def add_cosim_command(subparsers) -> None:
     from .cosim import ORDERS, SCHEMES
-    from .system import SUBSYSTEMS
+    from .system import SUBSYSTEMS, SUSPENSION_STARTS
 
     p = subparsers.add_parser(
         "cosim", help="co-simulate motor + compressor (+ suspension, + gas) through fmpy",
@@ -285,6 +286,10 @@ def add_cosim_command(subparsers) -> None:
                    help="GasCycle model when the gas FMU is in (default: valves)")
     p.add_argument("--iterations", type=int, default=0,
                    help="fixed-point passes of the coupling per step (get/set FMU state; default 0)")
+    p.add_argument("--suspension-start", choices=SUSPENSION_STARTS, default="rest",
+                   help="the block's start: at rest in its static equilibrium (default), or periodic: on the "
+                        "harmonic-balance periodic response to the mechanism's load (the monolithic reference "
+                        "starts from the same state; docs/cosim.md)")
     p.add_argument("--gas", action=argparse.BooleanOptionalAction, default=False,
                    help="include the GasCycle FMU (default: no, the compressor's ideal cycle)")
     p.add_argument("--suspension", action=argparse.BooleanOptionalAction, default=False,

@@ -14,8 +14,9 @@ The same equations as the co-simulation, assembled from the library modules dire
 * suspension and gas model: when those components are in the system, their library
   modules are needed here too; the block-motion <-> block-force loop is algebraic (the
   block accelerations depend on the mechanism's forces, which depend on them) and is
-  solved by fixed-point iteration inside the right-hand side (see docs/cosim.md).
-  Not assembled yet: :func:`solve` raises for a system that has them.
+  solved by Newton's method inside the right-hand side (see docs/cosim.md). The
+  suspension starts from its component's ``initial_*`` start values (the FMU's
+  parameters: at rest, or on the periodic response, harness.system), as the FMU does.
 
 Solved with stepping.Radau5 (rtol 1e-9 by default) from the co-simulation's own initial
 state (the motor's steady start, the compressor's quasi-static start at the motor's
@@ -65,12 +66,22 @@ def _gas_of(system: System):
     return valves.GasCycleModel(params, model=model)
 
 
+_SUSPENSION_START = tuple(f"{g}.{a}" for g in ("initial_displacement", "initial_rotation", "initial_velocity",
+                                                 "initial_angular_velocity") for a in "xyz")
+
+
 def _suspension_of(system: System):
+    """(the preset Suspension, its initial state y (12,)): the component's ``initial_*``
+    start values (the FMU's parameters; 0 = at rest), the same start as the co-simulation."""
     from compressor_dynamics import suspension
 
-    if system.component("suspension").parameters:
-        raise RunError("monolithic reference: suspension parameters other than the preset are not supported")
-    return suspension.Suspension(suspension.suspension_preset())
+    vals = system.component("suspension").parameters
+    rest = set(vals) - set(_SUSPENSION_START)
+    if rest:
+        raise RunError(f"monolithic reference: suspension parameters {sorted(rest)} (other than the preset's "
+                       "and the start values) are not supported")
+    y0 = np.array([float(vals.get(n, 0.0)) for n in _SUSPENSION_START])
+    return suspension.Suspension(suspension.suspension_preset()), y0
 
 
 class _FrameLoop:
@@ -156,7 +167,7 @@ def solve(system: System, times, rtol: float = 1e-8, atol: float = 1e-6, max_ste
                       rtol=1e-6, atol=1e-4)
     sim_s = Simulator(params, model="flexible", drive="speed", pressure=source, backend="numba")
     gmod = _gas_of(system) if has_gas else None
-    sus = _suspension_of(system) if has_sus else None
+    sus, ys_start = _suspension_of(system) if has_sus else (None, None)
     area = params.cylinder.area
     mot, start_load = _motor_of(system)
     m_state = mot.initial_state(start_load)
@@ -171,6 +182,7 @@ def solve(system: System, times, rtol: float = 1e-8, atol: float = 1e-6, max_ste
     p0 = 1e5
     if has_sus:
         frame0 = Frame(acceleration=[init.get(f"compressor.block.acceleration.{a}", 0.0) for a in "xyz"],
+                       omega=[init.get(f"compressor.block.angular_velocity.{a}", 0.0) for a in "xyz"],
                        alpha=[init.get(f"compressor.block.angular_acceleration.{a}", 0.0) for a in "xyz"])
     if has_gas:
         p0 = float(init.get("compressor.pressure", params.cycle.discharge_pressure))
@@ -181,7 +193,8 @@ def solve(system: System, times, rtol: float = 1e-8, atol: float = 1e-6, max_ste
     n_e = ym0.size - 1  # electrical states (the motor's ω is the crank speed)
     parts = [yc0, ym0[:n_e]]
     if has_sus:
-        ys0 = sus.initial_state(0.0).y.copy()
+        y = ys_start
+        ys0 = sus.initial_state(0.0, y[0:3], y[3:6], y[6:9], y[9:12]).y.copy()
         parts.append(ys0)
     if has_gas:
         V0 = float(init.get("gas.cylinder.volume", kinematics.cylinder_volume(params, yc0[I_XP])))

@@ -23,6 +23,8 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Optional
 
+import numpy as np
+
 from compressor_dynamics import parameters
 
 AXES = "xyz"
@@ -139,6 +141,48 @@ def piston_area(preset: str = parameters.DEFAULT_PRESET) -> float:
     return parameters.preset(preset).cylinder.area
 
 
+SUSPENSION_STARTS = ("periodic", "rest")  # the block's start: on its periodic response, or at rest
+
+
+def suspension_periodic_start(compressor: Component, motor_component: Component, samples: int = 720) -> dict:
+    """Start values of the Suspension's states on the block's periodic response.
+
+    Harmonic balance (``Suspension.periodic_response``) of the linear 6-DOF block under
+    the mechanism's periodic load over one revolution at the motor's start speed ω0 (the
+    speed the co-simulation starts at): the pinned model's block wrench
+    (``pinned.block_wrench``, rigid bearings, constant speed, the ideal cycle's pressure)
+    plus the stator's reaction −T_em about z, T_em = the pinned torque's mean (the motor's
+    electromagnetic torque hardly ripples: the rotor inertia takes the mechanism's torque
+    ripple; measured ±0.04 against −0.9..4.2 N m). Crank angle at t = 0: the compressor's
+    ``initial_crank_angle``. An approximation of the coupled system's periodic motion
+    (flexible bearings, speed ripple, valve pressures), so a small start transient is left;
+    it removes the large one a start at rest excites in the lightly damped modes (5-17 Hz,
+    ζ ≈ 0.005). Returns {"initial_displacement.x": ..., ...} (the FMU's parameter names).
+    """
+    from compressor_dynamics import gas, motor, suspension
+    from compressor_dynamics.pinned import block_wrench, solve_pinned
+
+    from .run import library_params
+
+    params = library_params(compressor.parameters)
+    mvals = dict(motor_component.parameters)
+    fields = {i.name for i in motor.MOTOR_PARAMETER_INFO}
+    changes = {k: float(v) for k, v in mvals.items() if k in fields}
+    mot = motor.InductionMotor(motor.motor_preset(**changes), model=mvals.get("model", "dq"))
+    w0 = float(mot.initial_state(float(mvals.get("start_load_torque", motor.COMPRESSOR_MEAN_LOAD))).y[-1])
+    crank0 = float(compressor.parameters.get("initial_crank_angle", 0.0))
+    phi = crank0 + 2 * math.pi * np.arange(samples) / samples
+    r = solve_pinned(params, phi, gas.IdealCycle(params).pressure(phi), omega=w0, alpha=0.0)
+    F, M = block_wrench(params, r)
+    Q = np.hstack([F, M])
+    Q[:, 5] -= float(np.mean(r.torque))  # the stator's reaction -T_em, T_em = mean shaft torque
+    sus = suspension.Suspension(suspension.suspension_preset())
+    st = sus.periodic_state(Q, 2 * math.pi / w0, t0=0.0)
+    names = [f"{g}.{a}" for g in ("initial_displacement", "initial_rotation", "initial_velocity",
+                                  "initial_angular_velocity") for a in AXES]
+    return dict(zip(names, (float(x) for x in st.y)))
+
+
 SUBSYSTEMS = {  # name -> (gas, suspension): the variants `compressor-fmu cosim --system` offers
     "motor+compressor": (False, False),
     "+gas": (True, False),
@@ -148,7 +192,8 @@ SUBSYSTEMS = {  # name -> (gas, suspension): the variants `compressor-fmu cosim 
 
 
 def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
-                      suspension: bool = True, gas_model: str = "valves") -> System:
+                      suspension: bool = True, gas_model: str = "valves",
+                      suspension_start: str = "rest") -> System:
     """Motor + compressor (+ suspension, + gas model): the product co-simulation.
 
     The motor carries the rotor's polar inertia (its J is the compressor's rotor I_zz) and
@@ -167,7 +212,16 @@ def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
     (= -electromagnetic torque: the stator's reaction about +z, docs/suspension.md);
     GasCycle inputs ``cylinder.volume``, ``cylinder.volume_rate`` (= -A piston.velocity),
     output ``cylinder.pressure``.
+
+    ``suspension_start``: "rest" (default) starts the block at rest in its static
+    equilibrium (the FMU's defaults); "periodic" on its periodic response to the
+    mechanism's load (:func:`suspension_periodic_start`, the Suspension's ``initial_*``
+    parameters; the monolithic reference reads the same start), so that the lightly damped
+    suspension modes carry no start transient. Measured: the co-simulation's block error
+    is the same for both starts (docs/cosim.md); the default stays the FMU's own start.
     """
+    if suspension_start not in SUSPENSION_STARTS:
+        raise ValueError(f"suspension_start must be one of {', '.join(SUSPENSION_STARTS)}, got {suspension_start!r}")
     p = parameters.preset(preset)
     area = p.cylinder.area
     comp = Component("compressor", "CompressorDynamics",
@@ -202,7 +256,9 @@ def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
                                ("gas.cylinder.pressure", "gas.cylinder.volume_rate"), scale_a=area, scale_b=-1.0))
     comps.append(comp)
     if suspension:
-        comps.append(Component("suspension", "Suspension", {}, description="6-DOF block on springs"))
+        start = suspension_periodic_start(comp, motor) if suspension_start == "periodic" else {}
+        comps.append(Component("suspension", "Suspension", start,
+                               description=f"6-DOF block on springs (start: {suspension_start})"))
         for a in AXES:
             conns.append(Connection(f"compressor.block.force.{a}", f"suspension.block.force.{a}"))
             conns.append(Connection(f"compressor.block.moment.{a}", f"suspension.block.moment.{a}"))
@@ -224,12 +280,13 @@ def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
                   "hermetic compressor: induction motor, mechanism, suspension, gas")
 
 
-def subsystem(name: str, preset: str = parameters.DEFAULT_PRESET, gas_model: str = "valves") -> System:
+def subsystem(name: str, preset: str = parameters.DEFAULT_PRESET, gas_model: str = "valves",
+              suspension_start: str = "rest") -> System:
     """One of :data:`SUBSYSTEMS` ("motor+compressor", "+gas", "+suspension", "all")."""
     if name not in SUBSYSTEMS:
         raise ValueError(f"subsystem must be one of {', '.join(SUBSYSTEMS)}, got {name!r}")
     g, s = SUBSYSTEMS[name]
-    return compressor_system(preset, gas=g, suspension=s, gas_model=gas_model)
+    return compressor_system(preset, gas=g, suspension=s, gas_model=gas_model, suspension_start=suspension_start)
 
 
 def nominal_period(system: System) -> float:

@@ -178,7 +178,9 @@ def test_full_system_agreement_with_monolithic_reference_at_1e_4(full_runs, full
     # per axis) and the largest |displacement|: measured 1.0 %, 0.18 %, 0.16 % and 0.2 % at
     # 1e-4 s over 0-0.03 s (1.1 %, 0.05 %, 0.08 % over 0-0.04 s) -- first order in the step
     # (docs/cosim.md), so x misses the 0.5 % goal at 1e-4. Not the Suspension's held inputs:
-    # ramping them (its *_rate inputs) is worse in isolation and unstable in the loop (docs/cosim.md)
+    # ramping them (its *_rate inputs) is worse in isolation and unstable in the loop (docs/cosim.md).
+    # Not the suspension's start transient either: the periodic start leaves the same absolute
+    # error (test_periodic_suspension_start_same_for_master_and_reference_and_measured)
     for e in err["block"]["displacement"]["amplitude"]:
         assert e < 1.5e-2
     assert err["block"]["displacement"]["max_norm"] < 5e-3
@@ -253,3 +255,35 @@ def test_outputs_in_initialization_mode_are_those_of_the_initial_state(full_fmus
         inst.freeInstance()
         assert during == after, name
         assert any(x != 0.0 for x in during), name
+
+
+def test_periodic_suspension_start_same_for_master_and_reference_and_measured():
+    """--suspension-start periodic: the Suspension FMU and the monolithic reference start
+    from the same harmonic-balance state; it removes the reference's start transient (block x
+    amplitude of the last revolution 35.5 vs 53.8 µm, 0-0.04 s) but not the co-simulation's
+    error: the absolute block x amplitude error is the same as from rest (0.54 vs 0.55 µm at
+    1e-4 s; docs/cosim.md: a drift first order in the step, accumulated over the run)."""
+    errs, amps = {}, {}
+    for start in ("rest", "periodic"):
+        sysm = subsystem("+suspension", suspension_start=start)
+        fm = fmus_of(sysm, "build")
+        params = sysm.component("suspension").parameters
+        slaves, y0, _ = _instantiate(sysm, fm)
+        for s in slaves.values():
+            s.close()
+        names = slaves["suspension"].outputs
+        _, ys0 = monolithic._suspension_of(sysm)
+        got = [y0["suspension"][names.index(f"block.{g}.{a}")] for g in
+               ("displacement", "rotation", "velocity", "angular_velocity") for a in "xyz"]
+        np.testing.assert_array_equal(got, ys0)
+        if start == "periodic":
+            assert len(params) == 12 and abs(params["initial_displacement.x"]) > 1e-6
+        else:
+            assert params == {} and not np.any(ys0)
+        r = run_cosim(sysm, fm, CosimOptions(step=1e-4, stop=STOP, scheme="gauss-seidel", order=2))
+        ref = monolithic.solve(sysm, r.time, initial_inputs=r.init_values)
+        a_c = summarize(r)["block"]["displacement"]["amplitude"][0]
+        a_r = summarize(ref)["block"]["displacement"]["amplitude"][0]
+        errs[start], amps[start] = abs(a_c - a_r), a_r
+    assert amps["periodic"] < 0.75 * amps["rest"]
+    assert 0.8 < errs["periodic"] / errs["rest"] < 1.25, errs
