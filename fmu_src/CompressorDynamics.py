@@ -67,6 +67,17 @@ OUTPUT_DEPENDENCIES = {n: _feedthrough(n) for n in simulation.OUTPUT_NAMES}
 
 # Library parameter names whose FMI name differs (the input "speed" takes the plain name).
 _RENAMED = {"speed": "nominal_speed"}
+# ... and the Simulator's own keywords, as error messages name them
+_MESSAGE_NAMES = {**_RENAMED, "solver": "solver.method", "n_grid": "solver.grid_steps", "start": "initial_state"}
+
+
+def _fmi_message(exc: Exception) -> str:
+    """The library's error message with the FMI variable's name in place of the library's."""
+    msg = str(exc)
+    for lib, fmi in _MESSAGE_NAMES.items():
+        if msg.startswith(lib + " "):
+            return fmi + msg[len(lib):]
+    return msg
 PARAMETERS = tuple((_RENAMED.get(i.name, i.name), i) for i in parameters.PARAMETER_INFO)  # (FMI name, info)
 
 PRESSURE_SOURCES = ("input", "table", "cycle")
@@ -111,6 +122,15 @@ class CompressorDynamics(SimulatorFacade):
         d("initial_crank_angle", "parameter", 0.0, "rad", "crank angle at the start time (0 = top dead centre)")
         for name, _, start, unit, desc, lo, hi in SOLVER:
             d(name, "parameter", start, unit, desc, min=lo, max=hi, strict=True)
+        d("solver.method", "parameter", _SIM_DEFAULTS["solver"], None,
+          "'radau': adaptive Radau IIA (every case); 'periodic': crank-angle grid with the periodic "
+          "orbit (flexible model, speed drive, pressure_source cycle or table; ~20-60x faster at a "
+          "constant speed; steps with a speed ramp or block motion fall back to Radau)")
+        d("solver.grid_steps", "parameter", _SIM_DEFAULTS["n_grid"], None,
+          "periodic method: grid steps per revolution (refined at the pressure kinks), 8..4096")
+        d("initial_state", "parameter", "quasi-static", None,
+          "start: 'quasi-static' (bearings deflected under the rigid loads), 'rigid' (undeflected) "
+          "or 'periodic' (on the periodic orbit at the start speed; periodic method only)")
         for name, start, unit, desc in INPUTS:
             d(name, "input", start, unit, desc)
         for name, unit, desc in zip(simulation.OUTPUT_NAMES, simulation.OUTPUT_UNITS,
@@ -123,11 +143,7 @@ class CompressorDynamics(SimulatorFacade):
         try:
             params = parameters.from_flat({i.name: v[name] for name, i in PARAMETERS})
         except ValueError as exc:  # name the FMI variable, not the library's
-            msg = str(exc)
-            for lib, fmi in _RENAMED.items():
-                if msg.startswith(lib + " "):
-                    msg = fmi + msg[len(lib):]
-            raise ValueError(msg) from None
+            raise ValueError(_fmi_message(exc)) from None
         source = v["pressure_source"]
         if source == "input":
             pressure = None
@@ -138,8 +154,12 @@ class CompressorDynamics(SimulatorFacade):
         else:
             raise ValueError(f"pressure_source must be one of {', '.join(map(repr, PRESSURE_SOURCES))}, "
                              f"got {source!r}")
-        return simulation.Simulator(params, model=v["model"], drive=v["drive"], pressure=pressure,
-                                    **{kw: v[name] for name, kw, *_ in SOLVER})
+        try:
+            return simulation.Simulator(params, model=v["model"], drive=v["drive"], pressure=pressure,
+                                        solver=v["solver.method"], n_grid=v["solver.grid_steps"],
+                                        **{kw: v[name] for name, kw, *_ in SOLVER})
+        except ValueError as exc:
+            raise ValueError(_fmi_message(exc)) from None
 
     def build_inputs(self, key: tuple) -> simulation.Inputs:
         sim = self.sim
@@ -153,4 +173,8 @@ class CompressorDynamics(SimulatorFacade):
             torque_rate=key[14] if sim.drive == "torque" else 0.0)
 
     def initial_state(self, inputs: simulation.Inputs) -> simulation.SimState:
-        return self.sim.initial_state(inputs, t0=self.time, crank_angle=self.values["initial_crank_angle"])
+        try:
+            return self.sim.initial_state(inputs, t0=self.time, crank_angle=self.values["initial_crank_angle"],
+                                          start=self.values["initial_state"])
+        except ValueError as exc:
+            raise ValueError(_fmi_message(exc)) from None

@@ -66,11 +66,16 @@ class Instance:
         return self
 
     def set(self, **values):
-        """Set variables by name: str values with setString, the others with setReal."""
-        reals = {k: v for k, v in values.items() if not isinstance(v, str)}
+        """Set variables by name: str values with setString, Integer variables with setInteger,
+        the others with setReal."""
+        integer = {v.name for v in self.md.modelVariables if v.type == "Integer"}
+        ints = {k: v for k, v in values.items() if k in integer}
+        reals = {k: v for k, v in values.items() if not isinstance(v, str) and k not in integer}
         strings = {k: v for k, v in values.items() if isinstance(v, str)}
         if reals:
             self.fmu.setReal([self.vr[k] for k in reals], [float(v) for v in reals.values()])
+        if ints:
+            self.fmu.setInteger([self.vr[k] for k in ints], list(ints.values()))
         if strings:
             self.fmu.setString([self.vr[k] for k in strings], list(strings.values()))
 

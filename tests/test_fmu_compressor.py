@@ -147,7 +147,12 @@ def test_model_description_units_descriptions_bounds(fmu):
             assert sv.find("Real").get("unit"), name
     assert causality["output"] == list(NAMES)
     assert len(causality["input"]) == 15 and "speed" in causality["input"] and "pressure_rate" in causality["input"]
-    assert len(causality["parameter"]) == len(parameters.PARAMETER_INFO) + 8
+    extra = {"model", "drive", "pressure_source", "pressure_table", "initial_crank_angle", "solver.rtol", "solver.atol",
+             "solver.max_step", "solver.method", "solver.grid_steps", "initial_state"}
+    assert len(causality["parameter"]) == len(parameters.PARAMETER_INFO) + len(extra)
+    assert extra <= set(causality["parameter"])
+    assert svs["solver.grid_steps"].find("Integer").get("start") == "48"
+    assert svs["solver.method"].find("String").get("start") == "radau"
     for info in parameters.PARAMETER_INFO:
         name = "nominal_speed" if info.name == "speed" else info.name
         real = svs[name].find("Real")
@@ -506,6 +511,11 @@ def bad_tables(tmp_path):
     ({"drive": "power"}, "drive must be one of"),
     ({"pressure_source": "file"}, "pressure_source must be one of 'input', 'table', 'cycle', got 'file'"),
     ({"solver.rtol": 0.0}, "solver.rtol must be > 0"),
+    ({"solver.method": "euler"}, "solver.method must be 'radau' or 'periodic', got 'euler'"),
+    ({"solver.method": "periodic"}, "solver.method 'periodic' needs an internal pressure source"),
+    ({"pressure_source": "cycle", "solver.method": "periodic", "solver.grid_steps": 2},
+     "solver.grid_steps must be an integer within [8, 4096], got 2"),
+    ({"initial_state": "periodic"}, "initial_state must be one of ('quasi-static', 'rigid'), got 'periodic'"),
     ({"pressure_source": "table", "pressure_table": "missing"}, "pressure table file not found"),
     ({"pressure_source": "table", "pressure_table": "malformed"}, "header column 1 must be 'crank_angle_deg'"),
 ])
@@ -516,7 +526,7 @@ def test_bad_parameters_fail_initialization_and_can_be_fixed(fmu, bad_tables, va
     assert "fmi2ExitInitializationMode" in inst.error_text() and message in inst.error_text(), inst.error_text()
     defaults = {"rotor.mass": P0.rotor.mass, "rotor.inertia.xy": 0.0, "bearing.primary.clearance": 12e-6,
                 "nominal_speed": P0.speed, "model": "flexible", "drive": "speed", "pressure_source": "input",
-                "solver.rtol": 1e-6}
+                "solver.rtol": 1e-6, "solver.method": "radau", "solver.grid_steps": 48, "initial_state": "quasi-static"}
     inst.set(**{k: defaults[k] for k in values if k in defaults})
     if "pressure_table" in values:
         inst.set(pressure_table="")  # the shipped table
@@ -577,3 +587,29 @@ def test_errors_do_not_crash_the_process(fmu):
     assert run.returncode == 0, run.stderr[-3000:]
     assert "survived" in run.stdout
     assert "rotor.mass must be >= 0.001" in run.stderr
+
+
+# ---------------------------------------------------------------------- periodic solver
+def test_periodic_method_equals_the_library_and_restores_state(fmu):
+    """solver.method = periodic through fmpy at 1e-3 s steps: the library's numbers bit for bit,
+    from a quasi-static start (adaptive Radau, grid Newton, then the linear deviation) and
+    from the periodic orbit; get/set state replays bit for bit."""
+    h, n = 1e-3, 60
+    for start in ("quasi-static", "periodic"):
+        sim = simulation.Simulator(P0, pressure=CYCLE, solver="periodic")
+        inputs = simulation.Inputs(speed=OMEGA)
+        times = np.cumsum(np.full(n, h))  # t + h + h ..., as the FMU's clock runs
+        _, expected = sim.trajectory(sim.initial_state(inputs, start=start), times, inputs)
+        inst = Instance(fmu).init(pressure_source="cycle", speed=OMEGA, **{"solver.method": "periodic"},
+                                  initial_state=start)
+        rows = inst.run(n // 2, h=h)
+        state = inst.fmu.getFMUstate()
+        t = inst.t
+        rows = np.vstack([rows, inst.run(n // 2, h=h)])
+        inst.fmu.setFMUstate(state)
+        inst.t = t
+        again = inst.run(n // 2, h=h)
+        inst.fmu.freeFMUstate(state)
+        inst.close()
+        assert np.array_equal(rows, expected), start
+        assert np.array_equal(again, expected[n // 2:]), start

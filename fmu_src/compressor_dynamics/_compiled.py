@@ -1069,3 +1069,184 @@ if numba is not None:
             sc[SC_T] = t_new
             cnt[CN_NSTEP] += 1
         return 0
+
+    # -------------------------------------------------------------------------------------
+    # The periodic solver's grid stepping (periodic.py, derivation §6).
+
+    @njit(cache=True)
+    def _grid_stage_residual_at(k, yk, e, Z, tab, md, F, G, ys, fs):
+        """G = Z - h_k (A ⊗ I) F(y_k + e + Z) at grid step k (free components; yk full state)."""
+        phi, Y, Zbar, S, Minv, h, phi_stage, fidx, a_radau, lag, omega = tab
+        nf = fidx.shape[0]
+        for i in range(3):
+            for j in range(ys.shape[0]):
+                ys[j] = yk[j]
+            for j in range(nf):
+                ys[fidx[j]] += e[j] + Z[i, j]
+            ph = phi_stage[k, i]
+            ys[I_PHI] = ph
+            ys[NQ + I_PHI] = omega
+            flex_rhs(ph / omega, ys, md, fs)
+            for j in range(nf):
+                F[i, j] = fs[fidx[j]]
+        for i in range(3):
+            for j in range(nf):
+                G[i * nf + j] = Z[i, j] - h[k] * (a_radau[i, 0] * F[0, j] + a_radau[i, 1] * F[1, j] + a_radau[i, 2] * F[2, j])
+
+    @njit(cache=True)
+    def grid_newton_step(k, rev, e, Z, tab, md, scale, tol, max_iter):
+        """Solve grid step k's stage equations for Z in place (Newton with the tabulated M_k⁻¹),
+        from the predictor Z̄_k + (S_k - 1) e. Returns (iterations or -1 if not converged,
+        size of the first correction in atol units: the predictor's, i.e. linearisation's, error)."""
+        phi, Y, Zbar, S, Minv, h, phi_stage, fidx, a_radau, lag, omega = tab
+        nf = fidx.shape[0]
+        for i in range(3):
+            for j in range(nf):
+                acc = Zbar[k, i, j] - e[j]
+                for m in range(nf):
+                    acc += S[k, i, j, m] * e[m]
+                Z[i, j] = acc
+        F = np.empty((3, nf))
+        G = np.empty(3 * nf)
+        ys = np.empty(2 * NQ)
+        fs = np.empty(2 * NQ)
+        first = 0.0
+        for it in range(max_iter):
+            _grid_stage_residual_at(k, Y[k], e, Z, tab, md, F, G, ys, fs)
+            corr = 0.0
+            for r in range(3 * nf):
+                acc = 0.0
+                for c in range(3 * nf):
+                    acc -= Minv[k, r, c] * G[c]
+                i = r // nf
+                j = r - i * nf
+                Z[i, j] += acc
+                x = abs(acc) / scale[j]
+                if x > corr:
+                    corr = x
+            if it == 0:
+                first = corr
+            if not math.isfinite(corr):
+                return -1, first
+            if corr < tol:
+                return it + 1, first
+        return -1, first
+
+    @njit(cache=True)
+    def periodic_advance(phi_end, ist, e, Z, y, tab, md, scale, newton_tol, max_iter, switch_tol):
+        """Advance the grid state to crank angle ``phi_end`` and write the dense state there into y.
+
+        ist = [K (absolute grid index of the last grid point), phase (0 Newton, 1 linear),
+        Z valid for step K, calm steps in a row, grid steps taken, Newton steps, rhs calls].
+        e: deviation from the orbit at grid point K (free components); Z: stage values of step K
+        (Newton phase). Returns 0, or 1 if Newton failed (state left at the last grid point)."""
+        phi, Y, Zbar, S, Minv, h, phi_stage, fidx, a_radau, lag, omega = tab
+        N = h.shape[0]
+        nf = fidx.shape[0]
+        two_pi = 2.0 * math.pi
+        tmp = np.empty(nf)
+        while True:
+            K = ist[0]
+            rev = K // N
+            k = K - rev * N
+            phi_k1 = phi[k + 1] + rev * two_pi
+            need_step = phi_k1 <= phi_end + 1e-12 * max(1.0, abs(phi_end))
+            if ist[1] == 0 and (need_step or phi_end > phi[k] + rev * two_pi) and ist[2] == 0:
+                n_it, first = grid_newton_step(k, rev, e, Z, tab, md, scale, newton_tol, max_iter)
+                ist[5] += 1
+                ist[6] += 3 * (n_it if n_it > 0 else max_iter)
+                if n_it < 0:
+                    return 1
+                ist[2] = 1
+                if first < switch_tol:
+                    ist[3] += 1
+                else:
+                    ist[3] = 0
+            if not need_step:
+                break
+            if ist[1] == 0:
+                for j in range(nf):
+                    e[j] += Z[2, j] - Zbar[k, 2, j]
+                if ist[3] >= 3:  # three calm steps in a row: the deviation is linear from here on
+                    ist[1] = 1
+            else:
+                for j in range(nf):
+                    acc = 0.0
+                    for m in range(nf):
+                        acc += S[k, 2, j, m] * e[m]
+                    tmp[j] = acc
+                for j in range(nf):
+                    e[j] = tmp[j]
+            ist[0] = K + 1
+            ist[2] = 0
+            ist[4] += 1
+        # dense output inside step k at τ
+        tau = (phi_end - (phi[k] + rev * two_pi)) / (phi[k + 1] - phi[k])
+        if tau < 0.0:
+            tau = 0.0
+        L = np.zeros(4)
+        for j in range(4):
+            L[j] = lag[j, 0] + tau * (lag[j, 1] + tau * (lag[j, 2] + tau * lag[j, 3]))
+        for j in range(y.shape[0]):
+            y[j] = Y[k, j]
+        for j in range(nf):
+            acc = e[j]
+            if ist[1] == 0 and ist[2] == 1:
+                for i in range(3):
+                    acc += L[i + 1] * Z[i, j]
+            else:
+                for i in range(3):
+                    s = Zbar[k, i, j] - e[j]
+                    for m in range(nf):
+                        s += S[k, i, j, m] * e[m]
+                    acc += L[i + 1] * s
+            y[fidx[j]] += acc
+        y[I_PHI] = phi_end
+        y[NQ + I_PHI] = omega
+        return 0
+
+    @njit(cache=True)
+    def rigid_jacobians(Ys, T, md, atol, fidx, J):
+        """Free-state Jacobian blocks J[i] at the states Ys[i] (times T[i]): the periodic solver's tables."""
+        n = Ys.shape[1]
+        f = np.empty(n)
+        Jf = np.empty((n, n))
+        nf = fidx.shape[0]
+        for p in range(Ys.shape[0]):
+            flex_rhs(T[p], Ys[p], md, f)
+            hybrid_jacobian(T[p], Ys[p], f, md, atol, Jf)
+            for a in range(nf):
+                for b in range(nf):
+                    J[p, a, b] = Jf[fidx[a], fidx[b]]
+
+    @njit(cache=True)
+    def grid_residuals(Yg, Z, tab, md, G):
+        """G[k] = Z_k - h_k (A ⊗ I) F(y_k + Z_k) for every grid step k (the orbit's Newton)."""
+        N = Z.shape[0]
+        nf = Z.shape[2]
+        F = np.empty((3, nf))
+        g = np.empty(3 * nf)
+        ys = np.empty(Yg.shape[1])
+        fs = np.empty(Yg.shape[1])
+        zero = np.zeros(nf)
+        for k in range(N):
+            _grid_stage_residual_at(k, Yg[k], zero, Z[k], tab, md, F, g, ys, fs)
+            for r in range(3 * nf):
+                G[k, r] = g[r]
+
+    @njit(cache=True)
+    def periodic_advance_out(phi_end, ist, e, Z, y, tab, md, scale, newton_tol, max_iter, switch_tol, vol, clear, out):
+        """periodic_advance, then the outputs at the new state into ``out`` (one call per step)."""
+        code = periodic_advance(phi_end, ist, e, Z, y, tab, md, scale, newton_tol, max_iter, switch_tol)
+        if code == 0:
+            flex_outputs(phi_end / tab[10], y, md, vol, clear, out)
+        return code
+
+    @njit(cache=True)
+    def periodic_trajectory(phis, ist, e, Z, y, tab, md, scale, newton_tol, max_iter, switch_tol, vol, clear, out):
+        """periodic_advance_out to each crank angle of ``phis`` in turn; out (K, n_outputs).
+        Returns the number of points done (< K: Newton failed there)."""
+        for i in range(phis.shape[0]):
+            if periodic_advance_out(phis[i], ist, e, Z, y, tab, md, scale, newton_tol, max_iter, switch_tol, vol, clear, out[i]) != 0:
+                return i
+        return phis.shape[0]

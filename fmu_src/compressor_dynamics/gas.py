@@ -80,6 +80,11 @@ class PressureSource:
         source has no compiled form (the numpy path is then used)."""
         return None
 
+    def breakpoints(self) -> tuple:
+        """Crank angles [rad] where p(φ) has a kink (the periodic solver puts grid points
+        there); () where it is smooth or has too many to align with."""
+        return ()
+
 
 def _as_scalar(phi):
     """``float(phi)`` if ``phi`` is a scalar (Python, numpy or 0-d array), else ``None``."""
@@ -237,6 +242,10 @@ class IdealCycle(PressureSource):
             "bdc": self.phi_bdc % TWO_PI,
             "discharge_start": self.angle_at_volume(self.v_discharge_start, False),
         }
+
+    def breakpoints(self) -> tuple:
+        """The four cycle events: p(φ) changes branch there."""
+        return tuple(self.event_angles().values())
 
     def work_per_cycle(self) -> float:
         """Work done on the gas per revolution, W = -∮ (p - p_shell) dV [J] (positive).

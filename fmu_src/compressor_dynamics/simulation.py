@@ -106,13 +106,16 @@ class SimState(SteppedState):
     """All mutable simulation state: the integrator's (time, y = [q, q'], memory) and the
     inputs the memory was built for."""
 
-    stepper: StepperState
+    stepper: StepperState  # or _compiled.CompiledStepperState, periodic.PeriodicStepperState
     held: tuple = ()
     t_in: float = 0.0  # the time the held input values refer to (the start of the last step)
+    outputs_for: object = None  # the Inputs the cached ``out`` were computed with (periodic solver)
+    out: np.ndarray | None = None
 
     def copy(self) -> "SimState":
-        # held is a tuple of floats and t_in a float: immutable, shared safely
-        return SimState(self.stepper.copy(), self.held, self.t_in)
+        # held is a tuple of floats and t_in a float: immutable, shared safely; out is never
+        # written in place (a new array per step)
+        return SimState(self.stepper.copy(), self.held, self.t_in, self.outputs_for, self.out)
 
 
 def _check_finite(name, v, lo=-math.inf, hi=math.inf):
@@ -143,6 +146,13 @@ class Simulator:
         ~100x faster) or "auto" (numba where it is installed and the case is supported:
         flexible model, linear bearings, a pressure source with a compiled form or the
         input, the torque from the input).
+    solver : "radau" (adaptive Radau IIA, every case) or "periodic" (the flexible model,
+        speed-driven, with a compiled pressure source of the crank angle: a crank-angle grid
+        with the periodic orbit and tabulated Newton matrices, :mod:`.periodic`; ~20-60x
+        faster at a constant speed; steps that leave that case -- speed ramps, block motion
+        -- are taken by the adaptive Radau, and a new constant speed gets its own orbit).
+    n_grid : the periodic solver's grid steps per revolution (before the refinement at the
+        pressure source's kinks).
     """
 
     def __init__(
@@ -157,6 +167,8 @@ class Simulator:
         laws: dict | None = None,
         torque=None,
         backend: str = "auto",
+        solver: str = "radau",
+        n_grid: int = 48,
     ):
         if model not in MODELS:
             raise ValueError(f"model must be one of {MODELS}, got {model!r}")
@@ -186,6 +198,42 @@ class Simulator:
             self._vol = np.array([x_tdc, params.cycle.clearance_fraction * params.cylinder.area * (x_tdc - x_bdc)])
             self._clear = np.array([params.bearings[b].clearance for b in BEARINGS])
         _, _, self._x_tdc, _ = kinematics.dead_centres(params)
+        self.solver = self._choose_solver(solver, n_grid)
+
+    def _choose_solver(self, solver, n_grid):
+        if solver not in ("radau", "periodic"):
+            raise ValueError(f"solver must be 'radau' or 'periodic', got {solver!r}")
+        if solver == "periodic":
+            why = []
+            if self.model != "flexible":
+                why.append("the flexible model")
+            if self.drive != "speed":
+                why.append("the speed drive")
+            if self.source is None:
+                why.append("an internal pressure source of the crank angle (not the pressure input)")
+            if self.backend != "numba":
+                why.append("the compiled backend (numba)")
+            if why:
+                raise ValueError("solver 'periodic' needs " + ", ".join(why))
+            if not (isinstance(n_grid, (int, np.integer)) and 8 <= n_grid <= 4096):
+                raise ValueError(f"n_grid must be an integer within [8, 4096], got {n_grid!r}")
+            self.n_grid = int(n_grid)
+            self._orbits = {}
+        return solver
+
+    def orbit(self, speed: float):
+        """The periodic orbit at a constant ``speed`` [rad/s] (computed once, cached)."""
+        orb = self._orbits.get(speed)
+        if orb is None:
+            from .periodic import PeriodicOrbit
+
+            inp = Inputs(speed=speed)
+            md = self._model_data(inp, 0.0)
+            orb = PeriodicOrbit(self.params, md, speed, self.integrator.atol, self.n_grid, self.source.breakpoints())
+            if len(self._orbits) >= 4:
+                self._orbits.pop(next(iter(self._orbits)))
+            self._orbits[speed] = orb
+        return orb
 
     def _choose_backend(self, backend, laws):
         if backend not in ("auto", "numpy", "numba"):
@@ -267,19 +315,36 @@ class Simulator:
     def initial_state(self, inputs: Inputs, t0: float = 0.0, crank_angle: float = 0.0, start: str = "quasi-static") -> SimState:
         """A consistent start: the rigid mechanism at ``crank_angle`` turning at the input
         speed (torque mode: the nominal speed), with the bearings deflected quasi-statically
-        under the loads (``start="quasi-static"``) or not at all (``"rigid"``)."""
+        under the loads (``start="quasi-static"``) or not at all (``"rigid"``); with the
+        periodic solver also on the periodic orbit at the input speed (``"periodic"``)."""
         self.check_inputs(inputs)
         omega = inputs.speed if (self.drive == "speed" and inputs.speed is not None) else self.params.speed
         _check_finite("crank_angle", crank_angle)
+        starts = ("quasi-static", "rigid", "periodic") if self.solver == "periodic" else ("quasi-static", "rigid")
+        if start not in starts:
+            raise ValueError(f"start must be one of {starts}, got {start!r}")
         if self.model == "pinned":
             y = np.array([crank_angle, omega])
+        elif start == "periodic":
+            from .periodic import PeriodicStepperState
+
+            orb = self.orbit(omega)
+            K, tau = orb.grid_index(crank_angle)
+            st = PeriodicStepperState(t0, orb.orbit_state(crank_angle), omega)
+            st.ist[0] = K
+            st.ist[1] = 1  # on the orbit: the deviation is zero, linear from the start
+            st.t_ref, st.phi_ref = float(t0), float(crank_angle)
+            return SimState(st, t_in=float(t0))
         else:
             q, v, _ = self.flex.rigid_state(crank_angle, omega)
             if start == "quasi-static":
                 q, v = self._quasi_static(crank_angle, omega, inputs)
-            elif start != "rigid":
-                raise ValueError(f"start must be 'quasi-static' or 'rigid', got {start!r}")
             y = np.concatenate([q, v])
+        if self.solver == "periodic":
+            from .periodic import PeriodicStepperState
+
+            radau = _compiled.CompiledStepperState(t0, y, self.integrator.first_step)
+            return SimState(PeriodicStepperState(t0, y, omega, radau), t_in=float(t0))
         if self.backend == "numba":
             return SimState(_compiled.CompiledStepperState(t0, y, self.integrator.first_step), t_in=float(t0))
         return SimState(self.integrator.start(t0, y), t_in=float(t0))
@@ -375,6 +440,7 @@ class Simulator:
         if not (math.isfinite(t_end) and t_end > state.t):
             raise ValueError(f"end time must be finite and after the current time {state.t:.9g} s, got {t_end!r}")
         new = state.copy()
+        new.out = new.outputs_for = None
         st = new.stepper
         held = inputs.key()
         if held != new.held or (held[3:6] != (0.0, 0.0, 0.0)):
@@ -382,6 +448,25 @@ class Simulator:
             st.forget_history()
             new.held = held
         new.t_in = state.t
+        if self.solver == "periodic":
+            if st.radau is None and st.omega == inputs.speed and inputs.speed_rate == 0.0 and inputs.frame.is_fixed:
+                # on the grid, nothing changed: the whole step and its outputs in one kernel call
+                orb = self._orbits.get(st.omega) or self.orbit(st.omega)
+                out = np.empty(len(OUTPUT_NAMES))
+                code = _compiled.periodic_advance_out(
+                    st.phi_ref + st.omega * (t_end - st.t_ref), st.ist, st.e, st.Z, st.yg, orb.table, orb.md, orb._scale,
+                    self._newton_tol, 8, self._switch_tol, self._vol, self._clear, out)
+                if code == 0 and np.isfinite(out).all():
+                    st._t = t_end
+                    new.out, new.outputs_for = out, inputs
+                    return new
+                new = state.copy()  # Newton failed: the general path below takes it from the start
+                new.t_in = state.t
+                st = new.stepper
+            self._advance_periodic(st, t_end, inputs)
+            if not np.all(np.isfinite(st.y)):
+                raise StepFailure(f"the solution became non-finite at t = {st.t:.9g} s")
+            return new
         if self.drive == "speed":
             k = 1 if self.model == "pinned" else NQ + I_PHI
             if st.y[k] != inputs.speed:
@@ -401,6 +486,103 @@ class Simulator:
         if not np.all(np.isfinite(st.y)):
             raise StepFailure(f"the solution became non-finite at t = {st.t:.9g} s")
         return new
+
+    def trajectory(self, state: SimState, times, inputs: Inputs):
+        """Advance through increasing ``times`` with the inputs held: (final state, outputs
+        (K, len(OUTPUT_NAMES)) at each time). Same numbers as :meth:`advance` and
+        :meth:`outputs` per time; the periodic solver on its grid does it in one call."""
+        times = np.asarray(times, dtype=float).ravel()
+        if times.size == 0:
+            return state, np.empty((0, len(OUTPUT_NAMES)))
+        if not (np.all(np.isfinite(times)) and times[0] > state.t and np.all(np.diff(times) > 0)):
+            raise ValueError(f"times must be finite, increasing and after the current time {state.t:.9g} s")
+        out = np.empty((times.size, len(OUTPUT_NAMES)))
+        self.check_inputs(inputs)
+        i = 0
+        while i < times.size:
+            st = state.stepper
+            if (self.solver == "periodic" and st.radau is None and st.omega == inputs.speed
+                    and inputs.speed_rate == 0.0 and inputs.frame.is_fixed):
+                new = state.copy()
+                st = new.stepper
+                orb = self.orbit(st.omega)
+                phis = st.phi_ref + st.omega * (times[i:] - st.t_ref)
+                done = _compiled.periodic_trajectory(phis, st.ist, st.e, st.Z, st.yg, orb.table, orb.md, orb._scale,
+                                                     self._newton_tol, 8, self._switch_tol, self._vol, self._clear, out[i:])
+                if done:
+                    st._t = float(times[i + done - 1])
+                    new.t_in = float(times[i + done - 2]) if done > 1 else state.t
+                    new.out, new.outputs_for, new.held = out[i + done - 1].copy(), inputs, inputs.key()
+                    state = new
+                    i += done
+                    continue
+            # the general path: one step (off the grid, or where Newton failed)
+            state = self.advance(state, times[i], inputs)
+            out[i] = self.outputs(state, inputs)
+            i += 1
+        return state, out
+
+    def _advance_periodic(self, st, t_end, inputs: Inputs):
+        """The periodic solver's step (see :mod:`.periodic`): on the grid where the inputs
+        allow it, the adaptive Radau off it (to the next grid point, or over the whole step
+        when a speed ramp or block motion leaves the grid's case)."""
+        from .periodic import FIDX
+
+        speed = float(inputs.speed)
+        on_grid_case = inputs.speed_rate == 0.0 and inputs.frame.is_fixed
+        if st.radau is None and (speed != st.omega or not on_grid_case):
+            y = st.yg.copy()  # leave the grid from the current state
+            y[NQ + I_PHI] = speed
+            st.radau = _compiled.CompiledStepperState(st.t, y, self.integrator.first_step)
+        st.omega = speed
+        if st.radau is not None and st.radau.y[NQ + I_PHI] != speed:
+            st.radau.y[NQ + I_PHI] = speed
+            st.radau.forget_history()
+        if not on_grid_case:
+            self._advance_compiled(st.radau, t_end, inputs, st.t)
+            return
+        orb = self.orbit(speed)
+        while True:
+            if st.radau is not None:
+                # adaptive Radau up to the next grid point, where the grid takes over
+                phi = float(st.radau.y[I_PHI])
+                K, tau = orb.grid_index(phi)
+                if tau > 1e-12:
+                    K += 1
+                t_grid = st.radau.t + (orb.grid_angle(K) - phi) / speed
+                if t_grid > t_end * (1 + 1e-15):
+                    self._advance_compiled(st.radau, t_end, inputs, st.radau.t)
+                    return
+                if t_grid > st.radau.t:
+                    self._advance_compiled(st.radau, t_grid, inputs, st.radau.t)
+                k = K % orb.n
+                st.e[:] = st.radau.y[FIDX] - orb.Y[k, FIDX]
+                st.ist[:4] = (K, 0, 0, 0)
+                st.t_ref, st.phi_ref = st.radau.t, orb.grid_angle(K)
+                st._t = st.radau.t
+                st.yg = st.radau.y.copy()
+                st.radau = None
+            phi_end = st.phi_ref + speed * (t_end - st.t_ref)
+            code = _compiled.periodic_advance(phi_end, st.ist, st.e, st.Z, st.yg, orb.table, orb.md, orb._scale,
+                                              self._newton_tol, 8, self._switch_tol)
+            if code == 0:
+                st._t = t_end
+                return
+            # Newton failed on grid step K (a transient too far from the orbit): Radau over it
+            K = int(st.ist[0])
+            y = orb.Y[K % orb.n].copy()
+            y[FIDX] += st.e
+            y[I_PHI] = orb.grid_angle(K)
+            y[NQ + I_PHI] = speed
+            t_k = st.t_ref + (y[I_PHI] - st.phi_ref) / speed
+            st.radau = _compiled.CompiledStepperState(t_k, y, self.integrator.first_step)
+            t_next = t_k + orb.h[K % orb.n]
+            self._advance_compiled(st.radau, min(t_next, t_end), inputs, t_k)
+            if t_next >= t_end:
+                return
+
+    _newton_tol = 1e-2  # grid Newton: converged when the correction is below 1e-2 atol units
+    _switch_tol = 1.0  # the linear deviation takes over when the predictor's error is < 1 atol unit
 
     def _model_data(self, inputs: Inputs, t_in: float):
         """The tuple the compiled kernels take: drive, inputs, pressure source, parameters, workspace.
@@ -437,6 +619,8 @@ class Simulator:
 
         Input ramps are evaluated as from the start of the step that led to ``state``, or
         from ``t_in`` when given (``t_in=state.t``: the inputs were just set)."""
+        if state.out is not None and t_in is None and state.outputs_for is inputs:
+            return state.out.copy()
         t_in = state.t_in if t_in is None else t_in
         if self.backend == "numba":
             out = np.empty(len(OUTPUT_NAMES))

@@ -1,0 +1,318 @@
+"""The periodic solver: the flexible model at constant speed on a crank-angle grid (derivation §6).
+
+At a constant speed Ω with a pressure that is a function of the crank angle (the ideal cycle
+or a table), the forced response is periodic in φ, and the bearing deflections are µm around
+the rigid motion. The solver uses both facts:
+
+1. **Grid.** N Radau IIA steps per revolution (h = 2π / (N Ω)), anchored at φ = 2π k / N, so
+   every table below is computed once per revolution and reused on every revolution.
+2. **Tabulated Newton matrices.** The Jacobian of the right-hand side at the *rigid* state
+   at each of the 3 N stage angles gives, per grid step, the Newton matrix of the coupled
+   stage equations M_k = I - h (A ⊗ I) diag(J_k1, J_k2, J_k3) (no simplified-Newton
+   freezing: each stage has its own Jacobian, so Newton contracts by ~2e-3 per iteration).
+3. **The periodic orbit** of the *nonlinear* collocation equations (all N steps closed by
+   y_N = y_0) by Newton with those matrices: three to four iterations from the rigid motion.
+   Exact to the collocation error of the grid; no linearisation.
+4. **The deviation** e = y - ȳ from the orbit (a start transient) obeys, to first order in
+   e, e_{k+1} = R_k e_k with R_k the last stage block of M_k⁻¹ (1 ⊗ I): one 20 x 20
+   matrix-vector product per grid step. While e is large its second-order terms matter, so
+   the exact adaptive Radau integrates the transient until ‖e‖ falls below ``switch`` times
+   the orbit's own deflection; from there on the linear propagation is used, with a
+   relative linearisation error below ``switch`` times that of a rigid linearisation.
+5. **Between grid points** (communication points anywhere) the state is the collocation
+   polynomials of the orbit and of the deviation (stage order 3).
+
+Only the speed-driven flexible model with a fixed housing, a constant speed and a compiled
+pressure source of the crank angle qualifies; :class:`~compressor_dynamics.simulation.
+Simulator` falls back to the adaptive Radau (from the current state) whenever an input
+leaves that case, and rebuilds the orbit when the speed changes to another constant.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import _compiled
+from .flexible import FREE, I_PHI, NQ
+from .kinematics import slider_crank
+
+_S6 = 6**0.5
+A_RADAU = np.array(
+    [
+        [(88 - 7 * _S6) / 360, (296 - 169 * _S6) / 1800, (-2 + 3 * _S6) / 225],
+        [(296 + 169 * _S6) / 1800, (88 + 7 * _S6) / 360, (-2 - 3 * _S6) / 225],
+        [(16 - _S6) / 36, (16 + _S6) / 36, 1 / 9],
+    ]
+)
+C_RADAU = np.array([(4 - _S6) / 10, (4 + _S6) / 10, 1.0])
+FIDX = np.concatenate([FREE, NQ + FREE])  # the free states (all but φ and φ')
+NF = FIDX.size
+# Lagrange basis on the nodes (0, c1, c2, c3) as polynomial coefficients: L_j(τ) = Σ_p LAG[j, p] τ^p
+_NODES = np.concatenate([[0.0], C_RADAU])
+LAG = np.linalg.inv(np.vander(_NODES, 4, increasing=True)).T
+
+
+TWO_PI = 2 * math.pi
+
+
+class OrbitDidNotConverge(RuntimeError):
+    pass
+
+
+def _grid(n: int, breakpoints, first: float = 1 / 16, growth: float = 2.0) -> np.ndarray:
+    """About n + 1 grid angles over one revolution with every breakpoint on a grid point.
+
+    The pressure sources' kinks (valve events, dead centres) are breakpoints: a collocation
+    step across a kink loses its order, a step that ends on it does not. A kink also sets the
+    faster bearing modes ringing, which a full-size step cannot follow inside itself, so the
+    steps after a breakpoint start at ``first`` of the uniform size 2π/n and grow by
+    ``growth`` per step (derivation §6.2)."""
+    b = np.unique(np.mod(np.asarray(breakpoints, dtype=float), TWO_PI))
+    if b.size == 0:
+        return np.linspace(0.0, TWO_PI, n + 1)
+    edges = np.concatenate([b, [b[0] + TWO_PI]])
+    keep = np.diff(edges) > 1e-6
+    edges = np.concatenate([edges[:-1][keep], [edges[-1]]])
+    u = TWO_PI / n
+    parts = []
+    for a, c in zip(edges[:-1], edges[1:]):
+        sizes, s = [], first * u
+        while sum(sizes) < (c - a) * (1 - 1e-9):
+            sizes.append(min(u, s, (c - a) - sum(sizes)))
+            s *= growth
+        sizes = np.array(sizes)
+        if sizes.size > 1 and sizes[-1] < 0.5 * min(u, sizes[-2]):  # no sliver at the end
+            sizes[-2] += sizes[-1]
+            sizes = sizes[:-1]
+        parts.append(a + np.concatenate([[0.0], np.cumsum(sizes)[:-1]]))
+    return np.concatenate(parts + [[edges[-1]]])
+
+
+def _rigid(params, phi, omega):
+    """Full states y = (q, q') of the rigid mechanism at crank angles ``phi`` (K,) -> (K, 22)."""
+    phi = np.asarray(phi, dtype=float)
+    k = slider_crank(params, phi, omega, 0.0)
+    y = np.zeros(phi.shape + (2 * NQ,))
+    y[:, I_PHI] = phi
+    y[:, NQ + I_PHI] = omega
+    y[:, 5], y[:, NQ + 5] = k.beta, k.beta_d
+    y[:, 6], y[:, NQ + 6] = k.x, k.x_d
+    y[:, 7], y[:, 8] = params.cylinder.offset, params.cylinder.height
+    return y
+
+
+def _newton_inverse(J, h):
+    """M_k⁻¹ for M_k = I - h_k (A ⊗ I) diag(J_k1, J_k2, J_k3), all k at once, (N, 3NF, 3NF).
+
+    With y = (q, q') each J = [[0, I], [Aq, Av]]; in the (X, V) = (q-, q'-parts of all
+    stages) ordering M = [[I, -hP], [-hP Dq, I - hP Dv]] with P = A ⊗ I, D = diag over the
+    stages, whose inverse needs only the 3m x 3m Schur complement Σ = I - hP Dv - h²P Dq P
+    (m = NF/2): M⁻¹ = [[I + h²P Σ⁻¹ P Dq, hP Σ⁻¹], [h Σ⁻¹ P Dq, Σ⁻¹]] (block inverse with the
+    Schur complement of the identity block), 8x fewer flops than inverting 3NF x 3NF."""
+    N = J.shape[0]
+    m = NF // 2
+    Aq = J[:, :, m:, :m]  # (N, 3, m, m)
+    Av = J[:, :, m:, m:]
+    hh = h[:, None, None]
+    I3m = np.eye(3 * m)
+    P = np.kron(A_RADAU, np.eye(m))
+    Dq = np.zeros((N, 3 * m, 3 * m))
+    Dv = np.zeros((N, 3 * m, 3 * m))
+    for i in range(3):
+        Dq[:, i * m : (i + 1) * m, i * m : (i + 1) * m] = Aq[:, i]
+        Dv[:, i * m : (i + 1) * m, i * m : (i + 1) * m] = Av[:, i]
+    PDq = P @ Dq
+    Si = np.linalg.inv(I3m - hh * (P @ Dv) - hh * hh * (PDq @ P))
+    PSi = P @ Si
+    XX = I3m + hh * hh * (PSi @ PDq)
+    XV = hh * PSi
+    VX = hh * (Si @ PDq)
+    # back to the stage-major ordering [stage i][q (m), q' (m)]
+    Minv = np.empty((N, 3 * NF, 3 * NF))
+    for i in range(3):
+        ri = slice(i * NF, i * NF + m), slice(i * NF + m, (i + 1) * NF)
+        for j in range(3):
+            cj = slice(j * NF, j * NF + m), slice(j * NF + m, (j + 1) * NF)
+            bi, bj = slice(i * m, (i + 1) * m), slice(j * m, (j + 1) * m)
+            Minv[:, ri[0], cj[0]] = XX[:, bi, bj]
+            Minv[:, ri[0], cj[1]] = XV[:, bi, bj]
+            Minv[:, ri[1], cj[0]] = VX[:, bi, bj]
+            Minv[:, ri[1], cj[1]] = Si[:, bi, bj]
+    return Minv
+
+
+class PeriodicOrbit:
+    """Tables and orbit for one (model data, speed, grid).
+
+    ``md`` is the compiled model data of the speed-driven model with the pressure source;
+    ``atol`` the per-state absolute tolerances (Jacobian step sizes, convergence scale).
+    """
+
+    def __init__(self, params, md, omega: float, atol, n_grid: int = 72, breakpoints=(), tol: float = 1.0, max_iter: int = 8):
+        if not (omega > 0 and math.isfinite(omega)):
+            raise ValueError(f"the periodic solver needs a positive constant speed, got {omega!r} rad/s")
+        if n_grid < 8:
+            raise ValueError(f"n_grid must be >= 8, got {n_grid}")
+        self.omega = float(omega)
+        self.phi = _grid(int(n_grid), breakpoints)  # (N+1,) grid angles over one revolution
+        self.n = N = self.phi.size - 1
+        self.dphi = np.diff(self.phi)
+        self.h = self.dphi / self.omega
+        self.md = md
+        atol = np.asarray(atol, dtype=float)
+        self._scale = atol[FIDX]
+        h = self.h[:, None, None]
+        phi_k = self.phi[:N]
+        phi_s = phi_k[:, None] + self.dphi[:, None] * C_RADAU[None, :]  # (N, 3) stage angles
+        self.phi_stage = phi_s
+        # Jacobians at the rigid grid states; the stages' by linear interpolation in φ (c3 = 1
+        # is the next grid point): Newton's contraction stays ~1e-2, a third of the cost
+        y_g = _rigid(params, self.phi, omega)  # (N+1, 22)
+        Jg = np.empty((N + 1, NF, NF))
+        _compiled.rigid_jacobians(y_g, self.phi / omega, md, atol, FIDX.astype(np.int64), Jg)
+        c = C_RADAU[None, :, None, None]
+        J = (1 - c) * Jg[:N, None] + c * Jg[1:, None]  # (N, 3, NF, NF)
+        self.Minv = _newton_inverse(J, self.h)  # (N, 3NF, 3NF)
+        S = self.Minv @ np.tile(np.eye(NF), (3, 1))  # (N, 3NF, NF): stage values of e per e_k
+        self.S = np.ascontiguousarray(S.reshape(N, 3, NF, NF))
+        self.R = np.ascontiguousarray(self.S[:, 2])
+        self.iterations = self._solve_orbit(params, tol, max_iter)
+        rigid = _rigid(params, phi_k, omega)[:, FIDX]
+        self.deflection_scale = np.max(np.abs(self.Y[:N, FIDX] - rigid) / self._scale)
+
+    # ---------------------------------------------------------------------------------
+    def _stage_residual(self, Yg, Z):
+        """G_k = Z_k - h (A ⊗ I) F(y_k + Z_k) for all k; F's free components. (N, 3NF)."""
+        G = np.empty((self.n, 3 * NF))
+        tab = (self.phi, Yg, Z, self.S, self.Minv, self.h, self.phi_stage, FIDX.astype(np.int64), A_RADAU, LAG, self.omega)
+        _compiled.grid_residuals(Yg, Z, tab, self.md, G)
+        return G
+
+    def _solve_orbit(self, params, tol, max_iter):
+        N = self.n
+        Yg = _rigid(params, self.phi, self.omega)  # grid states, Yg[N] = Yg[0] shifted by 2π
+        stages = _rigid(params, self.phi_stage.ravel(), self.omega).reshape(N, 3, 2 * NQ)
+        Z = stages[:, :, FIDX] - Yg[:N, None, FIDX]
+        R = self.R
+        # monodromy of the deviation: e_N = Φ e_0
+        Phi = np.eye(NF)
+        for k in range(N):
+            Phi = R[k] @ Phi
+        lu = np.linalg.inv(np.eye(NF) - Phi)
+        for it in range(1, max_iter + 1):
+            G = self._stage_residual(Yg, Z)
+            MG = np.einsum("kij,kj->ki", self.Minv, G).reshape(N, 3, NF)
+            # Δy_{k+1} = R_k Δy_k + d_k, d_k = -[M⁻¹G]_end + (y_k + Z_end - y_{k+1}); periodic
+            d = -MG[:, 2] + (Yg[:N, FIDX] + Z[:, 2] - Yg[1:, FIDX])
+            g = np.zeros(NF)
+            for k in range(N):
+                g = R[k] @ g + d[k]
+            dy = np.empty((N + 1, NF))
+            dy[0] = lu @ g
+            for k in range(N):
+                dy[k + 1] = R[k] @ dy[k] + d[k]
+            # ΔZ_k = -M⁻¹G + (S_k - 1⊗I) Δy_k
+            dZ = -MG + np.einsum("kinm,km->kin", self.S, dy[:N]) - dy[:N, None, :]
+            Yg[:, FIDX] += dy
+            Z += dZ
+            err = max(np.max(np.abs(dy) / self._scale), np.max(np.abs(dZ) / self._scale))
+            if err < tol:
+                break
+        else:
+            raise OrbitDidNotConverge(f"the periodic orbit did not converge in {max_iter} Newton iterations (last correction {err:.3g} atol units)")
+        # consistency: y_{k+1} = y_k + Z_k,end exactly for the stored orbit
+        Yg[1:, FIDX] = Yg[:N, FIDX] + Z[:, 2]
+        self.Y = Yg  # (N+1, 22)
+        self.Z = Z  # (N, 3, NF)
+        return it
+
+    # ---------------------------------------------------------------------------------
+    def grid_index(self, phi: float) -> tuple[int, float]:
+        """(K, τ): φ lies in grid step K (absolute: revolution · N + step) at fraction τ in [0, 1)."""
+        x = phi - self.phi[0]
+        rev = math.floor(x / TWO_PI)
+        x -= rev * TWO_PI
+        k = int(np.searchsorted(self.phi, self.phi[0] + x, side="right")) - 1
+        k = min(max(k, 0), self.n - 1)
+        tau = (self.phi[0] + x - self.phi[k]) / self.dphi[k]
+        if tau > 1.0 - 1e-12:  # on the next grid point (rounding)
+            k, tau = k + 1, 0.0
+        return rev * self.n + k, min(max(tau, 0.0), 1.0)
+
+    def grid_angle(self, K: int) -> float:
+        """Crank angle of absolute grid point K."""
+        rev, k = divmod(K, self.n)
+        return self.phi[k] + rev * TWO_PI
+
+    @property
+    def table(self) -> tuple:
+        """The arrays the compiled grid stepper takes (_compiled.periodic_advance)."""
+        tab = self.__dict__.get("_table")
+        if tab is None:
+            tab = (self.phi, self.Y, self.Z, self.S, self.Minv, self.h, self.phi_stage, FIDX.astype(np.int64),
+                   A_RADAU, np.ascontiguousarray(LAG), self.omega)
+            self._table = tab
+        return tab
+
+    def orbit_state(self, phi: float) -> np.ndarray:
+        """The orbit's full state at crank angle ``phi`` (collocation polynomial)."""
+        K, tau = self.grid_index(phi)
+        kk = K % self.n
+        L = LAG @ tau ** np.arange(4)
+        y = self.Y[kk].copy()
+        y[FIDX] += L[1:] @ self.Z[kk]
+        y[I_PHI] = phi
+        y[NQ + I_PHI] = self.omega
+        return y
+
+
+class PeriodicStepperState:
+    """The periodic solver's whole memory; ``copy()`` is exact.
+
+    Either on the grid (``radau`` None): the grid point K, the deviation e there, the stage
+    values of step K (Newton phase), the phase; or off it (``radau``: the adaptive Radau's
+    state, used from a start or a speed change up to the next grid point, and for every
+    case the grid does not cover). ``t_ref``/``phi_ref``: φ(t) = φ_ref + Ω (t - t_ref).
+    """
+
+    def __init__(self, t: float, y, omega: float, radau=None):
+        self._t = float(t)
+        self.yg = np.array(y, dtype=float)  # the state at t while on the grid
+        self.omega = float(omega)
+        self.radau = radau
+        self.ist = np.zeros(7, dtype=np.int64)  # see _compiled.periodic_advance
+        self.e = np.zeros(NF)
+        self.Z = np.zeros((3, NF))
+        self.t_ref = self._t
+        self.phi_ref = float(self.yg[I_PHI])
+
+    @property
+    def t(self) -> float:
+        return self.radau.t if self.radau is not None else self._t
+
+    @property
+    def y(self) -> np.ndarray:
+        return self.radau.y if self.radau is not None else self.yg
+
+    @property
+    def counters(self):
+        """Grid steps, Newton steps and their rhs calls (+ the adaptive Radau's counters)."""
+        return {"grid_steps": int(self.ist[4]), "newton_steps": int(self.ist[5]), "rhs_calls": int(self.ist[6]),
+                "linear": bool(self.ist[1]), "radau": None if self.radau is None else self.radau.counters}
+
+    def copy(self) -> "PeriodicStepperState":
+        new = PeriodicStepperState.__new__(PeriodicStepperState)
+        new.__dict__.update(self.__dict__)
+        for k in ("yg", "ist", "e", "Z"):
+            new.__dict__[k] = self.__dict__[k].copy()
+        new.radau = None if self.radau is None else self.radau.copy()
+        return new
+
+    def __deepcopy__(self, memo):
+        return self.copy()
+
+    def forget_history(self) -> None:
+        if self.radau is not None:
+            self.radau.forget_history()

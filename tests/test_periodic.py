@@ -1,0 +1,222 @@
+"""The periodic solver (compressor_dynamics.periodic) against the adaptive Radau of the same
+equations: its orbit is the exact model's steady state, its transient the exact transient,
+and it hands over to Radau wherever its case ends (derivation §6, docs/performance.md)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from compressor_dynamics import _compiled, gas, parameters, periodic, steady
+from compressor_dynamics.flexible import NQ
+from compressor_dynamics.simulation import OUT, Inputs, Simulator
+
+pytestmark = pytest.mark.skipif(not _compiled.available(), reason="the periodic solver needs numba")
+
+P = parameters.preset()
+W = P.speed
+T_REV = 2 * math.pi / W
+CYCLE = gas.IdealCycle(P)
+INP = Inputs(speed=W)
+M = 90  # samples per revolution
+FORCES = slice(OUT["bearing.primary.force.x"], OUT["pin.force.z"] + 1)
+
+
+def exact(seconds, times=None, speed=W):
+    """Adaptive Radau at rtol 1e-9 from the quasi-static start: outputs at ``times``."""
+    sim = Simulator(P, "flexible", "speed", CYCLE, rtol=1e-9, backend="numba")
+    inp = Inputs(speed=speed)
+    st = sim.initial_state(inp)
+    st, out = sim.trajectory(st, times, inp)
+    return st, out
+
+
+@pytest.fixture(scope="module")
+def steady_exact():
+    """The exact model's 13th revolution (the start transient has decayed by e^-15)."""
+    times = 12 * T_REV + T_REV / M * np.arange(1, M + 1)
+    return times, exact(None, times)[1]
+
+
+def orbit_outputs(sim, orb, times):
+    rows = []
+    for t in times:
+        out = np.empty(len(OUT))
+        _compiled.flex_outputs(t, orb.orbit_state(W * t), orb.md, sim._vol, sim._clear, out)
+        rows.append(out)
+    return np.array(rows)
+
+
+def max_err(a, b):
+    """Largest force difference relative to the largest primary-bearing force."""
+    return np.max(np.abs(a[:, FORCES] - b[:, FORCES])) / np.max(np.abs(b[:, :3]))
+
+
+def summary_err(a, b):
+    sa, sb = steady.summarize(a, "flexible"), steady.summarize(b, "flexible")
+    return max(abs(sa[g][k] / sb[g][k] - 1) for g in ("rms_load_N", "max_load_N") for k in parameters.BEARINGS)
+
+
+def test_orbit_is_the_steady_state_of_the_exact_model_and_converges_with_the_grid(steady_exact):
+    times, ref = steady_exact
+    errs = []
+    for n_grid in (24, 48, 96):
+        sim = Simulator(P, "flexible", "speed", CYCLE, solver="periodic", n_grid=n_grid)
+        rows = orbit_outputs(sim, sim.orbit(W), times)
+        errs.append((max_err(rows, ref), summary_err(rows, ref)))
+    # measured 4.5e-4 / 1.7e-5 at the default 48 (61 steps per revolution); 2.0e-4 summaries at 24
+    assert errs[1][0] < 1e-3 and errs[1][1] < 1e-4, errs
+    assert errs[0][1] < 1e-3, errs
+    assert errs[2][0] < errs[1][0] < errs[0][0], errs  # converges with the grid
+
+
+def test_orbit_is_periodic_under_independent_integration():
+    """The adaptive Radau started on the orbit at a grid point returns to it one revolution later."""
+    sim = Simulator(P, "flexible", "speed", CYCLE, solver="periodic")
+    orb = sim.orbit(W)
+    y0 = orb.Y[0].copy()
+    ex = Simulator(P, "flexible", "speed", CYCLE, rtol=1e-10, backend="numba")
+    st = ex.initial_state(INP)
+    st.stepper.y[:] = y0
+    t0 = y0[4] / W
+    st.stepper.sc[0] = t0
+    st = ex.advance(st, t0 + T_REV, INP)
+    scale = ex.integrator.atol
+    d = (st.y - y0)[periodic.FIDX] / scale[periodic.FIDX]
+    defl = orb.deflection_scale  # the orbit's largest deflection from the rigid motion, same units
+    assert np.max(np.abs(d)) < 1e-3 * defl, (np.max(np.abs(d)), defl)
+    # and the orbit is not the rigid motion: its deflections are what the test resolves
+    assert defl > 1e4
+
+
+def test_transient_from_the_quasi_static_start_is_the_exact_one():
+    times = 1e-3 * np.arange(1, 151)
+    _, ref = exact(None, times)
+    sim = Simulator(P, "flexible", "speed", CYCLE, solver="periodic")
+    st, rows = sim.trajectory(sim.initial_state(INP), times, INP)
+    c = st.stepper.counters
+    assert c["linear"] and c["newton_steps"] > 0 and c["grid_steps"] > 0
+    n = int(round(T_REV / 1e-3))
+    assert max_err(rows[:n], ref[:n]) < 1e-3  # the first revolution (Newton on the exact equations)
+    assert max_err(rows, ref) < 1e-3  # measured 4.8e-4
+
+
+def test_trajectory_equals_advance_and_a_copied_state_continues_identically():
+    sim = Simulator(P, "flexible", "speed", CYCLE, solver="periodic")
+    st = sim.initial_state(INP)
+    rows, h = [], 1e-3
+    for k in range(1, 41):
+        st = sim.advance(st, k * h, INP)
+        rows.append(sim.outputs(st, INP))
+        if k == 20:
+            saved = st.copy()
+    _, traj = sim.trajectory(sim.initial_state(INP), h * np.arange(1, 41), INP)
+    assert np.array_equal(np.array(rows), traj)
+    again = [sim.outputs(s, INP) for s in [saved] for _ in [0]]
+    for k in range(21, 41):
+        saved = sim.advance(saved, k * h, INP)
+        again.append(sim.outputs(saved, INP))
+    assert np.array_equal(np.array(again[1:]), traj[20:])
+
+
+def test_communication_points_inside_grid_steps_do_not_change_the_solution():
+    """Outputs at 1e-4 s and at 1e-3 s steps agree where they coincide (dense output only)."""
+    sim = Simulator(P, "flexible", "speed", CYCLE, solver="periodic")
+    _, fine = sim.trajectory(sim.initial_state(INP, start="periodic"), 1e-4 * np.arange(1, 301), INP)
+    _, coarse = sim.trajectory(sim.initial_state(INP, start="periodic"), 1e-3 * np.arange(1, 31), INP)
+    assert max_err(fine[9::10], coarse) < 1e-12
+
+
+def test_speed_ramp_and_new_speed_leave_and_rejoin_the_grid():
+    """Constant speed, a ramp (adaptive Radau), a new constant speed (a second orbit): the same
+    as the adaptive Radau throughout, and the grid takes over again."""
+    h = 1e-3
+    w2 = 1.05 * W
+    schedule = [Inputs(speed=W)] * 30 + [Inputs(speed=W + (w2 - W) * k / 20, speed_rate=(w2 - W) / (20 * h)) for k in range(20)]
+    schedule += [Inputs(speed=w2)] * 120
+    runs = []
+    for solver in ("radau", "periodic"):
+        sim = Simulator(P, "flexible", "speed", CYCLE, solver=solver, rtol=1e-8 if solver == "radau" else 1e-6,
+                        backend="numba")
+        st = sim.initial_state(schedule[0])
+        rows = []
+        for k, inp in enumerate(schedule):
+            st = sim.advance(st, (k + 1) * h, inp)
+            rows.append(sim.outputs(st, inp))
+        runs.append((sim, st, np.array(rows)))
+    (_, _, ref), (sim, st, rows) = runs
+    assert set(sim._orbits) == {W, w2}
+    assert st.stepper.radau is None and st.stepper.counters["linear"]
+    assert max_err(rows, ref) < 1e-3, max_err(rows, ref)
+    assert abs(rows[-1, OUT["crank.speed"]] - w2) < 1e-9 * w2
+
+
+def test_block_motion_falls_back_to_radau():
+    from compressor_dynamics.flexible import Frame
+
+    moving = Inputs(speed=W, frame=Frame(acceleration=[0.5, 0.0, 0.0]))
+    sim = Simulator(P, "flexible", "speed", CYCLE, solver="periodic")
+    ref = Simulator(P, "flexible", "speed", CYCLE, backend="numba")
+    a, b = sim.initial_state(moving), ref.initial_state(moving)
+    for k in range(1, 6):
+        a, b = sim.advance(a, k * 1e-3, moving), ref.advance(b, k * 1e-3, moving)
+    assert a.stepper.radau is not None
+    assert np.array_equal(sim.outputs(a, moving), ref.outputs(b, moving))
+
+
+def test_grid_puts_every_breakpoint_on_a_grid_point_and_refines_after_it():
+    n = 48
+    phi = periodic._grid(n, CYCLE.breakpoints())
+    assert phi[-1] - phi[0] == pytest.approx(2 * math.pi, abs=1e-12)
+    assert np.all(np.diff(phi) > 0)
+    u = 2 * math.pi / n
+    for b in CYCLE.breakpoints():
+        i = np.argmin(np.abs(np.mod(phi - b + math.pi, 2 * math.pi) - math.pi))
+        assert abs(np.mod(phi[i] - b + math.pi, 2 * math.pi) - math.pi) < 1e-12
+        assert phi[(i + 1) % (phi.size - 1)] - phi[i % (phi.size - 1)] == pytest.approx(u / 16, rel=1e-9) or i == phi.size - 1
+    assert np.max(np.diff(phi)) <= u * (1 + 1e-9)
+    assert np.array_equal(periodic._grid(n, ()), np.linspace(0, 2 * math.pi, n + 1))
+
+
+def test_newton_inverse_by_schur_complement_is_the_inverse():
+    rng = np.random.default_rng(3)
+    nf, m = periodic.NF, periodic.NF // 2
+    J = np.zeros((4, 3, nf, nf))
+    J[:, :, :m, m:] = np.eye(m)
+    J[:, :, m:, :] = rng.normal(size=(4, 3, m, nf)) * 1e4
+    h = np.array([1e-4, 3e-4, 5e-5, 2e-5])
+    Minv = periodic._newton_inverse(J, h)
+    for k in range(4):
+        Mk = np.eye(3 * nf)
+        for i in range(3):
+            for j in range(3):
+                Mk[i * nf:(i + 1) * nf, j * nf:(j + 1) * nf] -= h[k] * periodic.A_RADAU[i, j] * J[k, j]
+        assert np.abs(Minv[k] @ Mk - np.eye(3 * nf)).max() < 1e-10
+
+
+@pytest.mark.parametrize("kw,message", [
+    (dict(model="pinned"), "solver 'periodic' needs the flexible model"),
+    (dict(drive="torque"), "the speed drive"),
+    (dict(pressure=None), "an internal pressure source of the crank angle"),
+    (dict(backend="numpy"), "the compiled backend"),
+    (dict(n_grid=4), "n_grid must be an integer within [8, 4096], got 4"),
+    (dict(n_grid=48.5), "n_grid must be an integer"),
+    (dict(solver="bdf"), "solver must be 'radau' or 'periodic', got 'bdf'"),
+])
+def test_bad_solver_settings_are_named(kw, message):
+    args = dict(model="flexible", drive="speed", pressure=CYCLE, solver="periodic")
+    args.update(kw)
+    with pytest.raises(ValueError, match=None) as exc:
+        Simulator(P, args.pop("model"), args.pop("drive"), args.pop("pressure"), **args)
+    assert message in str(exc.value)
+
+
+def test_periodic_start_needs_the_periodic_solver():
+    sim = Simulator(P, "flexible", "speed", CYCLE)
+    with pytest.raises(ValueError, match=r"start must be one of \('quasi-static', 'rigid'\), got 'periodic'"):
+        sim.initial_state(INP, start="periodic")
+    per = Simulator(P, "flexible", "speed", CYCLE, solver="periodic")
+    st = per.initial_state(INP, start="periodic")
+    assert st.y[NQ + 4] == W and st.stepper.counters["linear"]
