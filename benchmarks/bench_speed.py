@@ -6,6 +6,8 @@
 Prints, on this machine:
   * library (compiled and numpy backends): wall time per simulated second, flexible,
     speed-driven, 1e-3 s communication steps, with the summary error against a tight run;
+  * the periodic solver (library: trajectory() and advance() loops, both starts; the FMU
+    at 1e-3 s steps), the orbit's own cost, and its cost against simulated time;
   * the FMU through fmpy: internal cycle at 1e-3 s steps, pressure through the input port
     (with its rate) at 1e-4 s steps; instantiation time; per-step overhead above the library;
   * the pinned model: one cycle on a 1-degree grid;
@@ -48,18 +50,30 @@ def max_rel(a, b):
     return max(abs(a[g][k] / b[g][k] - 1) for g, k in keys)
 
 
-def library_run(seconds, h, backend="numba", rtol=1e-6, atol=1e-4, outputs=True):
-    sim = Simulator(P, "flexible", "speed", CYCLE, backend=backend, rtol=rtol, atol=atol)
+def library_run(seconds, h, backend="numba", rtol=1e-6, atol=1e-4, outputs=True, solver="radau", start="quasi-static",
+                trajectory=False, warm=True):
+    """Wall time of ``seconds`` simulated in steps of ``h`` (outputs after each step).
+
+    ``warm``: compile/load the kernels (and, for the periodic solver, nothing else: the
+    simulator is fresh, so the periodic orbit is computed inside the timing)."""
+    if warm:
+        w = Simulator(P, "flexible", "speed", CYCLE, backend=backend, rtol=rtol, atol=atol, solver=solver)
+        wi = Inputs(speed=OMEGA)
+        w.trajectory(w.initial_state(wi, start=start), [h, 2 * h], wi)
     inp = Inputs(speed=OMEGA)
-    st = sim.initial_state(inp)
-    sim.advance(st, h, inp)  # load/compile kernels outside the timing
     n = int(round(seconds / h))
     rows = []
     t0 = time.perf_counter()
-    for k in range(1, n + 1):
-        st = sim.advance(st, k * h, inp)
-        if outputs:
-            rows.append(sim.outputs(st, inp))
+    sim = Simulator(P, "flexible", "speed", CYCLE, backend=backend, rtol=rtol, atol=atol, solver=solver)
+    st = sim.initial_state(inp, start=start)
+    if trajectory:
+        st, out = sim.trajectory(st, h * np.arange(1, n + 1), inp)
+        rows = list(out)
+    else:
+        for k in range(1, n + 1):
+            st = sim.advance(st, k * h, inp)
+            if outputs:
+                rows.append(sim.outputs(st, inp))
     return time.perf_counter() - t0, rows, st
 
 
@@ -75,13 +89,13 @@ def fmu_instance(fmu, **start):
     inst.setupExperiment(startTime=0.0)
     inst.enterInitializationMode()
     for name, value in start.items():
-        (inst.setString if isinstance(value, str) else inst.setReal)([vr[name]], [value])
+        (inst.setString if isinstance(value, str) else inst.setInteger if isinstance(value, int) else inst.setReal)([vr[name]], [value])
     inst.exitInitializationMode()
     return inst, vr, time.perf_counter() - t0
 
 
-def fmu_run(fmu, seconds, h, port):
-    inst, vr, t_init = fmu_instance(fmu, pressure_source="input" if port else "cycle", speed=OMEGA)
+def fmu_run(fmu, seconds, h, port, **start):
+    inst, vr, t_init = fmu_instance(fmu, pressure_source="input" if port else "cycle", speed=OMEGA, **start)
     out_vrs = [vr[n] for n in OUTPUT_NAMES]
     in_vrs = [vr["pressure"], vr["pressure_rate"]]
     n = int(round(seconds / h))
@@ -177,12 +191,37 @@ def main(argv=None) -> int:
         w, _, _ = library_run(secs, 1e-3, outputs=False)
         print(f"  cost for {secs:g} s simulated: {w:6.3f} s  ({w / secs:.3f} s per simulated s)")
 
+    print("periodic solver (solver='periodic', n_grid 48): fresh simulator each run, the orbit's computation included")
+    for start in ("quasi-static", "periodic"):
+        for traj in (True, False):
+            w, rows_s, st_s = library_run(1.0, 1e-3, solver="periodic", start=start, trajectory=traj)
+            err_s = max_rel(last_cycle_summary(rows_s, 1e-3), ref)
+            c = st_s.stepper.counters
+            how = "trajectory()        " if traj else "advance() + outputs()"
+            print(f"  library, {start:12s} start, {how}: {w:7.4f} s per simulated s (target <= 0.02); "
+                  f"summaries vs tight run {err_s * 100:.4f} %; {c['grid_steps']} grid steps, {c['newton_steps']} Newton steps, {c['rhs_calls']} rhs")
+    sim_o = Simulator(P, "flexible", "speed", CYCLE, solver="periodic")
+    t0 = time.perf_counter()
+    orb = sim_o.orbit(OMEGA)
+    print(f"  the periodic orbit alone: {(time.perf_counter() - t0) * 1e3:.1f} ms ({orb.n} grid steps, {orb.iterations} Newton iterations)")
+    for secs in (0.5, 2.0, 10.0):
+        w, _, _ = library_run(secs, 1e-3, solver="periodic", trajectory=True)
+        print(f"  cost for {secs:g} s simulated (trajectory, quasi-static start): {w:6.3f} s  ({w / secs:.4f} s per simulated s)")
+
     from harness.build import build_one
 
     fmu = build_one("CompressorDynamics", tempfile.mkdtemp(prefix="bench_speed_"))
     wall_f, rows_f, t_init = fmu_run(fmu, 1.0, 1e-3, port=False)
     err_f = max_rel(last_cycle_summary(rows_f, 1e-3), ref)
     print(f"FMU (fmpy), internal cycle, 1e-3 s steps: {wall_f:7.3f} s per simulated s (target <= 0.05); summaries vs tight run {err_f * 100:.3f} %")
+    for start in ("quasi-static", "periodic"):
+        wall_g, rows_g, init_g = fmu_run(fmu, 1.0, 1e-3, port=False, **{"solver.method": "periodic", "initial_state": start})
+        err_g = max_rel(last_cycle_summary(rows_g, 1e-3), ref)
+        print(f"FMU (fmpy), internal cycle, 1e-3 s steps, periodic solver, {start} start: {wall_g:7.4f} s per simulated s "
+              f"(target <= 0.05; {wall_g + init_g:.4f} s with instantiation + initialisation); summaries vs tight run {err_g * 100:.4f} %")
+    w_lib3, _, _ = library_run(1.0, 1e-3, solver="periodic", start="periodic")
+    w_fmu3, _, _ = fmu_run(fmu, 1.0, 1e-3, port=False, **{"solver.method": "periodic", "initial_state": "periodic"})
+    print(f"  per-step cost of the FMU above the library (periodic solver, 1e-3 s): {(w_fmu3 - w_lib3) / 1000 * 1e6:.1f} us")
     wall_p, rows_p, _ = fmu_run(fmu, 1.0, 1e-4, port=True)
     ref4 = None
     _, rl4, _ = library_run(1.0, 1e-4)

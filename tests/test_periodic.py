@@ -197,7 +197,7 @@ def test_newton_inverse_by_schur_complement_is_the_inverse():
 
 
 @pytest.mark.parametrize("kw,message", [
-    (dict(model="pinned"), "solver 'periodic' needs the flexible model"),
+    (dict(model="pinned", drive="torque"), "solver 'periodic' needs the flexible model, the speed drive"),
     (dict(drive="torque"), "the speed drive"),
     (dict(pressure=None), "an internal pressure source of the crank angle"),
     (dict(backend="numpy"), "the compiled backend"),

@@ -4,21 +4,21 @@ At a constant speed Ω with a pressure that is a function of the crank angle (th
 or a table), the forced response is periodic in φ, and the bearing deflections are µm around
 the rigid motion. The solver uses both facts:
 
-1. **Grid.** N Radau IIA steps per revolution (h = 2π / (N Ω)), anchored at φ = 2π k / N, so
-   every table below is computed once per revolution and reused on every revolution.
-2. **Tabulated Newton matrices.** The Jacobian of the right-hand side at the *rigid* state
-   at each of the 3 N stage angles gives, per grid step, the Newton matrix of the coupled
-   stage equations M_k = I - h (A ⊗ I) diag(J_k1, J_k2, J_k3) (no simplified-Newton
-   freezing: each stage has its own Jacobian, so Newton contracts by ~2e-3 per iteration).
+1. **Grid.** About N Radau IIA steps per revolution, anchored to the crank angle, with a
+   grid point on every kink of p(φ) and refined steps after it (:func:`_grid`), so every
+   table below is computed once per revolution and reused on every revolution.
+2. **Tabulated Newton matrices.** Jacobians of the right-hand side at the *rigid* state
+   at the grid angles, interpolated to the stages, give per grid step the Newton matrix
+   of the coupled stage equations M_k = I - h (A ⊗ I) diag(J_k1, J_k2, J_k3) (a Jacobian
+   per stage, not one frozen per step: Newton contracts by ~1e-2 per iteration).
 3. **The periodic orbit** of the *nonlinear* collocation equations (all N steps closed by
-   y_N = y_0) by Newton with those matrices: three to four iterations from the rigid motion.
+   y_N = y_0) by Newton with those matrices: four iterations from the rigid motion.
    Exact to the collocation error of the grid; no linearisation.
-4. **The deviation** e = y - ȳ from the orbit (a start transient) obeys, to first order in
-   e, e_{k+1} = R_k e_k with R_k the last stage block of M_k⁻¹ (1 ⊗ I): one 20 x 20
-   matrix-vector product per grid step. While e is large its second-order terms matter, so
-   the exact adaptive Radau integrates the transient until ‖e‖ falls below ``switch`` times
-   the orbit's own deflection; from there on the linear propagation is used, with a
-   relative linearisation error below ``switch`` times that of a rigid linearisation.
+4. **The deviation** e = y - ȳ from the orbit (a start transient) is integrated by the same
+   Newton on the collocation equations, from the linear predictor (S_k - 1) e; its first
+   correction measures the linearisation's error. When that stays below one tolerance
+   unit for three grid steps, e is propagated linearly, e_{k+1} = R_k e_k with R_k the
+   last stage block of M_k⁻¹ (1 ⊗ I): one 20 x 20 matrix-vector product per grid step.
 5. **Between grid points** (communication points anywhere) the state is the collocation
    polynomials of the orbit and of the deviation (stage order 3).
 

@@ -150,7 +150,8 @@ class Simulator:
         speed-driven, with a compiled pressure source of the crank angle: a crank-angle grid
         with the periodic orbit and tabulated Newton matrices, :mod:`.periodic`; ~20-60x
         faster at a constant speed; steps that leave that case -- speed ramps, block motion
-        -- are taken by the adaptive Radau, and a new constant speed gets its own orbit).
+        -- are taken by the adaptive Radau, and a new constant speed gets its own orbit). The
+        speed-driven pinned model is solved in closed form under either setting.
     n_grid : the periodic solver's grid steps per revolution (before the refinement at the
         pressure source's kinks).
     """
@@ -203,6 +204,8 @@ class Simulator:
     def _choose_solver(self, solver, n_grid):
         if solver not in ("radau", "periodic"):
             raise ValueError(f"solver must be 'radau' or 'periodic', got {solver!r}")
+        if solver == "periodic" and self.model == "pinned" and self.drive == "speed":
+            return "radau"  # the speed-driven pinned model is solved in closed form: nothing to choose
         if solver == "periodic":
             why = []
             if self.model != "flexible":
