@@ -66,6 +66,39 @@ def bench_fmpy(fmu, model, n, h, omega, cycle):
     return elapsed, out
 
 
+def bench_floor(n, h):
+    """The importer's floor: the trivial ToyOscillator FMU (same facade base) driven the same
+    way, fmi2SetReal(2 inputs) + fmi2DoStep + fmi2GetReal(48 values) -- what fmpy, pythonfmu
+    and the facade cost with no physics to speak of."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from harness.fmu_build import build_fmu
+
+    fmu = build_fmu(REPO / "fmu_src" / "ToyOscillator.py", Path(tempfile.mkdtemp(prefix="bench_toy_")), [], ["numpy"])
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    inst = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
+                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="toy")
+    inst.instantiate()
+    inst.setupExperiment(startTime=0.0)
+    inst.enterInitializationMode()
+    inst.exitInitializationMode()
+    in_vrs = [vr["F"], vr["F"]]
+    out_vrs = [vr["x"], vr["v"]] * 24
+    t = 0.0
+    start = time.perf_counter()
+    for k in range(n):
+        inst.setReal(in_vrs, [0.0, 0.0])
+        inst.doStep(t, h)
+        inst.getReal(out_vrs)
+        t += h
+    elapsed = (time.perf_counter() - start) / n * 1e6
+    inst.terminate()
+    inst.freeInstance()
+    return elapsed
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2000)
@@ -84,6 +117,8 @@ def main(argv=None) -> int:
     print(f"fmpy setReal + doStep + getReal (all outputs): {via_fmu:9.1f} us/step")
     print(f"overhead of the FMU:                         {via_fmu - direct:9.1f} us/step "
           f"({(via_fmu / direct - 1) * 100:.0f} %); same final outputs: {same}")
+    floor = bench_floor(args.steps, h)
+    print(f"floor: trivial ToyOscillator FMU, same calls:  {floor:9.1f} us/step (fmpy + pythonfmu + facade)")
     return 0
 
 
