@@ -37,17 +37,23 @@ def bench_direct(model, n, h, omega, cycle):
     return (time.perf_counter() - start) / n * 1e6, out
 
 
-def bench_fmpy(fmu, model, n, h, omega, cycle):
+def _instance(fmu, name):
+    """An fmpy FMU2Slave of ``fmu`` in initialization mode, and its value references by name."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
     md = read_model_description(str(fmu))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     inst = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
-                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
+                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
     inst.instantiate()
     inst.setupExperiment(startTime=0.0)
     inst.enterInitializationMode()
+    return inst, vr
+
+
+def bench_fmpy(fmu, model, n, h, omega, cycle):
+    inst, vr = _instance(fmu, "bench")
     inst.setString([vr["model"]], [model])
     inst.setReal([vr["speed"], vr["pressure"]], [omega, cycle.pressure(0.0)])
     inst.exitInitializationMode()
@@ -70,19 +76,10 @@ def bench_floor(n, h):
     """The importer's floor: the trivial ToyOscillator FMU (same facade base) driven the same
     way, fmi2SetReal(2 inputs) + fmi2DoStep + fmi2GetReal(48 values) -- what fmpy, pythonfmu
     and the facade cost with no physics to speak of."""
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
-
     from harness.fmu_build import build_fmu
 
     fmu = build_fmu(REPO / "fmu_src" / "ToyOscillator.py", Path(tempfile.mkdtemp(prefix="bench_toy_")), [], ["numpy"])
-    md = read_model_description(str(fmu))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    inst = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
-                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="toy")
-    inst.instantiate()
-    inst.setupExperiment(startTime=0.0)
-    inst.enterInitializationMode()
+    inst, vr = _instance(fmu, "toy")
     inst.exitInitializationMode()
     in_vrs = [vr["F"], vr["F"]]
     out_vrs = [vr["x"], vr["v"]] * 24
