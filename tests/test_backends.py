@@ -129,3 +129,66 @@ def test_input_ramps_agree_between_backends(drive):
         assert ob[OUT["shaft.torque"]] == pytest.approx(0.4 + 30.0 * 1e-3, rel=1e-12)
     scale = np.abs(oa) + 1e-9 * np.abs(oa).max()
     assert np.max(np.abs(oa - ob) / scale) < 1e-5
+
+
+_FRAME = Frame([0.3, -0.2, 0.1], [0.5, -1.0, 2.0], [30.0, 20.0, -10.0])
+_FRAME_RATE = Frame([2e3, -1e3, 5e2], [40.0, 30.0, -60.0], [3e5, -2e5, 1e5])
+
+
+@pytest.mark.parametrize("drive", ["speed", "torque"])
+def test_frame_ramps_agree_between_backends(drive):
+    """Block-motion ramps (Inputs.frame_rate): the compiled rhs equals the numpy rhs at a time
+    inside the step, both equal a held frame at the ramp's value there, and the outputs after
+    a ramped step agree (value + rate × step)."""
+    inputs = Inputs(speed=P.speed, torque=0.35, pressure=6.5e5, frame=_FRAME, frame_rate=_FRAME_RATE)
+    a = Simulator(P, "flexible", drive, None, backend="numpy")
+    b = Simulator(P, "flexible", drive, None, backend="numba")
+    st = b.advance(b.initial_state(inputs), 2e-3, inputs)
+    t_in, t = 1e-3, 1.7e-3
+    at_t = Inputs(speed=P.speed, torque=0.35, pressure=6.5e5, frame=_FRAME.ramped(_FRAME_RATE, t - t_in))
+    f_ref = a.rhs(inputs, t_in)[0](t, st.y)
+    out = np.empty_like(st.y)
+    _compiled.flex_rhs(t, st.y, b._model_data(inputs, t_in), out)
+    np.testing.assert_allclose(out, f_ref, rtol=1e-10, atol=1e-10 * np.abs(f_ref).max())
+    np.testing.assert_allclose(a.rhs(at_t)[0](0.0, st.y), f_ref, rtol=1e-12, atol=1e-12 * np.abs(f_ref).max())
+    # batched numpy rhs (the Radau stages): each row at its own time
+    Y = np.tile(st.y, (3, 1))
+    T = np.array([1.0e-3, 1.4e-3, 1.7e-3])
+    np.testing.assert_allclose(a.rhs(inputs, t_in)[0](T, Y)[2], f_ref, rtol=1e-12, atol=1e-12 * np.abs(f_ref).max())
+    # a ramped step on both backends, outputs at its end
+    sa = a.advance(a.initial_state(inputs), 1e-3, inputs)
+    sb = b.advance(b.initial_state(inputs), 1e-3, inputs)
+    oa, ob = a.outputs(sa, inputs), b.outputs(sb, inputs)
+    scale = np.abs(oa) + 1e-9 * np.abs(oa).max()
+    assert np.max(np.abs(oa - ob) / scale) < 1e-5
+    end = Inputs(speed=P.speed, torque=0.35, pressure=6.5e5, frame=_FRAME.ramped(_FRAME_RATE, 1e-3))
+    np.testing.assert_array_equal(b.outputs(sb, end, t_in=sb.t), b.outputs(sb, inputs))  # at the end: the ramp's end value
+    assert not np.array_equal(b.outputs(sb, inputs), b.outputs(sb, Inputs(speed=P.speed, torque=0.35, pressure=6.5e5, frame=_FRAME)))
+
+
+def test_frame_rate_alone_is_a_moving_housing():
+    """A zero frame with a nonzero rate is not a fixed housing: the pinned model refuses it
+    and the periodic solver (fixed housing only) leaves its grid for the adaptive Radau."""
+    inp = Inputs(speed=P.speed, frame_rate=Frame(alpha=[0.0, 0.0, 1e4]))
+    assert inp.frame.is_fixed and not inp.fixed_housing and Inputs(speed=P.speed).fixed_housing
+    src = gas.IdealCycle(P)
+    with pytest.raises(ValueError, match="block motion inputs need the flexible model"):
+        Simulator(P, "pinned", pressure=src).check_inputs(inp)
+    with pytest.raises(ValueError, match="block angular acceleration rate z"):
+        Simulator(P, pressure=src).check_inputs(Inputs(speed=P.speed, frame_rate=Frame(alpha=[0.0, 0.0, math.inf])))
+    per = Simulator(P, "flexible", "speed", src, backend="numba", solver="periodic")
+    rad = Simulator(P, "flexible", "speed", src, backend="numba")
+    held = Inputs(speed=P.speed)
+    sp, sr = per.initial_state(held), rad.initial_state(held)
+    for k in range(1, 4):
+        sp, sr = per.advance(sp, k * 1e-4, inp), rad.advance(sr, k * 1e-4, inp)
+    op, orad = per.outputs(sp, inp), rad.outputs(sr, inp)
+    np.testing.assert_allclose(op, orad, rtol=1e-9, atol=1e-12 * np.abs(orad).max())
+    sh = rad.initial_state(held)
+    for k in range(1, 4):
+        sh = rad.advance(sh, k * 1e-4, held)
+    oh = rad.outputs(sh, held)
+    i = OUT["block.moment.z"]
+    # the ramp is felt: α_z = 1 rad/s² at the step's end (1e4 rad/s³ × 1e-4 s) moves the block moment z by
+    # 1.25e-4 N m (the rod and piston; the rotor's I_zz α_z returns through the drive torque)
+    assert abs(op[i] - oh[i]) > 5e-5

@@ -557,12 +557,27 @@ if numba is not None:
         return tau
 
     @njit(cache=True)
+    def frame_now(frame, t):
+        """The block motion (3, 3) at time t from the model data's frame block (10, 3):
+        rows 0-2 acceleration, omega, alpha at t_in; 3-5 their rates; 6 = (t_in, ramped?, 0);
+        7-9 scratch. Held (row 6, 1 = 0): rows 0-2 themselves; ramped: value + rate (t - t_in)
+        (simulation.Inputs.frame_rate)."""
+        if frame[6, 1] == 0.0:
+            return frame[0:3]
+        tau = t - frame[6, 0]
+        for i in range(3):
+            for j in range(3):
+                frame[7 + i, j] = frame[i, j] + frame[3 + i, j] * tau
+        return frame[7:10]
+
+    @njit(cache=True)
     def flex_rhs(t, y, md, out):
         """dy/dt of the flexible model at one state (simulation.Simulator.rhs, compiled)."""
         drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
         q = y[:NQ]
         v = y[NQ:]
         pres = source_pressure(q[I_PHI], t, kind, consts, xa, xp)
+        frame = frame_now(frame, t)
         evaluate(q, v, pres, frame, inert, pts, Kb, Cb, scal, ws)
         M = ws[5]
         h = ws[6][0]
@@ -597,6 +612,7 @@ if numba is not None:
         q = y[:NQ]
         v = y[NQ:]
         pres = source_pressure(q[I_PHI], t, kind, consts, xa, xp)
+        frame = frame_now(frame, t)
         evaluate(q, v, pres, frame, inert, pts, Kb, Cb, scal, ws)
         G = ws[3]
         M = ws[5]
@@ -656,6 +672,7 @@ if numba is not None:
         q = y[:NQ]
         v = y[NQ:]
         pres = source_pressure(q[I_PHI], t, kind, consts, xa, xp)
+        frame = frame_now(frame, t)
         evaluate(q, v, pres, frame, inert, pts, Kb, Cb, scal, ws)
         M = ws[5].copy()
         h = ws[6][0].copy()

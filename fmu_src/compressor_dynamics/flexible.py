@@ -98,6 +98,8 @@ class Frame:
 
     acceleration : linear acceleration of the block origin [m/s²]; omega : angular
     velocity [rad/s]; alpha : angular acceleration [rad/s²]. Zero: a fixed housing.
+    Each field is (3,), or (K, 3) for K evaluation points (a ramped frame at K times,
+    :meth:`ramped`). The same layout carries the frame's rates (``simulation.Inputs.frame_rate``).
     """
 
     acceleration: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -106,10 +108,20 @@ class Frame:
 
     def __post_init__(self):
         for n in ("acceleration", "omega", "alpha"):
-            object.__setattr__(self, n, np.array(getattr(self, n), dtype=float).reshape(3))
+            a = np.array(getattr(self, n), dtype=float)
+            object.__setattr__(self, n, a.reshape(3) if a.ndim <= 1 else a)
         object.__setattr__(self, "is_fixed", not (self.acceleration.any() or self.omega.any() or self.alpha.any()))
         # rows acceleration, omega, alpha: the layout the compiled kernels take
         object.__setattr__(self, "matrix", np.array([self.acceleration, self.omega, self.alpha]))
+
+    def ramped(self, rate: "Frame", tau) -> "Frame":
+        """This frame ``tau`` [s] later along the ramp ``rate`` (each field + its rate × τ);
+        ``tau`` scalar, or (K,) for a (K, 3) frame."""
+        tau = np.asarray(tau, dtype=float)
+        if tau.ndim:
+            tau = tau.reshape(-1, 1)
+        return Frame(self.acceleration + rate.acceleration * tau, self.omega + rate.omega * tau,
+                     self.alpha + rate.alpha * tau)
 
 
 FIXED = Frame()

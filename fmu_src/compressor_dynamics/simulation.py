@@ -80,6 +80,14 @@ class Inputs:
     The ``*_rate`` fields ramp an input linearly over the step (first-order hold, as
     FMI's fmi2SetRealInputDerivatives): speed_rate [rad/s²] is the crank acceleration,
     torque_rate [N m/s], pressure_rate [Pa/s]. Zero: the value is held.
+    frame_rate: the ramp of the block motion, a :class:`Frame` of rates -- acceleration:
+    the jerk d(acceleration)/dt [m/s³]; omega: the rate of the angular velocity
+    [rad/s²]; alpha: d(alpha)/dt [rad/s³]. The block motion at an internal time t is
+    frame + frame_rate (t - t_in), row by row. The angular velocity's rate is an input of
+    its own, not the alpha input: like every other rate it is the first-order hold of its
+    own input (0 = held; a master sets the slope that ends the ramp at its predicted
+    value), so the block motion a master gives is the one it predicts, and a held frame
+    stays held. (A consistent master makes it ≈ alpha.)
     """
 
     speed: float | None = None
@@ -89,14 +97,27 @@ class Inputs:
     speed_rate: float = 0.0
     torque_rate: float = 0.0
     pressure_rate: float = 0.0
+    frame_rate: Frame = field(default_factory=Frame)
+
+    @property
+    def fixed_housing(self) -> bool:
+        """The block does not move over the step: frame and frame_rate are zero."""
+        return self.frame.is_fixed and self.frame_rate.is_fixed
+
+    def frame_at(self, t, t_in: float) -> Frame:
+        """The block motion at time(s) ``t`` of a step that started at ``t_in``."""
+        if self.frame_rate.is_fixed:
+            return self.frame
+        return self.frame.ramped(self.frame_rate, np.asarray(t, dtype=float) - t_in)
 
     def key(self) -> tuple:
         """The values as a tuple (inputs are immutable: computed once)."""
         k = self.__dict__.get("_key")
         if k is None:
-            fr = self.frame
+            fr, rr = self.frame, self.frame_rate
             k = (self.speed, self.torque, self.pressure, self.speed_rate, self.torque_rate, self.pressure_rate,
-                 *fr.acceleration.tolist(), *fr.omega.tolist(), *fr.alpha.tolist())
+                 *fr.acceleration.tolist(), *fr.omega.tolist(), *fr.alpha.tolist(),
+                 *rr.acceleration.tolist(), *rr.omega.tolist(), *rr.alpha.tolist())
             object.__setattr__(self, "_key", k)
         return k
 
@@ -307,12 +328,16 @@ class Simulator:
             ConstantPressure(inputs.pressure)  # validates
         for name, v, lim in (("speed_rate", inputs.speed_rate, 1e6), ("torque_rate", inputs.torque_rate, 1e7), ("pressure_rate", inputs.pressure_rate, 1e12)):
             _check_finite(name, v, -lim, lim)
-        fr = inputs.frame
+        fr, rr = inputs.frame, inputs.frame_rate
         if not fr.is_fixed:
             for name, vec, lim in (("block acceleration", fr.acceleration, 1e4), ("block angular velocity", fr.omega, 1e3), ("block angular acceleration", fr.alpha, 1e6)):
                 for a, v in zip("xyz", vec):
                     _check_finite(f"{name} {a}", v, -lim, lim)
-        if self.model == "pinned" and not fr.is_fixed:
+        if not rr.is_fixed:
+            for name, vec, lim in (("block acceleration rate", rr.acceleration, 1e8), ("block angular velocity rate", rr.omega, 1e6), ("block angular acceleration rate", rr.alpha, 1e10)):
+                for a, v in zip("xyz", vec):
+                    _check_finite(f"{name} {a}", v, -lim, lim)
+        if self.model == "pinned" and not inputs.fixed_housing:
             raise ValueError("block motion inputs need the flexible model (the pinned model assumes a fixed housing)")
 
     def initial_state(self, inputs: Inputs, t0: float = 0.0, crank_angle: float = 0.0, start: str = "quasi-static") -> SimState:
@@ -391,13 +416,13 @@ class Simulator:
         """The right-hand side f(t, y) and its Jacobian with ``inputs`` held from ``t_in``."""
         if self.model == "pinned":
             return self._rhs_pinned(inputs, t_in)
-        flex, frame = self.flex, inputs.frame
+        flex = self.flex
         speed_mode = self.drive == "speed"
 
         def f(t, y):
             Y = np.atleast_2d(y)
             q, v = Y[:, :NQ], Y[:, NQ:]
-            ev = flex.evaluate(q, v, self._pressure(q[:, I_PHI], inputs, t, t_in), frame)
+            ev = flex.evaluate(q, v, self._pressure(q[:, I_PHI], inputs, t, t_in), inputs.frame_at(t, t_in))
             if speed_mode:
                 qdd, _ = flex.accelerations_speed(ev, inputs.speed_rate)
             else:
@@ -446,13 +471,13 @@ class Simulator:
         new.out = new.outputs_for = None
         st = new.stepper
         held = inputs.key()
-        if held != new.held or (held[3:6] != (0.0, 0.0, 0.0)):
+        if held != new.held or (held[3:6] != (0.0, 0.0, 0.0)) or not inputs.frame_rate.is_fixed:
             # new input values, or ramps (which start afresh at every step)
             st.forget_history()
             new.held = held
         new.t_in = state.t
         if self.solver == "periodic":
-            if st.radau is None and st.omega == inputs.speed and inputs.speed_rate == 0.0 and inputs.frame.is_fixed:
+            if st.radau is None and st.omega == inputs.speed and inputs.speed_rate == 0.0 and inputs.fixed_housing:
                 # on the grid, nothing changed: the whole step and its outputs in one kernel call
                 orb = self._orbits.get(st.omega) or self.orbit(st.omega)
                 out = np.empty(len(OUTPUT_NAMES))
@@ -505,7 +530,7 @@ class Simulator:
         while i < times.size:
             st = state.stepper
             if (self.solver == "periodic" and st.radau is None and st.omega == inputs.speed
-                    and inputs.speed_rate == 0.0 and inputs.frame.is_fixed):
+                    and inputs.speed_rate == 0.0 and inputs.fixed_housing):
                 new = state.copy()
                 st = new.stepper
                 orb = self.orbit(st.omega)
@@ -532,7 +557,7 @@ class Simulator:
         from .periodic import FIDX
 
         speed = float(inputs.speed)
-        on_grid_case = inputs.speed_rate == 0.0 and inputs.frame.is_fixed
+        on_grid_case = inputs.speed_rate == 0.0 and inputs.fixed_housing
         if st.radau is None and (speed != st.omega or not on_grid_case):
             y = st.yg.copy()  # leave the grid from the current state
             y[NQ + I_PHI] = speed
@@ -599,9 +624,16 @@ class Simulator:
                 consts = np.array([float(inputs.pressure), float(inputs.pressure_rate), 0.0])
                 kind, xa, xp = 0, self._nowhere, self._nowhere
             drive = np.array([float(inputs.torque), float(inputs.torque_rate), float(inputs.speed_rate), 0.0])
-            md = (self.drive == "speed", drive, inputs.frame.matrix, kind, consts, xa, xp) + self._packed + (self._ws,)
+            # frame rows: 0-2 the block motion (acceleration, omega, alpha), 3-5 their rates,
+            # 6 (t_in, ramped?, 0), 7-9 the kernels' scratch for the motion at t (_compiled.frame_now)
+            frame = np.zeros((10, 3))
+            frame[0:3] = inputs.frame.matrix
+            frame[3:6] = inputs.frame_rate.matrix
+            frame[6, 1] = 0.0 if inputs.frame_rate.is_fixed else 1.0
+            md = (self.drive == "speed", drive, frame, kind, consts, xa, xp) + self._packed + (self._ws,)
             self._md = (inputs, md)
         md[1][3] = t_in
+        md[2][6, 0] = t_in
         if self._spec is None:
             md[4][2] = t_in
         return md
@@ -669,7 +701,7 @@ class Simulator:
             q, v = Y[:, :NQ], Y[:, NQ:]
             phi, om = q[:, I_PHI], v[:, I_PHI]
             pr = np.broadcast_to(np.asarray(self._pressure(phi, inputs, t, t_in), dtype=float), (K,))
-            ev = flex.evaluate(q, v, pr, inputs.frame)
+            ev = flex.evaluate(q, v, pr, inputs.frame_at(t, t_in))
             if self.drive == "speed":
                 a, tau = flex.accelerations_speed(ev, inputs.speed_rate)
             else:
