@@ -16,7 +16,11 @@ import numpy as np
 from compressor_dynamics import gas, parameters, simulation
 from compressor_dynamics.flexible import Frame
 from compressor_dynamics.stepping import StepFailure
-from fmu_support import DefaultExperiment, SimulatorFacade
+from fmu_support import UNITS, DefaultExperiment, SimulatorFacade, register_unit
+
+for _name, _base in (("m/s3", dict(m=1, s=-3)), ("rad/s3", dict(rad=1, s=-3))):  # the block-motion rates
+    if _name not in UNITS:
+        register_unit(_name, **_base)
 
 _DEFAULT = parameters.preset("kurka2012")
 _AXES = "xyz"
@@ -41,9 +45,18 @@ INPUTS = (
     ("pressure_rate", 0.0, "Pa/s",
      "rate of the pressure input over the coming step (0 = pressure held; see docs/coupling.md)"),
     ("torque_rate", 0.0, "N.m/s", "rate of the torque input over the coming step (0 = torque held)"),
+    # the block motion's first-order hold (simulation.Inputs.frame_rate): value + rate (t - t_step_start)
+    *((f"block.acceleration_rate.{a}", 0.0, "m/s3",
+       f"rate of block.acceleration.{a} over the coming step (jerk; 0 = held)") for a in _AXES),
+    *((f"block.angular_velocity_rate.{a}", 0.0, "rad/s2",
+       f"rate of block.angular_velocity.{a} over the coming step (0 = held; its own input, not "
+       f"block.angular_acceleration.{a}: a master sets the slope of its own prediction)") for a in _AXES),
+    *((f"block.angular_acceleration_rate.{a}", 0.0, "rad/s3",
+       f"rate of block.angular_acceleration.{a} over the coming step (0 = held)") for a in _AXES),
 )
 INPUT_NAMES = tuple(i[0] for i in INPUTS)
 BLOCK_INPUTS = INPUT_NAMES[3:12]
+BLOCK_RATE_INPUTS = INPUT_NAMES[15:24]
 
 # Direct feedthrough (union over model, drive and pressure source): outputs()
 # evaluates the pressure, the torque and the block motion of the current inputs;
@@ -59,7 +72,7 @@ def _feedthrough(output: str) -> tuple:
     if output == "cylinder.pressure":
         deps += ["pressure", "pressure_rate"]
     if output.startswith(_LOADS):
-        deps += BLOCK_INPUTS  # flexible model: inertia loads in the moving block frame
+        deps += BLOCK_INPUTS + BLOCK_RATE_INPUTS  # flexible model: inertia loads in the moving block frame
     return tuple(deps)
 
 
@@ -164,13 +177,14 @@ class CompressorDynamics(SimulatorFacade):
     def build_inputs(self, key: tuple) -> simulation.Inputs:
         sim = self.sim
         frame = Frame(np.array(key[3:6]), np.array(key[6:9]), np.array(key[9:12]))
+        frame_rate = Frame(np.array(key[15:18]), np.array(key[18:21]), np.array(key[21:24]))
         return simulation.Inputs(
             speed=key[0] if sim.drive == "speed" else None,
             torque=key[2] if sim.drive == "torque" else 0.0,
             pressure=key[1] if sim.source is None else None, frame=frame,
             speed_rate=key[12] if sim.drive == "speed" else 0.0,
             pressure_rate=key[13] if sim.source is None else 0.0,
-            torque_rate=key[14] if sim.drive == "torque" else 0.0)
+            torque_rate=key[14] if sim.drive == "torque" else 0.0, frame_rate=frame_rate)
 
     def initial_state(self, inputs: simulation.Inputs) -> simulation.SimState:
         try:

@@ -146,7 +146,8 @@ def test_model_description_units_descriptions_bounds(fmu):
         if sv.find("Real") is not None:
             assert sv.find("Real").get("unit"), name
     assert causality["output"] == list(NAMES)
-    assert len(causality["input"]) == 15 and "speed" in causality["input"] and "pressure_rate" in causality["input"]
+    assert len(causality["input"]) == 24 and "speed" in causality["input"] and "pressure_rate" in causality["input"]
+    assert "block.angular_acceleration_rate.z" in causality["input"]
     extra = {"model", "drive", "pressure_source", "pressure_table", "initial_crank_angle", "solver.rtol", "solver.atol",
              "solver.max_step", "solver.method", "solver.grid_steps", "initial_state"}
     assert len(causality["parameter"]) == len(parameters.PARAMETER_INFO) + len(extra)
@@ -205,6 +206,14 @@ def test_declared_feedthrough_covers_the_library(fmu, model, drive):
                 y = sim.outputs(state, simulation.Inputs(**base, frame=Frame(**{field: vec})))
                 for i in np.flatnonzero(y != y0):
                     assert f"block.{group}.{a}" in deps[NAMES[i]], (NAMES[i], group, a)
+                # the rate inputs: at the end of a step the ramp ran over (t_in 1 ms before), the
+                # outputs of the ramp's end value (vec)
+                y_end = y
+                y = sim.outputs(state, simulation.Inputs(**base, frame_rate=Frame(**{field: vec * 1e3})),
+                                t_in=state.t - 1e-3)
+                np.testing.assert_array_equal(y, y_end)
+                for i in np.flatnonzero(y != y0):
+                    assert f"block.{group}_rate.{a}" in deps[NAMES[i]], (NAMES[i], group, a)
 
 
 def test_interface_document_is_generated_from_the_fmu(fmu):
