@@ -141,6 +141,15 @@ def piston_area(preset: str = parameters.DEFAULT_PRESET) -> float:
     return parameters.preset(preset).cylinder.area
 
 
+BLOCK_MOTION = ("acceleration", "angular_velocity", "angular_acceleration")  # the Suspension -> compressor inputs
+# Those the master ramps (the compressor's block.*_rate inputs, the extrapolation's secant slope).
+# Measured (+suspension, GS order 2, 1e-4 s, 0-0.04 s; docs/cosim.md): the angular-acceleration
+# ramp halves the block x amplitude error (1.03 % -> 0.51 %); adding the linear-acceleration ramp
+# makes the block-acceleration loop unstable (a growing three-step oscillation: secondary bearing
+# load error 0.93 % RMS, 70 N peaks by 40 ms), adding the angular-velocity ramp gains nothing
+# (0.54 %). So only the angular acceleration is ramped; the others are held at the step mean.
+RAMPED_BLOCK_MOTION = ("angular_acceleration",)
+
 SUSPENSION_STARTS = ("periodic", "rest")  # the block's start: on its periodic response, or at rest
 
 
@@ -226,7 +235,9 @@ def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
     area = p.cylinder.area
     comp = Component("compressor", "CompressorDynamics",
                      _compressor_params(preset, "input" if gas else "cycle"),
-                     rates={"speed": "speed_rate", "pressure": "pressure_rate"},
+                     rates={"speed": "speed_rate", "pressure": "pressure_rate",
+                            **({f"block.{q}.{a}": f"block.{q}_rate.{a}" for q in RAMPED_BLOCK_MOTION for a in AXES}
+                               if suspension else {})},
                      description="mechanism, flexible bearings, speed-driven")
     motor = Component("motor", "InductionMotor", {"model": "dq", "inertia": float(p.rotor.inertia[2][2])},
                       description="induction motor; carries the rotor's polar inertia")
@@ -263,7 +274,7 @@ def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
             conns.append(Connection(f"compressor.block.force.{a}", f"suspension.block.force.{a}"))
             conns.append(Connection(f"compressor.block.moment.{a}", f"suspension.block.moment.{a}"))
         for a in AXES:
-            for q in ("acceleration", "angular_velocity", "angular_acceleration"):
+            for q in BLOCK_MOTION:
                 conns.append(Connection(f"suspension.block.{q}.{a}", f"compressor.block.{q}.{a}"))
         conns.append(Connection("motor.torque", "suspension.motor.reaction_torque", -1.0))
         for a in AXES:

@@ -175,14 +175,16 @@ def test_full_system_agreement_with_monolithic_reference_at_1e_4(full_runs, full
     assert err["motor"]["current"]["rms"] < 5e-3
     assert err["motor"]["power"]["mean"] < 5e-3
     # block amplitude (half peak-to-peak of the block displacement over the last revolution,
-    # per axis) and the largest |displacement|: measured 1.0 %, 0.18 %, 0.16 % and 0.2 % at
-    # 1e-4 s over 0-0.03 s (1.1 %, 0.05 %, 0.08 % over 0-0.04 s) -- first order in the step
-    # (docs/cosim.md), so x misses the 0.5 % goal at 1e-4. Not the Suspension's held inputs:
-    # ramping them (its *_rate inputs) is worse in isolation and unstable in the loop (docs/cosim.md).
-    # Not the suspension's start transient either: the periodic start leaves the same absolute
-    # error (test_periodic_suspension_start_same_for_master_and_reference_and_measured)
+    # per axis) and the largest |displacement|, 0-0.04 s at 1e-4 s: 1.1 %, 0.05 %, 0.08 % with the
+    # block motion held over each step; 0.59 %, 0.13 %, 0.05 % (max |u| 0.08 %) since the master
+    # ramps the compressor's angular-acceleration inputs (block.angular_acceleration_rate.*,
+    # harness.system.RAMPED_BLOCK_MOTION): the zero-order hold of the base excitation was the
+    # larger part of the first-order error (docs/cosim.md). x still misses the 0.5 % goal by a
+    # little; the bound is the measured value with the margin the old bound had (1.1 -> 1.5 %).
+    # Not the Suspension's held inputs: ramping them (its *_rate inputs) is worse in isolation
+    # and unstable in the loop; not the start transient (test_periodic_suspension_start_...)
     for e in err["block"]["displacement"]["amplitude"]:
-        assert e < 1.5e-2
+        assert e < 8e-3
     assert err["block"]["displacement"]["max_norm"] < 5e-3
 
 
