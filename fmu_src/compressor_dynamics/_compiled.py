@@ -1253,10 +1253,14 @@ if numba is not None:
 
     @njit(cache=True)
     def periodic_advance_out(phi_end, ist, e, Z, y, tab, md, scale, newton_tol, max_iter, switch_tol, vol, clear, out):
-        """periodic_advance, then the outputs at the new state into ``out`` (one call per step)."""
+        """periodic_advance, then the outputs at the new state into ``out`` (one call per step).
+        Returns periodic_advance's code, or 2 if an output is not finite."""
         code = periodic_advance(phi_end, ist, e, Z, y, tab, md, scale, newton_tol, max_iter, switch_tol)
         if code == 0:
             flex_outputs(phi_end / tab[10], y, md, vol, clear, out)
+            for i in range(out.shape[0]):
+                if not math.isfinite(out[i]):
+                    return 2
         return code
 
     @njit(cache=True)
@@ -1265,5 +1269,5 @@ if numba is not None:
         Returns the number of points done (< K: Newton failed there)."""
         for i in range(phis.shape[0]):
             if periodic_advance_out(phis[i], ist, e, Z, y, tab, md, scale, newton_tol, max_iter, switch_tol, vol, clear, out[i]) != 0:
-                return i
+                return i  # (the state may be partly advanced: callers work on a copy)
         return phis.shape[0]

@@ -467,6 +467,21 @@ class Simulator:
         t_end = float(t_end)
         if not (math.isfinite(t_end) and t_end > state.t):
             raise ValueError(f"end time must be finite and after the current time {state.t:.9g} s, got {t_end!r}")
+        if self.solver == "periodic":
+            st = state.stepper
+            if st.radau is None and st.omega == inputs.speed and inputs.speed_rate == 0.0 and inputs.fixed_housing:
+                # on the grid, nothing changed: the whole step and its outputs in one kernel call
+                new = state.copy()
+                st = new.stepper
+                orb = self._orbits.get(st.omega) or self.orbit(st.omega)
+                out = np.empty(len(OUTPUT_NAMES))
+                code = _compiled.periodic_advance_out(
+                    st.phi_ref + st.omega * (t_end - st.t_ref), st.ist, st.e, st.Z, st.yg, orb.table, orb.md, orb._scale,
+                    self._newton_tol, 8, self._switch_tol, self._vol, self._clear, out)
+                if code == 0:  # (2: a non-finite output, 1: Newton failed -- the general path below)
+                    st._t = t_end
+                    new.t_in, new.held, new.out, new.outputs_for = state.t, inputs.key(), out, inputs
+                    return new
         new = state.copy()
         new.out = new.outputs_for = None
         st = new.stepper
@@ -477,20 +492,6 @@ class Simulator:
             new.held = held
         new.t_in = state.t
         if self.solver == "periodic":
-            if st.radau is None and st.omega == inputs.speed and inputs.speed_rate == 0.0 and inputs.fixed_housing:
-                # on the grid, nothing changed: the whole step and its outputs in one kernel call
-                orb = self._orbits.get(st.omega) or self.orbit(st.omega)
-                out = np.empty(len(OUTPUT_NAMES))
-                code = _compiled.periodic_advance_out(
-                    st.phi_ref + st.omega * (t_end - st.t_ref), st.ist, st.e, st.Z, st.yg, orb.table, orb.md, orb._scale,
-                    self._newton_tol, 8, self._switch_tol, self._vol, self._clear, out)
-                if code == 0 and np.isfinite(out).all():
-                    st._t = t_end
-                    new.out, new.outputs_for = out, inputs
-                    return new
-                new = state.copy()  # Newton failed: the general path below takes it from the start
-                new.t_in = state.t
-                st = new.stepper
             self._advance_periodic(st, t_end, inputs)
             if not np.all(np.isfinite(st.y)):
                 raise StepFailure(f"the solution became non-finite at t = {st.t:.9g} s")
@@ -535,8 +536,12 @@ class Simulator:
                 st = new.stepper
                 orb = self.orbit(st.omega)
                 phis = st.phi_ref + st.omega * (times[i:] - st.t_ref)
-                done = _compiled.periodic_trajectory(phis, st.ist, st.e, st.Z, st.yg, orb.table, orb.md, orb._scale,
-                                                     self._newton_tol, 8, self._switch_tol, self._vol, self._clear, out[i:])
+                args = (orb.table, orb.md, orb._scale, self._newton_tol, 8, self._switch_tol, self._vol, self._clear)
+                done = _compiled.periodic_trajectory(phis, st.ist, st.e, st.Z, st.yg, *args, out[i:])
+                if 0 < done < phis.size:  # failed at point done: the copy went past the last good point
+                    new = state.copy()
+                    st = new.stepper
+                    _compiled.periodic_trajectory(phis[:done], st.ist, st.e, st.Z, st.yg, *args, out[i:i + done])
                 if done:
                     st._t = float(times[i + done - 1])
                     new.t_in = float(times[i + done - 2]) if done > 1 else state.t

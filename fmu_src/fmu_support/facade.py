@@ -165,13 +165,25 @@ class Facade(Fmi2Slave):
         # pythonfmu turns any escaping exception into fmi2Fatal: it cannot return fmi2Error
         raise FmuError(msg) from None
 
-    def _snapshot(self, deep: bool = True) -> dict:
-        return {"values": dict(self.values),
+    def _snapshot(self, deep: bool = True, outputs_only: bool = False) -> dict:
+        """What a failed call must restore. ``outputs_only``: of the values only the outputs
+        (a step writes nothing else: inputs and parameters only change through fmi2Set*)."""
+        if outputs_only:
+            names = self.__dict__.get("_output_names_all")
+            if names is None:
+                names = self._output_names_all = [n for n, s in self.specs.items() if s.causality == "output"]
+            values = {n: self.values[n] for n in names}
+        else:
+            values = dict(self.values)
+        return {"values": values, "partial": outputs_only,
                 "state": copy.deepcopy(self.state) if deep else self.state,
                 "phase": self.phase, "time": self.time}
 
     def _restore(self, snap: dict) -> None:
-        self.values = dict(snap["values"])
+        if snap.get("partial"):
+            self.values.update(snap["values"])
+        else:
+            self.values = dict(snap["values"])
         self.state = copy.deepcopy(snap["state"])
         self.phase, self.time = snap["phase"], snap["time"]
 
@@ -246,7 +258,7 @@ class Facade(Fmi2Slave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         # Failures return False (fmi2Discard): the only non-fatal failure status
         # pythonfmu 0.7 can produce, and the instance stays usable.
-        snap = self._snapshot(deep=self.copy_state_on_step)
+        snap = self._snapshot(deep=self.copy_state_on_step, outputs_only=True)
         try:
             self._expect_phase(STEPPING)
             if not (math.isfinite(step_size) and step_size > 0.0):
@@ -281,16 +293,22 @@ class Facade(Fmi2Slave):
     def _set(self, kind: str, vrs: List[int], values: List[Any]) -> None:
         try:
             problems = []
+            # per phase, per value reference: (spec, is Real, why it cannot be set or None)
+            by_phase = self.__dict__.setdefault("_set_rules", {}).setdefault(self.phase, {})
             for vr, value in zip(vrs, values):  # validate everything before assigning anything
-                spec = self._by_vr.get(vr)
-                if spec is None:
-                    raise FmuError(f"unknown value reference {vr}")
+                rule = by_phase.get(vr)
+                if rule is None:
+                    spec = self._by_vr.get(vr)
+                    if spec is None:
+                        raise FmuError(f"unknown value reference {vr}")
+                    rule = by_phase[vr] = (spec, spec.is_real, self._settable(spec))
+                spec, is_real, why = rule
                 # bounds are checked at exit_initialization / do_step (values may be
                 # set in any order); NaN/inf are never valid and are rejected here
-                if spec.is_real and not math.isfinite(value):
+                if is_real and not math.isfinite(value):
                     problems.append(f"{spec.name} must be finite, got {value!r}")
-                problems.append(self._settable(spec))
-            problems = [p for p in problems if p]
+                if why:
+                    problems.append(why)
             if problems:
                 raise FmuError("; ".join(problems))
             getattr(super(), f"set_{kind}")(vrs, values)
@@ -320,7 +338,8 @@ class Facade(Fmi2Slave):
             # pythonfmu's get_real calls one bound getter per variable; this reads the
             # values directly (the same values, 3x faster for a few dozen outputs)
             names = self._real_names
-            return [float(self.values[names[vr]]) for vr in vrs]
+            values = self.values
+            return [values[names[vr]] for vr in vrs]
         except KeyError:
             return self._get("real", vrs)  # not a Real: pythonfmu raises the right error
         except Exception as exc:
