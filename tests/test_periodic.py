@@ -220,3 +220,14 @@ def test_periodic_start_needs_the_periodic_solver():
     per = Simulator(P, "flexible", "speed", CYCLE, solver="periodic")
     st = per.initial_state(INP, start="periodic")
     assert st.y[NQ + 4] == W and st.stepper.counters["linear"]
+
+
+def test_a_decayed_deviation_becomes_zero_not_subnormal():
+    """e decays as e^-80t; left alone it reaches subnormal numbers after ~9 s, where every
+    product is ~100x slower (measured: 20 s took 1.1 s instead of 0.17 s)."""
+    sim = Simulator(P, "flexible", "speed", CYCLE, solver="periodic")
+    st, _ = sim.trajectory(sim.initial_state(INP), 1e-2 * np.arange(1, 1201), INP)
+    e = st.stepper.e
+    assert st.stepper.counters["linear"]
+    assert np.all((e == 0.0) | (np.abs(e) > np.finfo(float).tiny)), e
+    assert np.all(e == 0.0)  # 12 s: long decayed below 1e-12 tolerance units

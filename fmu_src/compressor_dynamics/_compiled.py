@@ -1191,7 +1191,9 @@ if numba is not None:
                     acc = 0.0
                     for m in range(nf):
                         acc += S[k, 2, j, m] * e[m]
-                    tmp[j] = acc
+                    # a decayed deviation is zero: left alone it would sink into subnormal
+                    # numbers after ~9 s (e^-80 t), which are ~100x slower to multiply
+                    tmp[j] = acc if abs(acc) > 1e-12 * scale[j] else 0.0
                 for j in range(nf):
                     e[j] = tmp[j]
             ist[0] = K + 1
