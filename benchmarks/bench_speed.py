@@ -145,14 +145,14 @@ def scipy_baseline(method, seconds):
     return time.perf_counter() - t0, sol
 
 
-def memory_run(seconds):
+def memory_run(seconds, solver="radau"):
     """Peak RSS [MB] of a child process that runs `seconds` and streams outputs to disk."""
     code = f"""
 import sys, resource, tempfile, csv
 sys.path[:0] = [{str(REPO)!r}, {str(REPO / 'fmu_src')!r}]
 from compressor_dynamics import gas, parameters
 from compressor_dynamics.simulation import Inputs, Simulator
-p = parameters.preset(); sim = Simulator(p, 'flexible', 'speed', gas.IdealCycle(p)); inp = Inputs(speed=p.speed)
+p = parameters.preset(); sim = Simulator(p, 'flexible', 'speed', gas.IdealCycle(p), solver={solver!r}); inp = Inputs(speed=p.speed)
 st = sim.initial_state(inp)
 with tempfile.TemporaryFile('w') as fh:
     w = csv.writer(fh)
@@ -191,10 +191,12 @@ def main(argv=None) -> int:
         w, _, _ = library_run(secs, 1e-3, outputs=False)
         print(f"  cost for {secs:g} s simulated: {w:6.3f} s  ({w / secs:.3f} s per simulated s)")
 
-    print("periodic solver (solver='periodic', n_grid 48): fresh simulator each run, the orbit's computation included")
+    print("periodic solver (solver='periodic', n_grid 48): fresh simulator each run, the orbit's computation included; "
+          "best of 3 (these runs are short enough for other load on the machine to dominate a single one)")
     for start in ("quasi-static", "periodic"):
         for traj in (True, False):
-            w, rows_s, st_s = library_run(1.0, 1e-3, solver="periodic", start=start, trajectory=traj)
+            w, rows_s, st_s = min((library_run(1.0, 1e-3, solver="periodic", start=start, trajectory=traj)
+                                   for _ in range(3)), key=lambda r: r[0])
             err_s = max_rel(last_cycle_summary(rows_s, 1e-3), ref)
             c = st_s.stepper.counters
             how = "trajectory()        " if traj else "advance() + outputs()"
@@ -204,7 +206,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     orb = sim_o.orbit(OMEGA)
     print(f"  the periodic orbit alone: {(time.perf_counter() - t0) * 1e3:.1f} ms ({orb.n} grid steps, {orb.iterations} Newton iterations)")
-    for secs in (0.5, 2.0, 10.0):
+    for secs in (0.5, 2.0, 10.0, 20.0):
         w, _, _ = library_run(secs, 1e-3, solver="periodic", trajectory=True)
         print(f"  cost for {secs:g} s simulated (trajectory, quasi-static start): {w:6.3f} s  ({w / secs:.4f} s per simulated s)")
 
@@ -215,12 +217,14 @@ def main(argv=None) -> int:
     err_f = max_rel(last_cycle_summary(rows_f, 1e-3), ref)
     print(f"FMU (fmpy), internal cycle, 1e-3 s steps: {wall_f:7.3f} s per simulated s (target <= 0.05); summaries vs tight run {err_f * 100:.3f} %")
     for start in ("quasi-static", "periodic"):
-        wall_g, rows_g, init_g = fmu_run(fmu, 1.0, 1e-3, port=False, **{"solver.method": "periodic", "initial_state": start})
+        wall_g, rows_g, init_g = min((fmu_run(fmu, 1.0, 1e-3, port=False, **{"solver.method": "periodic", "initial_state": start})
+                                      for _ in range(3)), key=lambda r: r[0])
         err_g = max_rel(last_cycle_summary(rows_g, 1e-3), ref)
         print(f"FMU (fmpy), internal cycle, 1e-3 s steps, periodic solver, {start} start: {wall_g:7.4f} s per simulated s "
               f"(target <= 0.05; {wall_g + init_g:.4f} s with instantiation + initialisation); summaries vs tight run {err_g * 100:.4f} %")
-    w_lib3, _, _ = library_run(1.0, 1e-3, solver="periodic", start="periodic")
-    w_fmu3, _, _ = fmu_run(fmu, 1.0, 1e-3, port=False, **{"solver.method": "periodic", "initial_state": "periodic"})
+    w_lib3 = min(library_run(1.0, 1e-3, solver="periodic", start="periodic")[0] for _ in range(3))
+    w_fmu3 = min(fmu_run(fmu, 1.0, 1e-3, port=False, **{"solver.method": "periodic", "initial_state": "periodic"})[0]
+                 for _ in range(3))
     print(f"  per-step cost of the FMU above the library (periodic solver, 1e-3 s): {(w_fmu3 - w_lib3) / 1000 * 1e6:.1f} us")
     wall_p, rows_p, _ = fmu_run(fmu, 1.0, 1e-4, port=True)
     ref4 = None
@@ -249,6 +253,9 @@ def main(argv=None) -> int:
         w, sol = scipy_baseline(method, seconds)
         print(f"  scipy {method:5s}: {w:7.3f} s, {sol.t.size - 1} steps ({(sol.t.size - 1) * T_REV / seconds:.0f} per revolution), "
               f"{w / own:.1f}x this stepper, status {sol.status}")
+    for secs in (10.0, 100.0):
+        mb, w = memory_run(secs, "periodic")
+        print(f"streamed run of {secs:g} s simulated, periodic solver: peak RSS {mb:.0f} MB, {w:.1f} s wall (process included)")
     if not args.quick:
         for secs in (10.0, 100.0):
             mb, w = memory_run(secs)
