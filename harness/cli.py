@@ -232,14 +232,17 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     with quiet_stderr(not args.debug):
         try:
             gas, susp = SUBSYSTEMS[args.system] if args.system else (args.gas, args.suspension)
+            ramped = None if args.ramp_block_motion is None else tuple(
+                q for q in args.ramp_block_motion.split(",") if q and q != "none")
             system = compressor_system(args.preset, gas=gas, suspension=susp, gas_model=args.gas_model,
-                                       suspension_start=args.suspension_start)
+                                       suspension_start=args.suspension_start, ramped_block_motion=ramped)
             options = CosimOptions(step=args.step, stop=args.stop, scheme=args.scheme, order=args.order,
                                    rates=not args.no_rates, reject_tol=args.reject_tol,
-                                   iterations=args.iterations)
+                                   iterations=args.iterations,
+                                   **({} if args.iteration_tol is None else {"iteration_tol": args.iteration_tol}))
             summary = run_system(args.out, system, options, build_dir=args.build_dir, reference=args.reference,
                                  plots=not args.no_plots, log=None if args.quiet else print)
-        except RunError as exc:
+        except (RunError, ValueError) as exc:  # ValueError: a bad --ramp-block-motion name
             error = exc
     if error is not None:
         return _fail("cosim", error)
@@ -252,6 +255,11 @@ def cmd_cosim(args: argparse.Namespace) -> int:
               f"mean speed {summary.get('mean_speed_rpm', float('nan')):.1f} rpm, ripple "
               f"{summary.get('speed_ripple_rad_s', float('nan')):.3f} rad/s, {summary['steps']} steps "
               f"({summary['rejected_steps']} rejected), {summary['wall_time_s']:.1f} s wall")
+        it = summary.get("coupling_iterations") or {}
+        if summary.get("iterations"):
+            print(f"coupling iteration: {it.get('mean_extra_passes', 0):.2f} extra passes per step (at most "
+                  f"{summary['iterations']}), {it.get('unconverged_steps', 0)} steps not converged to "
+                  f"{summary['iteration_tol']:g}")
         ref = summary.get("monolithic_reference")
         if ref:
             e = ref["relative_error"]
@@ -284,8 +292,17 @@ def add_cosim_command(subparsers) -> None:
                         "default: from --gas/--suspension, i.e. motor+compressor)")
     p.add_argument("--gas-model", choices=("valves", "ideal"), default="valves",
                    help="GasCycle model when the gas FMU is in (default: valves)")
-    p.add_argument("--iterations", type=int, default=0,
-                   help="fixed-point passes of the coupling per step (get/set FMU state; default 0)")
+    p.add_argument("--iterations", type=int, default=0, metavar="N",
+                   help="implicit coupling step: redo each communication step up to N times from the saved FMU "
+                        "states (fmi2Get/SetFMUstate) with every input ramped/held through the end values of the "
+                        "previous pass (default 0: explicit; docs/cosim.md)")
+    p.add_argument("--iteration-tol", type=float, metavar="REL",
+                   help="stop iterating a step when no coupled output changes by more than REL of its running "
+                        "max (default: CosimOptions.iteration_tol)")
+    p.add_argument("--ramp-block-motion", metavar="Q[,Q...]",
+                   help="which block-motion inputs of the compressor the master ramps: a comma list of "
+                        "acceleration, angular_velocity, angular_acceleration, or none (default: "
+                        "harness.system.RAMPED_BLOCK_MOTION)")
     p.add_argument("--suspension-start", choices=SUSPENSION_STARTS, default="rest",
                    help="the block's start: at rest in its static equilibrium (default), or periodic: on the "
                         "harmonic-balance periodic response to the mechanism's load (the monolithic reference "

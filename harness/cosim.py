@@ -107,6 +107,7 @@ class CosimResult:
     csv_path: Optional[Path] = None
     messages: dict = field(default_factory=dict)
     init_values: dict = field(default_factory=dict)  # "component.input" -> value at FMU initialization
+    iterations: dict = field(default_factory=dict)  # coupling iteration counts (_iteration_summary)
 
     def series(self, var: str) -> np.ndarray:
         comp, name = split(var)
@@ -288,6 +289,7 @@ def run_cosim(system: System, fmus: dict, options: CosimOptions, csv_path=None,
     error = None
     rejected = 0
     iter_count = []  # extra passes per accepted step (coupling iteration)
+    iter_change = []  # the last pass's change of the coupled outputs per accepted step
 
     def value_of(var, y_new, ends):
         comp, name = split(var)
@@ -336,20 +338,20 @@ def run_cosim(system: System, fmus: dict, options: CosimOptions, csv_path=None,
                 saved = {n: s.call("fmi2GetFMUstate", s.inst.fmu.getFMUstate) for n, s in slaves.items()} \
                     if need_state else None
                 y_new, err, inputs_used = _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale)
-                passes = 0
+                # coupling iteration: redo the step from the saved states with every input's ramp
+                # (or held mean) through the end values the previous pass produced
+                passes, change = 0, math.inf
                 while passes < opt.iterations:
-                    for n, s in slaves.items():
-                        s.call("fmi2SetFMUstate", s.inst.fmu.setFMUstate, saved[n])
+                    _restore(slaves, saved)
                     y_prev = y_new
                     y_new, _, inputs_used = _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale,
                                                         guess=y_prev)
                     passes += 1
-                    if _coupling_change(system, slaves, y_prev, y_new, scale) < opt.iteration_tol:
+                    change = _coupling_change(system, slaves, y_prev, y_new, scale)
+                    if change < opt.iteration_tol:
                         break
                 if saved is not None and err > 1.0 and halvings < opt.max_halvings:
-                    for n, s in slaves.items():
-                        s.call("fmi2SetFMUstate", s.inst.fmu.setFMUstate, saved[n])
-                        s.inst.fmu.freeFMUstate(saved[n])
+                    _restore(slaves, saved, free=True)
                     halvings += 1
                     rejected += 1
                     continue
@@ -357,6 +359,8 @@ def run_cosim(system: System, fmus: dict, options: CosimOptions, csv_path=None,
                     for n, s in slaves.items():
                         s.inst.fmu.freeFMUstate(saved[n])
                 iter_count.append(passes)
+                if opt.iterations:
+                    iter_change.append(change)
                 seen_inputs.update(inputs_used)
                 if not init_inputs:
                     init_inputs = {k: v[0] for k, v in inputs_used.items()}
@@ -412,8 +416,28 @@ def run_cosim(system: System, fmus: dict, options: CosimOptions, csv_path=None,
         initial_inputs=init_inputs, complete=error is None, error=error,
         steps=len(times) - 1, rejected=rejected, wall_time_s=_time.perf_counter() - t_wall,
         csv_path=Path(csv_path) if csv_path is not None else None, init_values=dict(init_values),
-        messages={**messages, "_iterations": {"steps": len(iter_count), "extra_passes": int(sum(iter_count)),
-                                              "max_passes": int(max(iter_count, default=0))}})
+        messages=messages, iterations=_iteration_summary(opt, iter_count, iter_change))
+
+
+def _restore(slaves: dict, saved: dict, free: bool = False) -> None:
+    """Every FMU back to its saved state (fmi2SetFMUstate); ``free``: release the states."""
+    for n, s in slaves.items():
+        s.call("fmi2SetFMUstate", s.inst.fmu.setFMUstate, saved[n])
+        if free:
+            s.inst.fmu.freeFMUstate(saved[n])
+
+
+def _iteration_summary(opt: CosimOptions, passes: list, change: list) -> dict:
+    """Extra passes of the coupling iteration over the accepted steps (summary.json)."""
+    out = {"max_iterations": opt.iterations, "tolerance": opt.iteration_tol, "steps": len(passes),
+           "extra_passes": int(sum(passes)), "mean_extra_passes": float(np.mean(passes)) if passes else 0.0,
+           "max_extra_passes": int(max(passes, default=0))}
+    if opt.iterations:
+        c = np.array([x for x in change if math.isfinite(x)])
+        out["unconverged_steps"] = int(np.sum(c >= opt.iteration_tol))
+        out["last_change"] = {"max": float(c.max()) if c.size else None,
+                              "median": float(np.median(c)) if c.size else None}
+    return out
 
 
 def _coupling_change(system, slaves, y_a, y_b, scale) -> float:
@@ -739,7 +763,10 @@ def run_system(out="results_cosim", system: Optional[System] = None, options: Op
             "connections": [[k.src, k.dst, k.gain] for k in system.connections],
             "scheme": options.scheme, "order": options.order, "rates": options.rates,
             "step_s": options.step, "stop_s": options.stop, "reject_tol": options.reject_tol,
+            "iterations": options.iterations, "iteration_tol": options.iteration_tol,
+            "ramped_inputs": {c.name: sorted(c.rates) for c in system.components if c.rates},
             "steps": result.steps, "rejected_steps": result.rejected,
+            "coupling_iterations": result.iterations,
             "simulated_time_s": float(result.time[-1] - result.time[0]),
             "wall_time_s": result.wall_time_s,
             "csv": "cosim.csv",

@@ -202,7 +202,9 @@ SUBSYSTEMS = {  # name -> (gas, suspension): the variants `compressor-fmu cosim 
 
 def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
                       suspension: bool = True, gas_model: str = "valves",
-                      suspension_start: str = "rest") -> System:
+                      suspension_start: str = "rest",
+                      ramped_block_motion: Optional[tuple] = None,
+                      suspension_rates: bool = False) -> System:
     """Motor + compressor (+ suspension, + gas model): the product co-simulation.
 
     The motor carries the rotor's polar inertia (its J is the compressor's rotor I_zz) and
@@ -228,15 +230,24 @@ def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
     parameters; the monolithic reference reads the same start), so that the lightly damped
     suspension modes carry no start transient. Measured: the co-simulation's block error
     is the same for both starts (docs/cosim.md); the default stays the FMU's own start.
+
+    ``ramped_block_motion``: which of :data:`BLOCK_MOTION` the master ramps into the
+    compressor (its ``block.*_rate`` inputs); default :data:`RAMPED_BLOCK_MOTION`.
+    ``suspension_rates``: also ramp the Suspension's wrench inputs (its ``block.force_rate.*``,
+    ``block.moment_rate.*``, ``motor.reaction_torque_rate``); off by default: unstable
+    without the coupling iteration (docs/cosim.md).
     """
     if suspension_start not in SUSPENSION_STARTS:
         raise ValueError(f"suspension_start must be one of {', '.join(SUSPENSION_STARTS)}, got {suspension_start!r}")
+    ramped = RAMPED_BLOCK_MOTION if ramped_block_motion is None else tuple(ramped_block_motion)
+    if set(ramped) - set(BLOCK_MOTION):
+        raise ValueError(f"ramped_block_motion: {sorted(set(ramped) - set(BLOCK_MOTION))} not in {BLOCK_MOTION}")
     p = parameters.preset(preset)
     area = p.cylinder.area
     comp = Component("compressor", "CompressorDynamics",
                      _compressor_params(preset, "input" if gas else "cycle"),
                      rates={"speed": "speed_rate", "pressure": "pressure_rate",
-                            **({f"block.{q}.{a}": f"block.{q}_rate.{a}" for q in RAMPED_BLOCK_MOTION for a in AXES}
+                            **({f"block.{q}.{a}": f"block.{q}_rate.{a}" for q in ramped for a in AXES}
                                if suspension else {})},
                      description="mechanism, flexible bearings, speed-driven")
     motor = Component("motor", "InductionMotor", {"model": "dq", "inertia": float(p.rotor.inertia[2][2])},
@@ -268,7 +279,9 @@ def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
     comps.append(comp)
     if suspension:
         start = suspension_periodic_start(comp, motor) if suspension_start == "periodic" else {}
-        comps.append(Component("suspension", "Suspension", start,
+        sus_rates = ({**{f"block.{q}.{a}": f"block.{q}_rate.{a}" for q in ("force", "moment") for a in AXES},
+                      "motor.reaction_torque": "motor.reaction_torque_rate"} if suspension_rates else {})
+        comps.append(Component("suspension", "Suspension", start, rates=sus_rates,
                                description=f"6-DOF block on springs (start: {suspension_start})"))
         for a in AXES:
             conns.append(Connection(f"compressor.block.force.{a}", f"suspension.block.force.{a}"))
@@ -292,12 +305,14 @@ def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
 
 
 def subsystem(name: str, preset: str = parameters.DEFAULT_PRESET, gas_model: str = "valves",
-              suspension_start: str = "rest") -> System:
+              suspension_start: str = "rest", ramped_block_motion: Optional[tuple] = None,
+              suspension_rates: bool = False) -> System:
     """One of :data:`SUBSYSTEMS` ("motor+compressor", "+gas", "+suspension", "all")."""
     if name not in SUBSYSTEMS:
         raise ValueError(f"subsystem must be one of {', '.join(SUBSYSTEMS)}, got {name!r}")
     g, s = SUBSYSTEMS[name]
-    return compressor_system(preset, gas=g, suspension=s, gas_model=gas_model, suspension_start=suspension_start)
+    return compressor_system(preset, gas=g, suspension=s, gas_model=gas_model, suspension_start=suspension_start,
+                             ramped_block_motion=ramped_block_motion, suspension_rates=suspension_rates)
 
 
 def nominal_period(system: System) -> float:

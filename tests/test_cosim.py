@@ -289,3 +289,48 @@ def test_periodic_suspension_start_same_for_master_and_reference_and_measured():
         errs[start], amps[start] = abs(a_c - a_r), a_r
     assert amps["periodic"] < 0.75 * amps["rest"]
     assert 0.8 < errs["periodic"] / errs["rest"] < 1.25, errs
+
+
+# ---------------------------------------------------------------------- coupling iteration
+@pytest.fixture(scope="module")
+def susp_all_ramped():
+    return subsystem("+suspension", ramped_block_motion=("acceleration", "angular_velocity", "angular_acceleration"))
+
+
+@pytest.fixture(scope="module")
+def susp_reference(susp_all_ramped):
+    fm = fmus_of(susp_all_ramped, "build")
+    r = run_cosim(susp_all_ramped, fm, CosimOptions(step=1e-4, stop=1e-3))
+    times = np.arange(int(round(STOP / 1e-4)) + 1) * 1e-4
+    return monolithic.solve(susp_all_ramped, times, initial_inputs=r.init_values)
+
+
+def test_coupling_iteration_makes_the_fully_ramped_block_motion_stable(susp_all_ramped, susp_reference):
+    """All nine block-motion inputs ramped (+suspension, GS 2, 1e-4 s, 0-0.04 s): explicit, the
+    ramps end at the master's extrapolation and the block-acceleration loop oscillates (secondary
+    bearing RMS error ~1 %); with one coupling iteration (the ramps end at the Suspension's own
+    end-of-step outputs of the first pass) it is stable (measured 2e-4), and a second pass changes
+    the coupled outputs ~10x less than the first (a contraction)."""
+    fm = fmus_of(susp_all_ramped, "build")
+    errs, its = {}, {}
+    for n in (0, 1, 2):
+        r = run_cosim(susp_all_ramped, fm, CosimOptions(step=1e-4, stop=STOP, scheme="gauss-seidel", order=2,
+                                                        iterations=n))
+        assert r.complete, r.error
+        errs[n] = max(compare(summarize(r), summarize(susp_reference))["rms_load_N"].values())
+        its[n] = r.iterations
+    assert errs[0] > 5e-3 and errs[1] < 1e-3 and errs[2] < 1e-3, errs
+    assert its[0]["extra_passes"] == 0 and its[1]["extra_passes"] == its[1]["steps"] == 400
+    assert its[2]["last_change"]["median"] < 0.3 * its[1]["last_change"]["median"], its
+
+
+def test_coupling_iteration_counts_in_summary_json(tmp_path):
+    out = tmp_path / "res"
+    s = run_system(out, subsystem("+suspension"), CosimOptions(step=1e-4, stop=0.002, iterations=3,
+                                                               iteration_tol=1e-3), plots=False)
+    saved = json.loads((out / "summary.json").read_text())
+    assert saved["complete"] and saved["iterations"] == 3 and saved["iteration_tol"] == 1e-3
+    it = saved["coupling_iterations"]
+    assert it["steps"] == s["steps"] == 20
+    assert 1 <= it["max_extra_passes"] <= 3 and it["extra_passes"] >= it["steps"]  # at least one redo per step
+    assert it["unconverged_steps"] < it["steps"]  # the tolerance stops it early
