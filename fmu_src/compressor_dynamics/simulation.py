@@ -398,12 +398,26 @@ class Simulator:
         return q, v
 
     def _qs_residual(self, q, v, a, p):
-        def res(QF):
-            qq = np.tile(q, (QF.shape[0], 1))
-            qq[:, FREE] = QF
-            ev = self.flex.evaluate(qq, np.tile(v, (QF.shape[0], 1)), p)
-            qdd, _ = self.flex.accelerations_speed(ev, a[I_PHI])
-            return (qdd - a)[:, FREE]
+        if self.backend == "numba":  # the same residual with the compiled right-hand side
+            md = self._model_data(Inputs(speed=float(v[I_PHI]), pressure=float(p)), 0.0)
+            md = (True, np.zeros(4)) + md[2:]  # speed-driven with φ'' = 0 in either drive, as below
+            f = np.empty(2 * NQ)
+
+            def res(QF):
+                out = np.empty((QF.shape[0], FREE.size))
+                y = np.concatenate([q, v])
+                for i in range(QF.shape[0]):
+                    y[FREE] = QF[i]
+                    _compiled.flex_rhs(0.0, y, md, f)
+                    out[i] = f[NQ + FREE] - a[FREE]
+                return out
+        else:
+            def res(QF):
+                qq = np.tile(q, (QF.shape[0], 1))
+                qq[:, FREE] = QF
+                ev = self.flex.evaluate(qq, np.tile(v, (QF.shape[0], 1)), p)
+                qdd, _ = self.flex.accelerations_speed(ev, a[I_PHI])
+                return (qdd - a)[:, FREE]
 
         step = 1e-9
         QF = np.tile(q[FREE], (FREE.size + 1, 1))
