@@ -622,3 +622,17 @@ def test_periodic_method_equals_the_library_and_restores_state(fmu):
         inst.close()
         assert np.array_equal(rows, expected), start
         assert np.array_equal(again, expected[n // 2:]), start
+
+
+def test_periodic_method_state_serializes_into_a_fresh_instance(fmu):
+    values = dict(pressure_source="cycle", speed=OMEGA, **{"solver.method": "periodic"})
+    a = Instance(fmu, "a").init(**values)
+    a.run(25, h=1e-3)  # through the Radau start, the grid Newton and into the linear phase
+    blob, t = a.fmu.serializeFMUstate(a.fmu.getFMUstate()), a.t
+    expected = a.run(10, h=1e-3)
+    a.close()
+    b = Instance(fmu, "b").init()  # default parameters (Radau, pressure input): all from the blob
+    b.fmu.setFMUstate(b.fmu.deSerializeFMUstate(blob))
+    b.t = t
+    assert np.array_equal(b.run(10, h=1e-3), expected)
+    b.close()
