@@ -231,3 +231,20 @@ def test_a_decayed_deviation_becomes_zero_not_subnormal():
     assert st.stepper.counters["linear"]
     assert np.all((e == 0.0) | (np.abs(e) > np.finfo(float).tiny)), e
     assert np.all(e == 0.0)  # 12 s: long decayed below 1e-12 tolerance units
+
+
+def test_table_source_puts_its_large_kinks_on_the_grid():
+    """The shipped 1° ideal-cycle table: its valve-event kinks become breakpoints, and the
+    periodic solver then matches the adaptive Radau fed the same table (1.7 % off without)."""
+    table = gas.CrankAngleTable.from_csv(gas.IDEAL_CYCLE_CSV)
+    bp = np.degrees(table.breakpoints())
+    events = np.degrees(CYCLE.breakpoints())
+    assert 4 <= bp.size <= 64
+    for ev in events[[0, 3]]:  # discharge start and TDC: the sharpest, on a knot near each
+        assert np.min(np.abs((bp - ev + 180) % 360 - 180)) <= 1.0, (ev, bp)
+    times = 12 * T_REV + T_REV / M * np.arange(1, M + 1)
+    ex = Simulator(P, "flexible", "speed", table, rtol=1e-9, backend="numba")
+    _, ref = ex.trajectory(ex.initial_state(INP), times, INP)
+    sim = Simulator(P, "flexible", "speed", table, solver="periodic")
+    _, rows = sim.trajectory(sim.initial_state(INP, start="periodic"), times, INP)
+    assert summary_err(rows, ref) < 3e-4 and max_err(rows, ref) < 2e-3  # measured 8e-5, 8e-4
