@@ -235,7 +235,8 @@ def cmd_cosim(args: argparse.Namespace) -> int:
             ramped = None if args.ramp_block_motion is None else tuple(
                 q for q in args.ramp_block_motion.split(",") if q and q != "none")
             system = compressor_system(args.preset, gas=gas, suspension=susp, gas_model=args.gas_model,
-                                       suspension_start=args.suspension_start, ramped_block_motion=ramped)
+                                       suspension_start=args.suspension_start, ramped_block_motion=ramped,
+                                       suspension_rates=args.suspension_rates)
             options = CosimOptions(step=args.step, stop=args.stop, scheme=args.scheme, order=args.order,
                                    rates=not args.no_rates, reject_tol=args.reject_tol,
                                    iterations=args.iterations,
@@ -299,6 +300,9 @@ def add_cosim_command(subparsers) -> None:
     p.add_argument("--iteration-tol", type=float, metavar="REL",
                    help="stop iterating a step when no coupled output changes by more than REL of its running "
                         "max (default: CosimOptions.iteration_tol)")
+    p.add_argument("--suspension-rates", action="store_true",
+                   help="also ramp the Suspension's wrench inputs (block.force_rate.*, ...); stable only with "
+                        "--iterations >= 1. Recommended: --iterations 1 --suspension-rates (docs/cosim.md)")
     p.add_argument("--ramp-block-motion", metavar="Q[,Q...]",
                    help="which block-motion inputs of the compressor the master ramps: a comma list of "
                         "acceleration, angular_velocity, angular_acceleration, or none (default: "

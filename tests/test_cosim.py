@@ -334,3 +334,34 @@ def test_coupling_iteration_counts_in_summary_json(tmp_path):
     assert it["steps"] == s["steps"] == 20
     assert 1 <= it["max_extra_passes"] <= 3 and it["extra_passes"] >= it["steps"]  # at least one redo per step
     assert it["unconverged_steps"] < it["steps"]  # the tolerance stops it early
+
+
+def _figures_beyond(err, bound):
+    worst = {"mean speed": err["mean_speed_rad_s"], "speed ripple": err["speed_ripple_rad_s"],
+             **{f"RMS load {b}": e for b, e in err["rms_load_N"].items()},
+             **{f"block amplitude {a}": e for a, e in zip("xyz", err["block"]["displacement"]["amplitude"])},
+             "block max |u|": err["block"]["displacement"]["max_norm"]}
+    if "motor" in err:
+        worst["motor current RMS"] = err["motor"]["current"]["rms"]
+        worst["motor power mean"] = err["motor"]["power"]["mean"]
+    return {k: v for k, v in worst.items() if not v < bound}
+
+
+RECOMMENDED = dict(scheme="gauss-seidel", order=2, iterations=1)  # + subsystem(..., suspension_rates=True)
+
+
+def test_recommended_implicit_step_meets_half_a_percent_at_1e_4(full_fmus, full_reference, susp_reference):
+    """The recommended setting (docs/cosim.md): GS order 2 with rates, one coupling iteration, the
+    Suspension's wrench inputs ramped too (their ramps end at the compressor's end-of-step wrench;
+    the compressor's angular-acceleration ramps at the Suspension's end values of the first pass).
+    Measured at 1e-4 s, 0-0.04 s: block x amplitude error 0.065 % (all) and 0.33 % (+suspension),
+    against 0.59 % / 0.51 % explicit; every figure within 0.5 % in both systems. Explicit (no
+    iteration) the Suspension's ramps are unstable."""
+    for name, ref in (("all", full_reference), ("+suspension", susp_reference)):
+        sysm = subsystem(name, suspension_rates=True)
+        r = run_cosim(sysm, full_fmus if name == "all" else fmus_of(sysm, "build"),
+                      CosimOptions(step=1e-4, stop=STOP_FULL, **RECOMMENDED))
+        assert r.complete, r.error
+        assert r.iterations["extra_passes"] == r.steps
+        err = compare(summarize(r), summarize(ref))
+        assert not _figures_beyond(err, 5e-3), (name, _figures_beyond(err, 5e-3))
