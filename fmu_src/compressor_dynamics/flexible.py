@@ -109,10 +109,14 @@ class Frame:
     def __post_init__(self):
         for n in ("acceleration", "omega", "alpha"):
             a = np.array(getattr(self, n), dtype=float)
-            object.__setattr__(self, n, a.reshape(3) if a.ndim <= 1 else a)
+            a = a.reshape(3) if a.ndim <= 1 else a
+            a.setflags(write=False)  # immutable: one Frame (e.g. FIXED) may be shared
+            object.__setattr__(self, n, a)
         object.__setattr__(self, "is_fixed", not (self.acceleration.any() or self.omega.any() or self.alpha.any()))
         # rows acceleration, omega, alpha: the layout the compiled kernels take
-        object.__setattr__(self, "matrix", np.array([self.acceleration, self.omega, self.alpha]))
+        m = np.array([self.acceleration, self.omega, self.alpha])
+        m.setflags(write=False)
+        object.__setattr__(self, "matrix", m)
 
     def ramped(self, rate: "Frame", tau) -> "Frame":
         """This frame ``tau`` [s] later along the ramp ``rate`` (each field + its rate × τ);

@@ -93,11 +93,11 @@ class Inputs:
     speed: float | None = None
     torque: float = 0.0
     pressure: float | None = None
-    frame: Frame = field(default_factory=Frame)
+    frame: Frame = FIXED  # frozen, read-only arrays: shared safely (one Frame() per Inputs cost ~10 µs)
     speed_rate: float = 0.0
     torque_rate: float = 0.0
     pressure_rate: float = 0.0
-    frame_rate: Frame = field(default_factory=Frame)
+    frame_rate: Frame = FIXED
 
     @property
     def fixed_housing(self) -> bool:
