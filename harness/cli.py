@@ -232,14 +232,15 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     with quiet_stderr(not args.debug):
         try:
             gas, susp = SUBSYSTEMS[args.system] if args.system else (args.gas, args.suspension)
+            iterations, suspension_rates = coupling_defaults(args.iterations, args.suspension_rates, susp)
             ramped = None if args.ramp_block_motion is None else tuple(
                 q for q in args.ramp_block_motion.split(",") if q and q != "none")
             system = compressor_system(args.preset, gas=gas, suspension=susp, gas_model=args.gas_model,
                                        suspension_start=args.suspension_start, ramped_block_motion=ramped,
-                                       suspension_rates=args.suspension_rates)
+                                       suspension_rates=suspension_rates)
             options = CosimOptions(step=args.step, stop=args.stop, scheme=args.scheme, order=args.order,
                                    rates=not args.no_rates, reject_tol=args.reject_tol,
-                                   iterations=args.iterations,
+                                   iterations=iterations,
                                    **({} if args.iteration_tol is None else {"iteration_tol": args.iteration_tol}))
             summary = run_system(args.out, system, options, build_dir=args.build_dir, reference=args.reference,
                                  plots=not args.no_plots, log=None if args.quiet else print)
@@ -271,6 +272,25 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     return 0
 
 
+def coupling_defaults(iterations, suspension_rates, suspension: bool) -> tuple:
+    """(iterations, suspension_rates) from the options as given (None: not given).
+
+    With the Suspension in the system the default is the setting that meets 0.5 % against
+    the monolithic reference at 1e-4 s (docs/cosim.md): one coupling iteration with the
+    Suspension's wrench ramped. Without the iteration those ramps are unstable, so asking for
+    them with ``--iterations 0`` is an error."""
+    if iterations is None:
+        iterations = 1 if suspension else 0
+    if suspension_rates is None:
+        suspension_rates = suspension and iterations >= 1
+    if suspension_rates and iterations < 1:
+        raise ValueError("--suspension-rates needs --iterations >= 1 (explicitly the Suspension's ramps are "
+                         "unstable; docs/cosim.md)")
+    if suspension_rates and not suspension:
+        raise ValueError("--suspension-rates needs the Suspension FMU in the system (--suspension or --system)")
+    return iterations, suspension_rates
+
+
 def add_cosim_command(subparsers) -> None:
     from .cosim import ORDERS, SCHEMES
     from .system import SUBSYSTEMS, SUSPENSION_STARTS
@@ -293,16 +313,18 @@ def add_cosim_command(subparsers) -> None:
                         "default: from --gas/--suspension, i.e. motor+compressor)")
     p.add_argument("--gas-model", choices=("valves", "ideal"), default="valves",
                    help="GasCycle model when the gas FMU is in (default: valves)")
-    p.add_argument("--iterations", type=int, default=0, metavar="N",
+    p.add_argument("--iterations", type=int, default=None, metavar="N",
                    help="implicit coupling step: redo each communication step up to N times from the saved FMU "
                         "states (fmi2Get/SetFMUstate) with every input ramped/held through the end values of the "
-                        "previous pass (default 0: explicit; docs/cosim.md)")
+                        "previous pass (default: 1 with the Suspension in the system, else 0 = explicit; "
+                        "docs/cosim.md)")
     p.add_argument("--iteration-tol", type=float, metavar="REL",
                    help="stop iterating a step when no coupled output changes by more than REL of its running "
                         "max (default: CosimOptions.iteration_tol)")
-    p.add_argument("--suspension-rates", action="store_true",
+    p.add_argument("--suspension-rates", action=argparse.BooleanOptionalAction, default=None,
                    help="also ramp the Suspension's wrench inputs (block.force_rate.*, ...); stable only with "
-                        "--iterations >= 1. Recommended: --iterations 1 --suspension-rates (docs/cosim.md)")
+                        "--iterations >= 1 (default: on with the Suspension and an iteration -- the setting that "
+                        "meets 0.5 %% against the monolithic reference at 1e-4 s; docs/cosim.md)")
     p.add_argument("--ramp-block-motion", metavar="Q[,Q...]",
                    help="which block-motion inputs of the compressor the master ramps: a comma list of "
                         "acceleration, angular_velocity, angular_acceleration, or none (default: "

@@ -365,3 +365,24 @@ def test_recommended_implicit_step_meets_half_a_percent_at_1e_4(full_fmus, full_
         assert r.iterations["extra_passes"] == r.steps
         err = compare(summarize(r), summarize(ref))
         assert not _figures_beyond(err, 5e-3), (name, _figures_beyond(err, 5e-3))
+
+
+def test_cli_coupling_defaults_follow_the_system(tmp_path, capsys):
+    """compressor-fmu cosim: with the Suspension the default is the setting that meets 0.5 %
+    (one iteration, the Suspension's wrench ramped); without it, the explicit scheme. The
+    unstable combination (Suspension ramps, no iteration) is refused before anything runs."""
+    from harness.cli import coupling_defaults, main
+
+    assert coupling_defaults(None, None, suspension=True) == (1, True)
+    assert coupling_defaults(None, None, suspension=False) == (0, False)
+    assert coupling_defaults(0, None, suspension=True) == (0, False)
+    assert coupling_defaults(2, False, suspension=True) == (2, False)
+    with pytest.raises(ValueError, match="needs --iterations >= 1"):
+        coupling_defaults(0, True, suspension=True)
+    with pytest.raises(ValueError, match="needs the Suspension FMU"):
+        coupling_defaults(1, True, suspension=False)
+    rc = main(["cosim", "--system", "+suspension", "--iterations", "0", "--suspension-rates",
+               "-o", str(tmp_path / "out"), "--build-dir", str(tmp_path / "build")])
+    assert rc == 1
+    assert "--suspension-rates needs --iterations >= 1" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists() and not (tmp_path / "build").exists()
