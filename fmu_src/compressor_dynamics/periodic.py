@@ -113,33 +113,27 @@ def _newton_inverse(J, h):
     Schur complement of the identity block), 8x fewer flops than inverting 3NF x 3NF."""
     N = J.shape[0]
     m = NF // 2
-    Aq = J[:, :, m:, :m]  # (N, 3, m, m)
+    Aq = J[:, :, m:, :m]  # (N, 3, m, m): stage j's block
     Av = J[:, :, m:, m:]
-    hh = h[:, None, None]
-    I3m = np.eye(3 * m)
-    P = np.kron(A_RADAU, np.eye(m))
-    Dq = np.zeros((N, 3 * m, 3 * m))
-    Dv = np.zeros((N, 3 * m, 3 * m))
-    for i in range(3):
-        Dq[:, i * m : (i + 1) * m, i * m : (i + 1) * m] = Aq[:, i]
-        Dv[:, i * m : (i + 1) * m, i * m : (i + 1) * m] = Av[:, i]
-    PDq = P @ Dq
-    Si = np.linalg.inv(I3m - hh * (P @ Dv) - hh * hh * (PDq @ P))
-    PSi = P @ Si
-    XX = I3m + hh * hh * (PSi @ PDq)
-    XV = hh * PSi
-    VX = hh * (Si @ PDq)
+    hh = h[:, None, None, None, None]
+    a = A_RADAU
+    # the 3 x 3 block structure of P = A ⊗ I makes P Dv, P Dq P and P X block combinations
+    # (no full products): blocks (k, i, ·, j, ·)
+    eye = np.einsum("ij,ab->iajb", np.eye(3), np.eye(m))
+    sig = eye - hh * np.einsum("ij,kjab->kiajb", a, Av) - hh * hh * np.einsum("il,lj,klab->kiajb", a, a, Aq)
+    Si = np.linalg.inv(sig.reshape(N, 3 * m, 3 * m))
+    PDq = np.einsum("ij,kjab->kiajb", a, Aq).reshape(N, 3 * m, 3 * m)
+    VX = (hh * (Si @ PDq).reshape(N, 3, m, 3, m))
+    Si5 = Si.reshape(N, 3, m, 3, m)
+    XV = hh * np.einsum("il,klajb->kiajb", a, Si5)
+    XX = eye + hh * np.einsum("il,klajb->kiajb", a, VX)
     # back to the stage-major ordering [stage i][q (m), q' (m)]
-    Minv = np.empty((N, 3 * NF, 3 * NF))
-    for i in range(3):
-        ri = slice(i * NF, i * NF + m), slice(i * NF + m, (i + 1) * NF)
-        for j in range(3):
-            cj = slice(j * NF, j * NF + m), slice(j * NF + m, (j + 1) * NF)
-            bi, bj = slice(i * m, (i + 1) * m), slice(j * m, (j + 1) * m)
-            Minv[:, ri[0], cj[0]] = XX[:, bi, bj]
-            Minv[:, ri[0], cj[1]] = XV[:, bi, bj]
-            Minv[:, ri[1], cj[0]] = VX[:, bi, bj]
-            Minv[:, ri[1], cj[1]] = Si[:, bi, bj]
+    Minv = np.empty((N, 3, 2, m, 3, 2, m))
+    Minv[:, :, 0, :, :, 0, :] = XX
+    Minv[:, :, 0, :, :, 1, :] = XV
+    Minv[:, :, 1, :, :, 0, :] = VX
+    Minv[:, :, 1, :, :, 1, :] = Si5
+    Minv = Minv.reshape(N, 3 * NF, 3 * NF)
     return Minv
 
 
