@@ -248,3 +248,24 @@ def test_table_source_puts_its_large_kinks_on_the_grid():
     sim = Simulator(P, "flexible", "speed", table, solver="periodic")
     _, rows = sim.trajectory(sim.initial_state(INP, start="periodic"), times, INP)
     assert summary_err(rows, ref) < 3e-4 and max_err(rows, ref) < 2e-3  # measured 8e-5, 8e-4
+
+
+def test_start_time_and_crank_angle_and_any_communication_steps():
+    """t0 and φ0 not zero; the solution at a time does not depend on the communication
+    points before it (big steps, tiny steps, one trajectory: the same numbers)."""
+    t0, phi0 = 0.37, 1.0
+    times = t0 + 1e-3 * np.arange(1, 151)
+    ex = Simulator(P, "flexible", "speed", CYCLE, rtol=1e-9, backend="numba")
+    _, ref = ex.trajectory(ex.initial_state(INP, t0=t0, crank_angle=phi0), times, INP)
+    sim = Simulator(P, "flexible", "speed", CYCLE, solver="periodic")
+    _, rows = sim.trajectory(sim.initial_state(INP, t0=t0, crank_angle=phi0), times, INP)
+    assert max_err(rows, ref) < 1e-3  # measured 1.4e-4
+    big = sim.initial_state(INP, t0=t0, crank_angle=phi0)
+    for k in range(1, 4):
+        big = sim.advance(big, t0 + 0.05 * k, INP)
+    assert np.array_equal(sim.outputs(big, INP), rows[149])
+    tiny = sim.initial_state(INP, t0=t0, crank_angle=phi0, start="periodic")
+    for k in range(1, 501):
+        tiny = sim.advance(tiny, t0 + 1e-6 * k, INP)
+    _, one = sim.trajectory(sim.initial_state(INP, t0=t0, crank_angle=phi0, start="periodic"), [t0 + 5e-4], INP)
+    assert np.array_equal(sim.outputs(tiny, INP), one[0])
