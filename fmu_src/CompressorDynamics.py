@@ -138,7 +138,8 @@ class CompressorDynamics(SimulatorFacade):
         d("solver.method", "parameter", _SIM_DEFAULTS["solver"], None,
           "'radau': adaptive Radau IIA (every case); 'periodic': crank-angle grid with the periodic "
           "orbit (flexible model, speed drive, pressure_source cycle or table; ~20-60x faster at a "
-          "constant speed; steps with a speed ramp or block motion fall back to Radau)")
+          "constant speed; steps with a speed ramp or block motion, and speeds without a converged orbit, "
+          "fall back to Radau)")
         d("solver.grid_steps", "parameter", _SIM_DEFAULTS["n_grid"], None,
           "periodic method: grid steps per revolution (refined at the pressure kinks), 8..4096")
         d("initial_state", "parameter", "quasi-static", None,

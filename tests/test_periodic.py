@@ -269,3 +269,22 @@ def test_start_time_and_crank_angle_and_any_communication_steps():
         tiny = sim.advance(tiny, t0 + 1e-6 * k, INP)
     _, one = sim.trajectory(sim.initial_state(INP, t0=t0, crank_angle=phi0, start="periodic"), [t0 + 5e-4], INP)
     assert np.array_equal(sim.outputs(tiny, INP), one[0])
+
+
+def test_no_orbit_falls_back_to_radau_and_a_periodic_start_is_refused():
+    """Bearings 100x softer (deflections far beyond the clearances): the orbit's Newton
+    diverges; the periodic solver then integrates with the adaptive Radau (the same numbers
+    as solver='radau'), and start='periodic' names the problem."""
+    flat = P.to_flat()
+    soft = parameters.from_flat({k: v * (0.01 if (".stiffness." in k or ".damping." in k) else 1.0)
+                                 for k, v in flat.items()})
+    cyc = gas.IdealCycle(soft)
+    per = Simulator(soft, "flexible", "speed", cyc, solver="periodic")
+    rad = Simulator(soft, "flexible", "speed", cyc, backend="numba")
+    with pytest.raises(ValueError, match="no periodic orbit at .* diverged"):
+        per.initial_state(INP, start="periodic")
+    a, b = per.initial_state(INP), rad.initial_state(INP)
+    for k in range(1, 4):
+        a, b = per.advance(a, k * 1e-3, INP), rad.advance(b, k * 1e-3, INP)
+    assert a.stepper.radau is not None
+    assert np.array_equal(per.outputs(a, INP), rad.outputs(b, INP))

@@ -144,7 +144,7 @@ class PeriodicOrbit:
     ``atol`` the per-state absolute tolerances (Jacobian step sizes, convergence scale).
     """
 
-    def __init__(self, params, md, omega: float, atol, n_grid: int = 72, breakpoints=(), tol: float = 1.0, max_iter: int = 8):
+    def __init__(self, params, md, omega: float, atol, n_grid: int = 72, breakpoints=(), tol: float = 1.0, max_iter: int = 15):
         if not (omega > 0 and math.isfinite(omega)):
             raise ValueError(f"the periodic solver needs a positive constant speed, got {omega!r} rad/s")
         if n_grid < 8:
@@ -214,6 +214,9 @@ class PeriodicOrbit:
             err = max(np.max(np.abs(dy) / self._scale), np.max(np.abs(dZ) / self._scale))
             if err < tol:
                 break
+            if not err < 1e30:  # diverging (or NaN): no point in going on
+                raise OrbitDidNotConverge(f"the periodic orbit's Newton iteration diverged (correction {err:.3g} "
+                                          f"atol units at iteration {it})")
         else:
             raise OrbitDidNotConverge(f"the periodic orbit did not converge in {max_iter} Newton iterations (last correction {err:.3g} atol units)")
         # consistency: y_{k+1} = y_k + Z_k,end exactly for the stored orbit

@@ -246,18 +246,32 @@ class Simulator:
         return solver
 
     def orbit(self, speed: float):
-        """The periodic orbit at a constant ``speed`` [rad/s] (computed once, cached)."""
+        """The periodic orbit at a constant ``speed`` [rad/s] (computed once, cached).
+
+        Raises ValueError if its Newton iteration does not converge (far outside the
+        paper's regime, e.g. bearings 100x softer); the solver then integrates that speed
+        with the adaptive Radau instead."""
+        orb = self._orbit_or_none(speed)
+        if orb is None:
+            raise ValueError(f"no periodic orbit at {speed:g} rad/s: {self._orbits[speed][1]}; the periodic "
+                             f"solver integrates this speed with the adaptive Radau (start 'quasi-static' or 'rigid')")
+        return orb
+
+    def _orbit_or_none(self, speed: float):
         orb = self._orbits.get(speed)
         if orb is None:
-            from .periodic import PeriodicOrbit
+            from .periodic import OrbitDidNotConverge, PeriodicOrbit
 
             inp = Inputs(speed=speed)
             md = self._model_data(inp, 0.0)
-            orb = PeriodicOrbit(self.params, md, speed, self.integrator.atol, self.n_grid, self.source.breakpoints())
+            try:
+                orb = PeriodicOrbit(self.params, md, speed, self.integrator.atol, self.n_grid, self.source.breakpoints())
+            except OrbitDidNotConverge as exc:
+                orb = (None, str(exc))  # remembered: not tried again at this speed
             if len(self._orbits) >= 4:
                 self._orbits.pop(next(iter(self._orbits)))
             self._orbits[speed] = orb
-        return orb
+        return orb if not isinstance(orb, tuple) else None
 
     def _choose_backend(self, backend, laws):
         if backend not in ("auto", "numpy", "numba"):
@@ -487,7 +501,7 @@ class Simulator:
                 # on the grid, nothing changed: the whole step and its outputs in one kernel call
                 new = state.copy()
                 st = new.stepper
-                orb = self._orbits.get(st.omega) or self.orbit(st.omega)
+                orb = self.orbit(st.omega)
                 out = np.empty(len(OUTPUT_NAMES))
                 code = _compiled.periodic_advance_out(
                     st.phi_ref + st.omega * (t_end - st.t_ref), st.ist, st.e, st.Z, st.yg, orb.table, orb.md, orb._scale,
@@ -577,6 +591,8 @@ class Simulator:
 
         speed = float(inputs.speed)
         on_grid_case = inputs.speed_rate == 0.0 and inputs.fixed_housing
+        orb = self._orbit_or_none(speed) if on_grid_case else None
+        on_grid_case = orb is not None  # (no orbit at this speed: the adaptive Radau throughout)
         if st.radau is None and (speed != st.omega or not on_grid_case):
             y = st.yg.copy()  # leave the grid from the current state
             y[NQ + I_PHI] = speed
@@ -588,7 +604,6 @@ class Simulator:
         if not on_grid_case:
             self._advance_compiled(st.radau, t_end, inputs, st.t)
             return
-        orb = self.orbit(speed)
         while True:
             if st.radau is not None:
                 # adaptive Radau up to the next grid point, where the grid takes over
