@@ -180,6 +180,7 @@ class Facade(Fmi2Slave):
                 "phase": self.phase, "time": self.time}
 
     def _restore(self, snap: dict) -> None:
+        self._version = self.__dict__.get("_version", 0) + 1  # values may change: caches keyed by it drop
         if snap.get("partial"):
             self.values.update(snap["values"])
         else:
@@ -209,18 +210,21 @@ class Facade(Fmi2Slave):
         # Fixed parameters cannot change after initialization (checked there):
         # per step only inputs and tunable parameters need checking, and only when
         # their values differ from the last ones that passed.
+        version = self.__dict__.get("_version", 0)
+        if version == self.__dict__.get("_step_checked_version"):
+            return  # nothing was set since the last check
         specs = self.__dict__.get("_step_specs")
         if specs is None:
             specs = self._step_specs = [s for s in self.specs.values() if s.causality == "input" or (
                 s.causality == "parameter" and s.variability == "tunable")]
             self._step_names = [s.name for s in specs]
         current = [self.values[n] for n in self._step_names]
-        if current == self.__dict__.get("_step_checked"):
-            return
-        problems = [p for s in specs for p in [s.check_value(self.values[s.name])] if p]
-        if problems:
-            raise FmuError("; ".join(problems))
-        self._step_checked = current
+        if current != self.__dict__.get("_step_checked"):
+            problems = [p for s in specs for p in [s.check_value(self.values[s.name])] if p]
+            if problems:
+                raise FmuError("; ".join(problems))
+            self._step_checked = current
+        self._step_checked_version = version
 
     def _expect_phase(self, *phases: str) -> None:
         if self.phase not in phases:
@@ -312,6 +316,7 @@ class Facade(Fmi2Slave):
             if problems:
                 raise FmuError("; ".join(problems))
             getattr(super(), f"set_{kind}")(vrs, values)
+            self._version = self.__dict__.get("_version", 0) + 1  # the values changed
         except Exception as exc:
             self._fail(f"fmi2Set{kind.capitalize()}", exc)
 

@@ -108,8 +108,15 @@ class SimulatorFacade(Facade):
             self._inputs_key = None  # the inputs object may depend on the simulator's configuration
 
     def _input_key(self) -> tuple:
+        # the values change only through fmi2Set* and a state restore, which bump _version
+        cache = self.__dict__.get("_key_cache")
+        version = self.__dict__.get("_version", 0)
+        if cache is not None and cache[0] == version:
+            return cache[1]
         v = self.values
-        return tuple(v[n] for n in self.input_names)
+        key = tuple(v[n] for n in self.input_names)
+        self._key_cache = (version, key)
+        return key
 
     def _current_inputs(self, key: tuple) -> Any:
         if key != self._inputs_key:  # rebuilt only when an input changed
