@@ -1,11 +1,14 @@
 """Per-step cost of the CompressorDynamics FMU above the physics.
 
-Measures, with the pinned model (cheap physics) and the pressure through the input
-port, one communication step as an importer does it -- fmi2SetReal(speed, pressure)
+Measures one communication step as an importer does it -- fmi2SetReal(speed, pressure)
 + fmi2DoStep + fmi2GetReal(all outputs) through fmpy -- against calling
-Simulator.advance + Simulator.outputs directly, and prints microseconds per step.
+Simulator.advance + Simulator.outputs directly, and prints microseconds per step (best of
+--repeat runs: the machine's speed varies with other load). Models: ``periodic`` (default:
+the flexible model with the periodic solver, ~14 us of physics per step, the steadiest
+reference), ``pinned`` (the pressure through the input port; its numpy physics costs
+~400 us per step and varies by +-100 us, which buries the overhead), ``flexible`` (Radau).
 
-    PYTHONPATH=fmu_src:. python benchmarks/bench_fmu_overhead.py [--steps N] [--model pinned]
+    PYTHONPATH=fmu_src:. python benchmarks/bench_fmu_overhead.py [--steps N] [--model periodic|pinned|flexible]
 """
 from __future__ import annotations
 
@@ -23,14 +26,25 @@ from compressor_dynamics import gas, parameters, simulation  # noqa: E402
 from harness.build import build_one  # noqa: E402
 
 
+def _setup(model, omega, cycle):
+    """(Simulator keywords, initial_state keywords, FMU start values, inputs per step(t))."""
+    if model == "periodic":
+        sim_kw = dict(model="flexible", pressure=cycle, solver="periodic")
+        return sim_kw, {"start": "periodic"}, {"pressure_source": "cycle", "solver.method": "periodic",
+                                                "initial_state": "periodic"}, None
+    return dict(model=model, pressure=None), {}, {"model": model}, cycle.pressure
+
+
 def bench_direct(model, n, h, omega, cycle):
-    sim = simulation.Simulator(parameters.preset("kurka2012"), model=model, pressure=None)
-    inputs = simulation.Inputs(speed=omega, pressure=cycle.pressure(0.0))
-    state = sim.initial_state(inputs)
+    sim_kw, start_kw, _, pressure = _setup(model, omega, cycle)
+    sim = simulation.Simulator(parameters.preset("kurka2012"), **sim_kw)
+    inputs = simulation.Inputs(speed=omega, pressure=None if pressure is None else pressure(0.0))
+    state = sim.initial_state(inputs, **start_kw)
     t = 0.0
     start = time.perf_counter()
     for k in range(n):
-        inputs = simulation.Inputs(speed=omega, pressure=cycle.pressure(omega * t))
+        if pressure is not None:
+            inputs = simulation.Inputs(speed=omega, pressure=pressure(omega * t))
         state = sim.advance(state, t + h, inputs)
         out = sim.outputs(state, inputs)
         t += h
@@ -53,20 +67,23 @@ def _instance(fmu, name):
 
 
 def bench_fmpy(fmu, model, n, h, omega, cycle):
+    _, _, start, pressure = _setup(model, omega, cycle)
     inst, vr = _instance(fmu, "bench")
-    inst.setString([vr["model"]], [model])
-    inst.setReal([vr["speed"], vr["pressure"]], [omega, cycle.pressure(0.0)])
+    inst.setString([vr[k] for k in start], list(start.values()))
+    inst.setReal([vr["speed"]], [omega])
+    if pressure is not None:
+        inst.setReal([vr["pressure"]], [pressure(0.0)])
     inst.exitInitializationMode()
-    in_vrs = [vr["speed"], vr["pressure"]]
+    in_vrs = [vr["speed"], vr["pressure"]] if pressure is not None else [vr["speed"]]
     out_vrs = [vr[n] for n in simulation.OUTPUT_NAMES]
     t = 0.0
-    start = time.perf_counter()
+    start_t = time.perf_counter()
     for k in range(n):
-        inst.setReal(in_vrs, [omega, cycle.pressure(omega * t)])
+        inst.setReal(in_vrs, [omega, pressure(omega * t)] if pressure is not None else [omega])
         inst.doStep(t, h)
         out = inst.getReal(out_vrs)
         t += h
-    elapsed = (time.perf_counter() - start) / n * 1e6
+    elapsed = (time.perf_counter() - start_t) / n * 1e6
     inst.terminate()
     inst.freeInstance()
     return elapsed, out
@@ -99,23 +116,25 @@ def bench_floor(n, h):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--model", default="pinned", choices=("pinned", "flexible"))
+    ap.add_argument("--repeat", type=int, default=5, help="runs of each measurement; the best is reported")
+    ap.add_argument("--model", default="periodic", choices=("periodic", "pinned", "flexible"))
     ap.add_argument("--out-dir", type=Path, default=None, help="FMU build folder (default: a temp dir)")
     args = ap.parse_args(argv)
     h, omega = 1e-4, 3261 * 2 * math.pi / 60
     cycle = gas.IdealCycle(parameters.preset("kurka2012"))
     out_dir = args.out_dir or Path(tempfile.mkdtemp(prefix="bench_fmu_"))
     fmu = build_one("CompressorDynamics", out_dir)
-    direct, ref = bench_direct(args.model, args.steps, h, omega, cycle)
-    via_fmu, got = bench_fmpy(fmu, args.model, args.steps, h, omega, cycle)
+    bench_direct(args.model, 20, h, omega, cycle)  # load the kernels
+    direct, ref = min(bench_direct(args.model, args.steps, h, omega, cycle) for _ in range(args.repeat))
+    via_fmu, got = min(bench_fmpy(fmu, args.model, args.steps, h, omega, cycle) for _ in range(args.repeat))
     same = max(abs(a - b) for a, b in zip(ref, got)) <= 1e-9 * max(1.0, max(abs(a) for a in ref))
-    print(f"model {args.model}, {args.steps} steps of {h:g} s, {len(simulation.OUTPUT_NAMES)} outputs")
+    print(f"model {args.model}, {args.steps} steps of {h:g} s, {len(simulation.OUTPUT_NAMES)} outputs, best of {args.repeat}")
     print(f"direct Simulator.advance + outputs:          {direct:9.1f} us/step")
     print(f"fmpy setReal + doStep + getReal (all outputs): {via_fmu:9.1f} us/step")
     print(f"overhead of the FMU:                         {via_fmu - direct:9.1f} us/step "
           f"({(via_fmu / direct - 1) * 100:.0f} %); same final outputs: {same}")
-    floor = bench_floor(args.steps, h)
-    print(f"floor: trivial ToyOscillator FMU, same calls:  {floor:9.1f} us/step (fmpy + pythonfmu + facade)")
+    floor = min(bench_floor(args.steps, h) for _ in range(args.repeat))
+    print(f"floor: trivial ToyOscillator FMU, same calls:  {floor:9.1f} us/step (fmpy + pythonfmu + facade + its RK4)")
     return 0
 
 
