@@ -136,12 +136,14 @@ class CompressorDynamics(SimulatorFacade):
         for name, _, start, unit, desc, lo, hi in SOLVER:
             d(name, "parameter", start, unit, desc, min=lo, max=hi, strict=True)
         d("solver.method", "parameter", _SIM_DEFAULTS["solver"], None,
-          "'radau': adaptive Radau IIA (every case); 'periodic': crank-angle grid with the periodic "
-          "orbit (flexible model, speed drive, pressure_source cycle or table; ~20-60x faster at a "
-          "constant speed; steps with a speed ramp or block motion, and speeds without a converged orbit, "
-          "fall back to Radau)")
+          "'radau': adaptive Radau IIA (every case); 'periodic' (flexible model, speed drive): at a "
+          "constant speed, with pressure_source cycle or table a crank-angle grid with the periodic "
+          "orbit (~20-40x faster), with the pressure input fixed-size steps with tabulated Newton "
+          "matrices (~3x); steps with a speed ramp or block motion, and speeds without a converged "
+          "orbit, fall back to Radau")
         d("solver.grid_steps", "parameter", _SIM_DEFAULTS["n_grid"], None,
-          "periodic method: grid steps per revolution (refined at the pressure kinks), 8..4096")
+          "periodic method: grid steps per revolution (refined at the pressure kinks; with the pressure "
+          "input, steps of at most 1/(2 grid_steps) revolution), 8..4096")
         d("initial_state", "parameter", "quasi-static", None,
           "start: 'quasi-static' (bearings deflected under the rigid loads), 'rigid' (undeflected) "
           "or 'periodic' (on the periodic orbit at the start speed; periodic method only)")

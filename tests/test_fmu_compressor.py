@@ -521,10 +521,10 @@ def bad_tables(tmp_path):
     ({"pressure_source": "file"}, "pressure_source must be one of 'input', 'table', 'cycle', got 'file'"),
     ({"solver.rtol": 0.0}, "solver.rtol must be > 0"),
     ({"solver.method": "euler"}, "solver.method must be 'radau' or 'periodic', got 'euler'"),
-    ({"solver.method": "periodic"}, "solver.method 'periodic' needs an internal pressure source"),
     ({"pressure_source": "cycle", "solver.method": "periodic", "solver.grid_steps": 2},
      "solver.grid_steps must be an integer within [8, 4096], got 2"),
     ({"initial_state": "periodic"}, "initial_state must be one of ('quasi-static', 'rigid'), got 'periodic'"),
+    ({"solver.method": "periodic", "initial_state": "periodic"}, "initial_state 'periodic' needs an internal pressure source"),
     ({"pressure_source": "table", "pressure_table": "missing"}, "pressure table file not found"),
     ({"pressure_source": "table", "pressure_table": "malformed"}, "header column 1 must be 'crank_angle_deg'"),
 ])
@@ -636,3 +636,30 @@ def test_periodic_method_state_serializes_into_a_fresh_instance(fmu):
     b.t = t
     assert np.array_equal(b.run(10, h=1e-3), expected)
     b.close()
+
+
+def test_periodic_method_with_the_pressure_input_equals_the_library(fmu):
+    """solver.method = periodic with pressure_source = input (fixed-size table steps) through
+    fmpy at 1e-4 s, the pressure and its rate set every step: the library's numbers bit for bit."""
+    n, h = 60, 1e-4
+    feed = CYCLE.pressure
+    sim = simulation.Simulator(P0, pressure=None, solver="periodic")
+    st = sim.initial_state(simulation.Inputs(speed=OMEGA, pressure=feed(0.0)))
+    expected, t = [], 0.0
+    for _ in range(n):
+        phi = st.y[4]
+        p0 = feed(phi)
+        inp = simulation.Inputs(speed=OMEGA, pressure=p0, pressure_rate=(feed(phi + OMEGA * h) - p0) / h)
+        t = t + h
+        st = sim.advance(st, t, inp)
+        expected.append(sim.outputs(st, inp))
+    inst = Instance(fmu).init(speed=OMEGA, pressure=feed(0.0), **{"solver.method": "periodic"})
+    rows = []
+    for _ in range(n):
+        phi = inst.get("crank.angle")[0]
+        p0 = feed(phi)
+        inst.set(pressure=p0, pressure_rate=(feed(phi + OMEGA * h) - p0) / h)
+        inst.step(h)
+        rows.append(inst.outputs())
+    inst.close()
+    assert np.array_equal(np.array(rows), np.array(expected))

@@ -199,7 +199,6 @@ def test_newton_inverse_by_schur_complement_is_the_inverse():
 @pytest.mark.parametrize("kw,message", [
     (dict(model="pinned", drive="torque"), "solver 'periodic' needs the flexible model, the speed drive"),
     (dict(drive="torque"), "the speed drive"),
-    (dict(pressure=None), "an internal pressure source of the crank angle"),
     (dict(backend="numpy"), "the compiled backend"),
     (dict(n_grid=4), "n_grid must be an integer within [8, 4096], got 4"),
     (dict(n_grid=48.5), "n_grid must be an integer"),
@@ -288,3 +287,50 @@ def test_no_orbit_falls_back_to_radau_and_a_periodic_start_is_refused():
         a, b = per.advance(a, k * 1e-3, INP), rad.advance(b, k * 1e-3, INP)
     assert a.stepper.radau is not None
     assert np.array_equal(per.outputs(a, INP), rad.outputs(b, INP))
+
+
+def _fed(sim, n, h=1e-4, schedule=None):
+    """Drive ``sim`` with the ideal cycle through the pressure input (first-order hold, its
+    rate the chord to the next step) for n steps of h; outputs after each step."""
+    st = sim.initial_state(Inputs(speed=W, pressure=CYCLE.pressure(0.0)))
+    rows, t = [], 0.0
+    for k in range(n):
+        speed, rate = schedule(k) if schedule else (W, 0.0)
+        phi = st.y[4]
+        p0, p1 = CYCLE.pressure(phi), CYCLE.pressure(phi + speed * h)
+        inp = Inputs(speed=speed, speed_rate=rate, pressure=p0, pressure_rate=(p1 - p0) / h)
+        t = t + h
+        st = sim.advance(st, t, inp)
+        rows.append(sim.outputs(st, inp))
+    return st, np.array(rows)
+
+
+def test_pressure_input_table_steps_match_the_exact_model():
+    """The periodic solver with the pressure on the input (fixed-size steps, tabulated Newton
+    matrices, no orbit) against the adaptive Radau at rtol 1e-9 fed the same input."""
+    n = 1500
+    _, ref = _fed(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"), n)
+    st, rows = _fed(Simulator(P, "flexible", "speed", None, solver="periodic"), n)
+    rev = int(round(T_REV / 1e-4))
+    assert st.stepper.radau is None and st.stepper.counters["newton_steps"] == n
+    assert max_err(rows, ref) < 1e-3  # measured 3.1e-4 (fixed 2° steps across the input's kinks)
+    assert summary_err(rows[-rev:], ref[-rev:]) < 1e-3  # measured 4.9e-4
+    with pytest.raises(ValueError, match="start 'periodic' needs an internal pressure source"):
+        Simulator(P, "flexible", "speed", None, solver="periodic").initial_state(Inputs(speed=W, pressure=2e5), start="periodic")
+
+
+def test_pressure_input_speed_ramp_takes_radau_and_returns():
+    h, w2 = 1e-4, 1.02 * W
+
+    def schedule(k):
+        if k < 100:
+            return W, 0.0
+        if k < 200:
+            return W + (w2 - W) * (k - 100) / 100, (w2 - W) / (100 * h)
+        return w2, 0.0
+
+    _, ref = _fed(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"), 400, schedule=schedule)
+    sim = Simulator(P, "flexible", "speed", None, solver="periodic")
+    st, rows = _fed(sim, 400, schedule=schedule)
+    assert st.stepper.radau is None and set(k[0] for k in sim._tables) == {W, w2}
+    assert max_err(rows, ref) < 1e-3

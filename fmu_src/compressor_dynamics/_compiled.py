@@ -1273,3 +1273,90 @@ if numba is not None:
             if periodic_advance_out(phis[i], ist, e, Z, y, tab, md, scale, newton_tol, max_iter, switch_tol, vol, clear, out[i]) != 0:
                 return i  # (the state may be partly advanced: callers work on a copy)
         return phis.shape[0]
+
+    # -------------------------------------------------------------------------------------
+    # The periodic solver with the pressure input: fixed-size Radau IIA steps starting
+    # anywhere, Newton with the tabulated matrix of the nearest start angle (periodic.StepTable).
+
+    @njit(cache=True)
+    def table_advance(t, n_sub, hs, y, Zp, ist, tab, md, scale, tol, max_iter):
+        """n_sub steps of size hs from the full state y at time t (in place). tab = (Minv (N, 3NF, 3NF),
+        dphi of the table's start angles, omega, fidx, a_radau, lag). Zp: the last step's
+        stage values (predictor, valid if ist[2]). Returns the steps done (< n_sub: Newton failed
+        at the next one; y is the state before it)."""
+        Minv, dphi, omega, fidx, a_radau, lag = tab
+        N = Minv.shape[0]
+        nf = fidx.shape[0]
+        n = y.shape[0]
+        Z = np.empty((3, nf))
+        F = np.empty((3, nf))
+        G = np.empty(3 * nf)
+        ys = np.empty(n)
+        fs = np.empty(n)
+        c = np.array([(4.0 - math.sqrt(6.0)) / 10.0, (4.0 + math.sqrt(6.0)) / 10.0, 1.0])
+        for s in range(n_sub):
+            ts = t + s * hs  # the input ramps (pressure) are functions of time
+            phi0 = y[I_PHI]
+            j = int(math.floor(phi0 / dphi + 0.5)) % N
+            if j < 0:
+                j += N
+            # predictor: the last step's collocation polynomial extrapolated, or the rate at y
+            if ist[2] == 1:
+                for i in range(3):
+                    tau = 1.0 + c[i]
+                    L1 = lag[1, 0] + tau * (lag[1, 1] + tau * (lag[1, 2] + tau * lag[1, 3]))
+                    L2 = lag[2, 0] + tau * (lag[2, 1] + tau * (lag[2, 2] + tau * lag[2, 3]))
+                    L3 = lag[3, 0] + tau * (lag[3, 1] + tau * (lag[3, 2] + tau * lag[3, 3]))
+                    for k in range(nf):
+                        Z[i, k] = L1 * Zp[0, k] + L2 * Zp[1, k] + L3 * Zp[2, k] - Zp[2, k]
+            else:
+                flex_rhs(ts, y, md, fs)
+                ist[6] += 1
+                for i in range(3):
+                    for k in range(nf):
+                        Z[i, k] = c[i] * hs * fs[fidx[k]]
+            ok = False
+            for it in range(max_iter):
+                for i in range(3):
+                    for k in range(n):
+                        ys[k] = y[k]
+                    for k in range(nf):
+                        ys[fidx[k]] += Z[i, k]
+                    ys[I_PHI] = phi0 + c[i] * omega * hs
+                    ys[NQ + I_PHI] = omega
+                    flex_rhs(ts + c[i] * hs, ys, md, fs)
+                    for k in range(nf):
+                        F[i, k] = fs[fidx[k]]
+                ist[6] += 3
+                for i in range(3):
+                    for k in range(nf):
+                        G[i * nf + k] = Z[i, k] - hs * (a_radau[i, 0] * F[0, k] + a_radau[i, 1] * F[1, k] + a_radau[i, 2] * F[2, k])
+                corr = 0.0
+                for r in range(3 * nf):
+                    acc = 0.0
+                    for q in range(3 * nf):
+                        acc -= Minv[j, r, q] * G[q]
+                    i = r // nf
+                    k = r - i * nf
+                    Z[i, k] += acc
+                    x = abs(acc) / scale[k]
+                    if not x <= corr:
+                        corr = x if x == x else np.inf
+                if corr < tol:
+                    ok = True
+                    break
+                if not corr < 1e30:
+                    break
+            if not ok:
+                ist[2] = 0
+                return s
+            for k in range(nf):
+                y[fidx[k]] += Z[2, k]
+                for i in range(3):
+                    Zp[i, k] = Z[i, k]
+            y[I_PHI] = phi0 + omega * hs
+            y[NQ + I_PHI] = omega
+            ist[2] = 1
+            ist[4] += 1
+            ist[5] += 1
+        return n_sub

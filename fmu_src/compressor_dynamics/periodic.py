@@ -266,7 +266,8 @@ class PeriodicOrbit:
 
 
 class PeriodicStepperState:
-    """The periodic solver's whole memory; ``copy()`` is exact.
+    """The periodic solver's whole memory; ``copy()`` is exact. (With the pressure input:
+    ``yg`` the state at t, ``Z`` the last step's stage values, ``hsub`` its size.)
 
     Either on the grid (``radau`` None): the grid point K, the deviation e there, the stage
     values of step K (Newton phase), the phase; or off it (``radau``: the adaptive Radau's
@@ -284,6 +285,7 @@ class PeriodicStepperState:
         self.Z = np.zeros((3, NF))
         self.t_ref = self._t
         self.phi_ref = float(self.yg[I_PHI])
+        self.hsub = 0.0
 
     @property
     def t(self) -> float:
@@ -313,3 +315,32 @@ class PeriodicStepperState:
     def forget_history(self) -> None:
         if self.radau is not None:
             self.radau.forget_history()
+
+
+class StepTable:
+    """Newton matrices for Radau IIA steps of one size ``h`` starting anywhere on the crank
+    circle at a constant speed: the periodic solver's form for the pressure *input*, whose
+    values are not known ahead, so no orbit (derivation §6.6).
+
+    Start angles 2π j / N, N so that their spacing is at most the step's angle: a step uses
+    the matrix of the nearest start (at most half a step away; Newton contracts by ~1e-2).
+    Jacobians at the rigid state at those angles, interpolated to the stages, with the gas
+    pressure at the shell pressure (the table must not depend on when it was built).
+    """
+
+    def __init__(self, params, md, omega: float, atol, h: float):
+        self.omega, self.h = float(omega), float(h)
+        step = self.omega * self.h
+        self.n = N = max(72, int(math.ceil(TWO_PI / step)))
+        self.dphi = TWO_PI / N
+        phi = self.dphi * np.arange(N + 1)
+        Jg = np.empty((N + 1, NF, NF))
+        _compiled.rigid_jacobians(_rigid(params, phi, omega), phi / omega, md, np.asarray(atol, dtype=float),
+                                  FIDX.astype(np.int64), Jg)
+        x = (phi[:N, None] + step * C_RADAU[None, :]) / self.dphi  # stage angles in table units
+        i0 = np.floor(x).astype(int)
+        w = (x - i0)[:, :, None, None]
+        J = (1 - w) * Jg[i0 % N] + w * Jg[(i0 + 1) % N]  # (N, 3, NF, NF)
+        self.Minv = np.ascontiguousarray(_newton_inverse(J, np.full(N, self.h)))
+        self._scale = np.asarray(atol, dtype=float)[FIDX]
+        self.table = (self.Minv, self.dphi, self.omega, FIDX.astype(np.int64), A_RADAU, np.ascontiguousarray(LAG))

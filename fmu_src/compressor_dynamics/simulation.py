@@ -168,11 +168,12 @@ class Simulator:
         flexible model, linear bearings, a pressure source with a compiled form or the
         input, the torque from the input).
     solver : "radau" (adaptive Radau IIA, every case) or "periodic" (the flexible model,
-        speed-driven, with a compiled pressure source of the crank angle: a crank-angle grid
-        with the periodic orbit and tabulated Newton matrices, :mod:`.periodic`; ~20-60x
-        faster at a constant speed; steps that leave that case -- speed ramps, block motion
-        -- are taken by the adaptive Radau, and a new constant speed gets its own orbit). The
-        speed-driven pinned model is solved in closed form under either setting.
+        speed-driven, compiled backend; :mod:`.periodic`): with a pressure source of the crank
+        angle a crank-angle grid with the periodic orbit and tabulated Newton matrices
+        (~20-40x faster at a constant speed); with the pressure input fixed-size steps with
+        tabulated Newton matrices (~3x). Steps that leave that case -- speed ramps, block
+        motion -- are taken by the adaptive Radau, and a new constant speed gets its own
+        tables. The speed-driven pinned model is solved in closed form under either setting.
     n_grid : the periodic solver's grid steps per revolution (before the refinement at the
         pressure source's kinks).
     """
@@ -233,8 +234,6 @@ class Simulator:
                 why.append("the flexible model")
             if self.drive != "speed":
                 why.append("the speed drive")
-            if self.source is None:
-                why.append("an internal pressure source of the crank angle (not the pressure input)")
             if self.backend != "numba":
                 why.append("the compiled backend (numba)")
             if why:
@@ -243,6 +242,7 @@ class Simulator:
                 raise ValueError(f"n_grid must be an integer within [8, 4096], got {n_grid!r}")
             self.n_grid = int(n_grid)
             self._orbits = {}
+            self._tables = {}
         return solver
 
     def orbit(self, speed: float):
@@ -367,6 +367,9 @@ class Simulator:
             raise ValueError(f"start must be one of {starts}, got {start!r}")
         if self.model == "pinned":
             y = np.array([crank_angle, omega])
+        elif start == "periodic" and self.source is None:
+            raise ValueError("start 'periodic' needs an internal pressure source (the orbit is computed from it); "
+                             "with the pressure input start 'quasi-static' or 'rigid'")
         elif start == "periodic":
             from .periodic import PeriodicStepperState
 
@@ -385,6 +388,8 @@ class Simulator:
         if self.solver == "periodic":
             from .periodic import PeriodicStepperState
 
+            if self.source is None:  # fixed-size table steps from the start (see _advance_table)
+                return SimState(PeriodicStepperState(t0, y, omega), t_in=float(t0))
             radau = _compiled.CompiledStepperState(t0, y, self.integrator.first_step)
             return SimState(PeriodicStepperState(t0, y, omega, radau), t_in=float(t0))
         if self.backend == "numba":
@@ -495,6 +500,8 @@ class Simulator:
         t_end = float(t_end)
         if not (math.isfinite(t_end) and t_end > state.t):
             raise ValueError(f"end time must be finite and after the current time {state.t:.9g} s, got {t_end!r}")
+        if self.solver == "periodic" and self.source is None:
+            return self._advance_table(state, t_end, inputs)
         if self.solver == "periodic":
             st = state.stepper
             if st.radau is None and st.omega == inputs.speed and inputs.speed_rate == 0.0 and inputs.fixed_housing:
@@ -558,7 +565,7 @@ class Simulator:
         i = 0
         while i < times.size:
             st = state.stepper
-            if (self.solver == "periodic" and st.radau is None and st.omega == inputs.speed
+            if (self.solver == "periodic" and self.source is not None and st.radau is None and st.omega == inputs.speed
                     and inputs.speed_rate == 0.0 and inputs.fixed_housing):
                 new = state.copy()
                 st = new.stepper
@@ -642,6 +649,62 @@ class Simulator:
             self._advance_compiled(st.radau, min(t_next, t_end), inputs, t_k)
             if t_next >= t_end:
                 return
+
+    def _advance_table(self, state: SimState, t_end: float, inputs: Inputs) -> SimState:
+        """The periodic solver with the pressure input (derivation §6.6): the step cut into
+        equal Radau IIA steps of at most 1/(2 n_grid) revolution, Newton with the tabulated matrix of
+        the nearest start angle (periodic.StepTable, one per speed and step size); the
+        adaptive Radau for steps with a speed ramp or block motion, and where Newton fails."""
+        new = state.copy()
+        new.out = new.outputs_for = None
+        new.t_in, new.held = state.t, inputs.key()
+        st = new.stepper
+        speed = float(inputs.speed)
+        md = self._model_data(inputs, state.t)
+        if inputs.speed_rate == 0.0 and inputs.fixed_housing:
+            if st.radau is not None:  # back from the adaptive Radau
+                st.yg, st._t, st.radau = st.radau.y.copy(), st.radau.t, None
+                st.ist[2] = 0
+            if st.omega != speed or st.yg[NQ + I_PHI] != speed:
+                st.yg[NQ + I_PHI] = st.omega = speed
+                st.ist[2] = 0
+            span = t_end - st.t
+            m = max(1, math.ceil(span * speed * 2 * self.n_grid / (2 * math.pi) - 1e-9))
+            hkey = float(f"{span / m:.9g}")  # equal communication steps give one key despite rounding
+            if hkey != st.hsub:
+                st.ist[2] = 0  # the predictor extrapolates the last step of the same size
+            st.hsub = hkey
+            tab = self._step_table(speed, hkey)
+            done = _compiled.table_advance(st.t, m, span / m, st.yg, st.Z, st.ist, tab.table, md, tab._scale,
+                                           self._newton_tol, 8)
+            if done == m:
+                st._t = t_end
+            else:  # Newton failed on sub-step `done`: the adaptive Radau from there
+                st.radau = _compiled.CompiledStepperState(st.t + done * span / m, st.yg.copy(), self.integrator.first_step)
+                self._advance_compiled(st.radau, t_end, inputs, state.t)
+        else:
+            if st.radau is None:
+                st.radau = _compiled.CompiledStepperState(st.t, st.yg.copy(), self.integrator.first_step)
+            if st.radau.y[NQ + I_PHI] != speed:
+                st.radau.y[NQ + I_PHI] = speed
+            st.radau.forget_history()
+            self._advance_compiled(st.radau, t_end, inputs, state.t)
+            st.omega = speed
+        if not np.all(np.isfinite(st.y)):
+            raise StepFailure(f"the solution became non-finite at t = {st.t:.9g} s")
+        return new
+
+    def _step_table(self, speed: float, h: float):
+        tab = self._tables.get((speed, h))
+        if tab is None:
+            from .periodic import StepTable
+
+            md = self._model_data(Inputs(speed=speed, pressure=float(self.params.shell_pressure)), 0.0)
+            tab = StepTable(self.params, md, speed, self.integrator.atol, h)
+            if len(self._tables) >= 4:
+                self._tables.pop(next(iter(self._tables)))
+            self._tables[(speed, h)] = tab
+        return tab
 
     _newton_tol = 1e-2  # grid Newton: converged when the correction is below 1e-2 atol units
     _switch_tol = 1.0  # the linear deviation takes over when the predictor's error is < 1 atol unit
