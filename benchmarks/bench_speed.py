@@ -232,6 +232,11 @@ def main(argv=None) -> int:
     ref4 = last_cycle_summary(rl4, 1e-4)
     err_p = max_rel(last_cycle_summary(rows_p, 1e-4), ref4)
     print(f"FMU (fmpy), pressure input + rate, 1e-4 s: {wall_p:7.3f} s per simulated s (target <= 0.2); vs library with the internal cycle {err_p * 100:.3f} %")
+    wall_q, rows_q, _ = min((fmu_run(fmu, 1.0, 1e-4, port=True, **{"solver.method": "periodic"}) for _ in range(3)),
+                            key=lambda r: r[0])
+    err_q = max_rel(last_cycle_summary(rows_q, 1e-4), ref4)
+    print(f"FMU (fmpy), pressure input + rate, 1e-4 s, periodic solver (table steps): {wall_q:7.3f} s per simulated s "
+          f"(target <= 0.2); vs library with the internal cycle {err_q * 100:.3f} %")
     w_lib4, _, _ = library_run(0.2, 1e-4)
     w_fmu4, _, _ = fmu_run(fmu, 0.2, 1e-4, port=False)
     n4 = int(round(0.2 / 1e-4))
