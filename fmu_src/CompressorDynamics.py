@@ -14,7 +14,7 @@ import inspect
 import numpy as np
 
 from compressor_dynamics import gas, parameters, simulation
-from compressor_dynamics.flexible import Frame
+from compressor_dynamics.flexible import FIXED, Frame
 from compressor_dynamics.stepping import StepFailure
 from fmu_support import UNITS, DefaultExperiment, SimulatorFacade, register_unit
 
@@ -179,8 +179,10 @@ class CompressorDynamics(SimulatorFacade):
 
     def build_inputs(self, key: tuple) -> simulation.Inputs:
         sim = self.sim
-        frame = Frame(np.array(key[3:6]), np.array(key[6:9]), np.array(key[9:12]))
-        frame_rate = Frame(np.array(key[15:18]), np.array(key[18:21]), np.array(key[21:24]))
+        # a fixed housing shares the library's FIXED frame (building two Frames per step cost ~10 µs)
+        frame = FIXED if not any(key[3:12]) else Frame(np.array(key[3:6]), np.array(key[6:9]), np.array(key[9:12]))
+        frame_rate = FIXED if not any(key[15:24]) else Frame(np.array(key[15:18]), np.array(key[18:21]),
+                                                             np.array(key[21:24]))
         return simulation.Inputs(
             speed=key[0] if sim.drive == "speed" else None,
             torque=key[2] if sim.drive == "torque" else 0.0,

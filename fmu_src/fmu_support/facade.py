@@ -219,8 +219,11 @@ class Facade(Fmi2Slave):
                 s.causality == "parameter" and s.variability == "tunable")]
             self._step_names = [s.name for s in specs]
         current = [self.values[n] for n in self._step_names]
-        if current != self.__dict__.get("_step_checked"):
-            problems = [p for s in specs for p in [s.check_value(self.values[s.name])] if p]
+        last = self.__dict__.get("_step_checked")
+        if current != last:
+            # only the values that changed since they last passed (usually one or two inputs)
+            changed = specs if last is None else [s for s, a, b in zip(specs, current, last) if a != b]
+            problems = [p for s in changed for p in [s.check_value(self.values[s.name])] if p]
             if problems:
                 raise FmuError("; ".join(problems))
             self._step_checked = current
