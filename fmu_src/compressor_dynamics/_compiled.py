@@ -1111,6 +1111,24 @@ if numba is not None:
                 G[i * nf + j] = Z[i, j] - h[k] * (a_radau[i, 0] * F[0, j] + a_radau[i, 1] * F[1, j] + a_radau[i, 2] * F[2, j])
 
     @njit(cache=True)
+    def _newton_update(Minv, G, Z, scale):
+        """Z += -Minv G in place (Z: 3 stages x nf, G stage-major); returns the largest
+        correction in tolerance units (inf if one is not finite)."""
+        nf = Z.shape[1]
+        corr = 0.0
+        for r in range(G.shape[0]):
+            acc = 0.0
+            for q in range(G.shape[0]):
+                acc -= Minv[r, q] * G[q]
+            i = r // nf
+            j = r - i * nf
+            Z[i, j] += acc
+            x = abs(acc) / scale[j]
+            if not x <= corr:
+                corr = x if x == x else np.inf
+        return corr
+
+    @njit(cache=True)
     def grid_newton_step(k, rev, e, Z, tab, md, scale, tol, max_iter):
         """Solve grid step k's stage equations for Z in place (Newton with the tabulated M_k⁻¹),
         from the predictor Z̄_k + (S_k - 1) e. Returns (iterations or -1 if not converged,
@@ -1130,17 +1148,7 @@ if numba is not None:
         first = 0.0
         for it in range(max_iter):
             _grid_stage_residual_at(k, Y[k], e, Z, tab, md, F, G, ys, fs)
-            corr = 0.0
-            for r in range(3 * nf):
-                acc = 0.0
-                for c in range(3 * nf):
-                    acc -= Minv[k, r, c] * G[c]
-                i = r // nf
-                j = r - i * nf
-                Z[i, j] += acc
-                x = abs(acc) / scale[j]
-                if x > corr:
-                    corr = x
+            corr = _newton_update(Minv[k], G, Z, scale)
             if it == 0:
                 first = corr
             if not math.isfinite(corr):
@@ -1331,17 +1339,7 @@ if numba is not None:
                 for i in range(3):
                     for k in range(nf):
                         G[i * nf + k] = Z[i, k] - hs * (a_radau[i, 0] * F[0, k] + a_radau[i, 1] * F[1, k] + a_radau[i, 2] * F[2, k])
-                corr = 0.0
-                for r in range(3 * nf):
-                    acc = 0.0
-                    for q in range(3 * nf):
-                        acc -= Minv[j, r, q] * G[q]
-                    i = r // nf
-                    k = r - i * nf
-                    Z[i, k] += acc
-                    x = abs(acc) / scale[k]
-                    if not x <= corr:
-                        corr = x if x == x else np.inf
+                corr = _newton_update(Minv[j], G, Z, scale)
                 if corr < tol:
                     ok = True
                     break
