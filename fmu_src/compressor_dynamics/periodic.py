@@ -157,7 +157,6 @@ class PeriodicOrbit:
         self.md = md
         atol = np.asarray(atol, dtype=float)
         self._scale = atol[FIDX]
-        h = self.h[:, None, None]
         phi_k = self.phi[:N]
         phi_s = phi_k[:, None] + self.dphi[:, None] * C_RADAU[None, :]  # (N, 3) stage angles
         self.phi_stage = phi_s
@@ -194,7 +193,7 @@ class PeriodicOrbit:
         Phi = np.eye(NF)
         for k in range(N):
             Phi = R[k] @ Phi
-        lu = np.linalg.inv(np.eye(NF) - Phi)
+        inv_periodic = np.linalg.inv(np.eye(NF) - Phi)  # closes the sweep: Δy_0 = (I - Φ)⁻¹ g
         for it in range(1, max_iter + 1):
             G = self._stage_residual(Yg, Z)
             MG = np.einsum("kij,kj->ki", self.Minv, G).reshape(N, 3, NF)
@@ -204,7 +203,7 @@ class PeriodicOrbit:
             for k in range(N):
                 g = R[k] @ g + d[k]
             dy = np.empty((N + 1, NF))
-            dy[0] = lu @ g
+            dy[0] = inv_periodic @ g
             for k in range(N):
                 dy[k + 1] = R[k] @ dy[k] + d[k]
             # ΔZ_k = -M⁻¹G + (S_k - 1⊗I) Δy_k
