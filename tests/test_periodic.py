@@ -334,3 +334,21 @@ def test_pressure_input_speed_ramp_takes_radau_and_returns():
     st, rows = _fed(sim, 400, schedule=schedule)
     assert st.stepper.radau is None and set(k[0] for k in sim._tables) == {W, w2}
     assert max_err(rows, ref) < 1e-3
+
+
+def test_when_grid_newton_never_converges_every_step_falls_back_to_radau():
+    """Forced failure of every grid / table Newton step: the run goes on with the adaptive
+    Radau (no lost step, no error), with the exact model's numbers. (It once asked Radau for
+    a step of 1e-20 s after a fallback that ended on a grid point.)"""
+    times = 1e-3 * np.arange(1, 31)
+    _, ref = exact(None, times)
+    sim = Simulator(P, "flexible", "speed", CYCLE, solver="periodic")
+    sim._newton_tol = 0.0  # no correction is ever below zero: Newton cannot converge
+    st, rows = sim.trajectory(sim.initial_state(INP), times, INP)
+    assert st.stepper.counters["grid_steps"] == 0 and st.stepper.radau is not None
+    assert max_err(rows, ref) < 1e-4  # measured 1.4e-6 (Radau at rtol 1e-6 throughout)
+    inp_sim = Simulator(P, "flexible", "speed", None, solver="periodic")
+    inp_sim._newton_tol = 0.0
+    st2, rows2 = _fed(inp_sim, 50)
+    _, ref2 = _fed(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"), 50)
+    assert st2.stepper.radau is not None and max_err(rows2, ref2) < 1e-4

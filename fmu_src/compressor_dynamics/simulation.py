@@ -622,7 +622,7 @@ class Simulator:
                 if t_grid > t_end * (1 + 1e-15):
                     self._advance_compiled(st.radau, t_end, inputs, st.radau.t)
                     return
-                if t_grid > st.radau.t:
+                if t_grid - st.radau.t > 1e-12 * max(1.0, abs(t_grid)):  # (else: on the grid point already)
                     self._advance_compiled(st.radau, t_grid, inputs, st.radau.t)
                 k = K % orb.n
                 st.e[:] = st.radau.y[FIDX] - orb.Y[k, FIDX]
