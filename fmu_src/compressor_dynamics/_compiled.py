@@ -571,14 +571,20 @@ if numba is not None:
         return frame[7:10]
 
     @njit(cache=True)
+    def evaluate_at(t, y, md):
+        """evaluate() at state y and time t with md's pressure source and block motion (into
+        md's workspace); returns the cylinder pressure."""
+        drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
+        pres = source_pressure(y[I_PHI], t, kind, consts, xa, xp)
+        evaluate(y[:NQ], y[NQ:], pres, frame_now(frame, t), inert, pts, Kb, Cb, scal, ws)
+        return pres
+
+    @njit(cache=True)
     def flex_rhs(t, y, md, out):
         """dy/dt of the flexible model at one state (simulation.Simulator.rhs, compiled)."""
         drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
-        q = y[:NQ]
         v = y[NQ:]
-        pres = source_pressure(q[I_PHI], t, kind, consts, xa, xp)
-        frame = frame_now(frame, t)
-        evaluate(q, v, pres, frame, inert, pts, Kb, Cb, scal, ws)
+        evaluate_at(t, y, md)
         M = ws[5]
         h = ws[6][0]
         s = ws[6][1]
@@ -609,11 +615,7 @@ if numba is not None:
         """
         drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
         n = y.shape[0]
-        q = y[:NQ]
-        v = y[NQ:]
-        pres = source_pressure(q[I_PHI], t, kind, consts, xa, xp)
-        frame = frame_now(frame, t)
-        evaluate(q, v, pres, frame, inert, pts, Kb, Cb, scal, ws)
+        evaluate_at(t, y, md)
         G = ws[3]
         M = ws[5]
         s = ws[6][1]
@@ -671,9 +673,8 @@ if numba is not None:
         drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
         q = y[:NQ]
         v = y[NQ:]
-        pres = source_pressure(q[I_PHI], t, kind, consts, xa, xp)
-        frame = frame_now(frame, t)
-        evaluate(q, v, pres, frame, inert, pts, Kb, Cb, scal, ws)
+        pres = evaluate_at(t, y, md)
+        frame = frame_now(frame, t)  # the block motion at t (its ramp), for the frame terms below
         M = ws[5].copy()
         h = ws[6][0].copy()
         s = ws[6][1]
