@@ -43,15 +43,20 @@ def best_runs(system, fmus):
             for h in (4e-4, 2e-4, 1e-4)}
 
 
+def _assert_common_figures_agree(err, bound=5e-3):
+    """Mean speed, speed ripple, RMS bearing loads and motor current and power within ``bound``."""
+    assert err["mean_speed_rad_s"] < bound
+    assert err["speed_ripple_rad_s"] < bound
+    for b, e in err["rms_load_N"].items():
+        assert e < bound, b
+    assert err["motor"]["current"]["rms"] < bound
+    assert err["motor"]["power"]["mean"] < bound
+
+
 def test_agreement_with_monolithic_reference_at_1e_4(best_runs, reference):
     s, r = summarize(best_runs[1e-4]), summarize(reference)
     err = compare(s, r)
-    assert err["mean_speed_rad_s"] < 5e-3
-    assert err["speed_ripple_rad_s"] < 5e-3
-    for b, e in err["rms_load_N"].items():
-        assert e < 5e-3, b
-    assert err["motor"]["current"]["rms"] < 5e-3
-    assert err["motor"]["power"]["mean"] < 5e-3
+    _assert_common_figures_agree(err)
 
 
 def test_convergence_order_of_the_best_scheme(best_runs, reference):
@@ -168,12 +173,7 @@ def test_full_system_wiring_matches_the_fmus(full, full_fmus):
 def test_full_system_agreement_with_monolithic_reference_at_1e_4(full_runs, full_reference):
     s, r = summarize(full_runs[1e-4]), summarize(full_reference)
     err = compare(s, r)
-    assert err["mean_speed_rad_s"] < 5e-3
-    assert err["speed_ripple_rad_s"] < 5e-3
-    for b, e in err["rms_load_N"].items():
-        assert e < 5e-3, b
-    assert err["motor"]["current"]["rms"] < 5e-3
-    assert err["motor"]["power"]["mean"] < 5e-3
+    _assert_common_figures_agree(err)
     # block amplitude (half peak-to-peak of the block displacement over the last revolution,
     # per axis) and the largest |displacement|, 0-0.04 s at 1e-4 s: 1.1 %, 0.05 %, 0.08 % with the
     # block motion held over each step; 0.59 %, 0.13 %, 0.05 % (max |u| 0.08 %) since the master

@@ -103,6 +103,22 @@ def _rigid(params, phi, omega):
     return y
 
 
+def _stage_jacobians(params, md, omega, atol, phi, stage_phi):
+    """Free-state Jacobians at the rigid states of the grid angles ``phi`` (one revolution,
+    phi[-1] = phi[0] + 2π), linearly interpolated in φ to ``stage_phi`` (N, 3) -> (N, 3, NF, NF).
+
+    One Jacobian per grid point instead of per stage: Newton's contraction stays ~1e-2, at a
+    third of the cost (the deflections are µm: J at the rigid state is what Newton needs)."""
+    Jg = np.empty((phi.size, NF, NF))
+    _compiled.rigid_jacobians(_rigid(params, phi, omega), phi / omega, md, np.asarray(atol, dtype=float),
+                              FIDX.astype(np.int64), Jg)
+    n = phi.size - 1
+    x = np.mod(stage_phi - phi[0], TWO_PI) + phi[0]
+    k = np.clip(np.searchsorted(phi, x, side="right") - 1, 0, n - 1)
+    w = ((x - phi[k]) / (phi[k + 1] - phi[k]))[..., None, None]
+    return (1 - w) * Jg[k] + w * Jg[k + 1]
+
+
 def _newton_inverse(J, h):
     """M_k⁻¹ for M_k = I - h_k (A ⊗ I) diag(J_k1, J_k2, J_k3), all k at once, (N, 3NF, 3NF).
 
@@ -160,14 +176,7 @@ class PeriodicOrbit:
         phi_k = self.phi[:N]
         phi_s = phi_k[:, None] + self.dphi[:, None] * C_RADAU[None, :]  # (N, 3) stage angles
         self.phi_stage = phi_s
-        # Jacobians at the rigid grid states; the stages' by linear interpolation in φ (c3 = 1
-        # is the next grid point): Newton's contraction stays ~1e-2, a third of the cost
-        y_g = _rigid(params, self.phi, omega)  # (N+1, 22)
-        Jg = np.empty((N + 1, NF, NF))
-        _compiled.rigid_jacobians(y_g, self.phi / omega, md, atol, FIDX.astype(np.int64), Jg)
-        c = C_RADAU[None, :, None, None]
-        J = (1 - c) * Jg[:N, None] + c * Jg[1:, None]  # (N, 3, NF, NF)
-        self.Minv = _newton_inverse(J, self.h)  # (N, 3NF, 3NF)
+        self.Minv = _newton_inverse(_stage_jacobians(params, md, omega, atol, self.phi, phi_s), self.h)
         S = self.Minv @ np.tile(np.eye(NF), (3, 1))  # (N, 3NF, NF): stage values of e per e_k
         self.S = np.ascontiguousarray(S.reshape(N, 3, NF, NF))
         self.R = np.ascontiguousarray(self.S[:, 2])
@@ -333,13 +342,7 @@ class StepTable:
         self.n = N = max(72, int(math.ceil(TWO_PI / step)))
         self.dphi = TWO_PI / N
         phi = self.dphi * np.arange(N + 1)
-        Jg = np.empty((N + 1, NF, NF))
-        _compiled.rigid_jacobians(_rigid(params, phi, omega), phi / omega, md, np.asarray(atol, dtype=float),
-                                  FIDX.astype(np.int64), Jg)
-        x = (phi[:N, None] + step * C_RADAU[None, :]) / self.dphi  # stage angles in table units
-        i0 = np.floor(x).astype(int)
-        w = (x - i0)[:, :, None, None]
-        J = (1 - w) * Jg[i0 % N] + w * Jg[(i0 + 1) % N]  # (N, 3, NF, NF)
+        J = _stage_jacobians(params, md, omega, atol, phi, phi[:N, None] + step * C_RADAU[None, :])
         self.Minv = np.ascontiguousarray(_newton_inverse(J, np.full(N, self.h)))
         self._scale = np.asarray(atol, dtype=float)[FIDX]
         self.table = (self.Minv, self.dphi, self.omega, FIDX.astype(np.int64), A_RADAU, np.ascontiguousarray(LAG))

@@ -512,7 +512,7 @@ class Simulator:
                 out = np.empty(len(OUTPUT_NAMES))
                 code = _compiled.periodic_advance_out(
                     st.phi_ref + st.omega * (t_end - st.t_ref), st.ist, st.e, st.Z, st.yg, orb.table, orb.md, orb._scale,
-                    self._newton_tol, 8, self._switch_tol, self._vol, self._clear, out)
+                    self._newton_tol, self._newton_maxiter, self._switch_tol, self._vol, self._clear, out)
                 if code == 0:  # (2: a non-finite output, 1: Newton failed -- the general path below)
                     st._t = t_end
                     new.t_in, new.held, new.out, new.outputs_for = state.t, inputs.key(), out, inputs
@@ -571,7 +571,8 @@ class Simulator:
                 st = new.stepper
                 orb = self.orbit(st.omega)
                 phis = st.phi_ref + st.omega * (times[i:] - st.t_ref)
-                args = (orb.table, orb.md, orb._scale, self._newton_tol, 8, self._switch_tol, self._vol, self._clear)
+                args = (orb.table, orb.md, orb._scale, self._newton_tol, self._newton_maxiter, self._switch_tol,
+                        self._vol, self._clear)
                 done = _compiled.periodic_trajectory(phis, st.ist, st.e, st.Z, st.yg, *args, out[i:])
                 if 0 < done < phis.size:  # failed at point done: the copy went past the last good point
                     new = state.copy()
@@ -633,7 +634,7 @@ class Simulator:
                 st.radau = None
             phi_end = st.phi_ref + speed * (t_end - st.t_ref)
             code = _compiled.periodic_advance(phi_end, st.ist, st.e, st.Z, st.yg, orb.table, orb.md, orb._scale,
-                                              self._newton_tol, 8, self._switch_tol)
+                                              self._newton_tol, self._newton_maxiter, self._switch_tol)
             if code == 0:
                 st._t = t_end
                 return
@@ -676,7 +677,7 @@ class Simulator:
             st.hsub = hkey
             tab = self._step_table(speed, hkey)
             done = _compiled.table_advance(st.t, m, span / m, st.yg, st.Z, st.ist, tab.table, md, tab._scale,
-                                           self._newton_tol, 8)
+                                           self._newton_tol, self._newton_maxiter)
             if done == m:
                 st._t = t_end
             else:  # Newton failed on sub-step `done`: the adaptive Radau from there
@@ -706,6 +707,7 @@ class Simulator:
             self._tables[(speed, h)] = tab
         return tab
 
+    _newton_maxiter = 8  # grid and table Newton: iterations before the step goes to Radau
     _newton_tol = 1e-2  # grid Newton: converged when the correction is below 1e-2 atol units
     _switch_tol = 1.0  # the linear deviation takes over when the predictor's error is < 1 atol unit
 
