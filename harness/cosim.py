@@ -156,7 +156,7 @@ class _Slave:
         md = self.inst.md
         self.outputs = tuple(v.name for v in md.modelVariables if v.causality == "output")
         self.inputs = tuple(v.name for v in md.modelVariables if v.causality == "input")
-        self.out_vrs = [self.inst.vr[n] for n in self.outputs]
+        self._out_io = self.inst.reals(self.outputs)
         self.can_state = bool(md.coSimulation.canGetAndSetFMUstate)
         self.index = {n: i for i, n in enumerate(self.outputs)}
 
@@ -169,7 +169,7 @@ class _Slave:
             raise CosimError(f"FMU {self.name!r} ({self.path.name}): {what} failed: {exc}") from None
 
     def read(self) -> np.ndarray:
-        return np.array(self.call("fmi2GetReal", self.inst.get, self.out_vrs), dtype=float)
+        return np.array(self.call("fmi2GetReal", self._out_io.get), dtype=float)
 
     def set_reals(self, values: dict) -> None:
         if values:

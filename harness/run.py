@@ -229,6 +229,10 @@ class FmuInstance:
     def get(self, vrs) -> list:
         return self.fmu.getReal(vrs)
 
+    def reals(self, names) -> "RealIO":
+        """Per-step fmi2GetReal/fmi2SetReal of the Real variables ``names`` (see RealIO)."""
+        return RealIO(self.fmu, [self.vr[n] for n in names])
+
     def do_step(self, t: float, h: float) -> None:
         self._call(f"the step at t = {t:.6g} s (fmi2DoStep)", self.fmu.doStep, t, h)
 
@@ -239,6 +243,30 @@ class FmuInstance:
                 self.fmu.terminate()
             with contextlib.suppress(Exception):
                 self.fmu.freeInstance()
+
+
+class RealIO:
+    """fmi2GetReal / fmi2SetReal of one fixed list of Real value references through
+    preallocated ctypes arrays. fmpy's ``getReal``/``setReal`` build both arrays on every
+    call, ~14 µs per step on a trivial FMU (benchmarks/bench_fmu_overhead.py); these call
+    the same fmpy-wrapped FMI functions (a failing status still raises) without that."""
+
+    def __init__(self, fmu, vrs):
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+        self.n = len(vrs)
+        self._fmu = fmu
+        self._vr = (fmi2ValueReference * self.n)(*vrs)
+        self._val = (fmi2Real * self.n)()
+        self._get, self._set = fmu.fmi2GetReal, fmu.fmi2SetReal
+
+    def get(self) -> list:
+        self._get(self._fmu.component, self._vr, self.n, self._val)
+        return self._val[:]
+
+    def set(self, values) -> None:
+        self._val[:] = values  # (a sequence of exactly n numbers)
+        self._set(self._fmu.component, self._vr, self.n, self._val)
 
 
 @contextlib.contextmanager
@@ -417,10 +445,9 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
         if pressure is not None:
             init["pressure"] = pressure(float(values.get("initial_crank_angle", 0.0)))
         inst.initialize(init)
-        out_vrs = [inst.vr[name] for name in OUTPUT_NAMES]
+        out_io = inst.reals(OUTPUT_NAMES)
         i_phi, i_speed = OUT["crank.angle"], OUT["crank.speed"]
-        torque_vr = [inst.vr["torque"]]
-        pressure_vr = [inst.vr["pressure"]]
+        torque_io, pressure_io = inst.reals(["torque"]), inst.reals(["pressure"])
         if csv_path is not None:
             fh = open(csv_path, "w", newline="", encoding="utf-8")
             writer = csv.writer(fh)
@@ -431,18 +458,18 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
                 writer.writerow([f"{t:.9g}", f"{math.degrees(row[i_phi]) % 360.0:.6f}",
                                  *(f"{v:.9g}" for v in row)])
 
-        state_vrs = [inst.vr["crank.angle"], inst.vr["crank.speed"]]
+        state_io = inst.reals(["crank.angle", "crank.speed"])
 
         def feed(phi, speed):
             """Inputs held over the coming step, from the crank angle and speed at its start."""
             if drive == "torque":
-                inst.fmu.setReal(torque_vr, [torque(phi + 0.5 * h * speed)])
+                torque_io.set([torque(phi + 0.5 * h * speed)])
             if pressure is not None:
-                inst.fmu.setReal(pressure_vr, [pressure(phi + pressure_lead * h * speed)])
+                pressure_io.set([pressure(phi + pressure_lead * h * speed)])
 
         if refresh_outputs:
-            feed(*inst.get(state_vrs))
-        row = inst.get(out_vrs)
+            feed(*state_io.get())
+        row = out_io.get()
         record(0.0, row)
         prev = summary = None
         change = None
@@ -458,8 +485,8 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
                     feed(row[i_phi], row[i_speed])
                 inst.do_step(t, h)
                 if refresh_outputs:  # inputs of the next step first: outputs then reflect them
-                    feed(*inst.get(state_vrs))
-                row = inst.get(out_vrs)
+                    feed(*state_io.get())
+                row = out_io.get()
                 t1 = (c * n + k + 1) * h
                 record(t1, row)
                 cycle_t.append(t1)

@@ -19,13 +19,14 @@ import ctypes
 import importlib
 import json
 import math
+import operator
 import pickle
 import re
 import sys
 import traceback
 from abc import abstractmethod
 from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional, Sequence
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
@@ -40,6 +41,18 @@ INSTANTIATED, INITIALIZING, STEPPING, TERMINATED = (
 
 # module name -> (sources digest, resources folder) of the first FMU that loaded it
 _LOADED_CODE: Dict[str, tuple] = {}
+
+
+def values_getter(names: Sequence[str]) -> Callable[[dict], tuple]:
+    """A function: values dict -> tuple of the values of ``names`` (in C: the per-step
+    reads of a few dozen values cost ~1 µs instead of ~3 µs for a comprehension)."""
+    names = tuple(names)
+    if len(names) == 1:
+        name = names[0]
+        return lambda values: (values[name],)
+    if not names:
+        return lambda values: ()
+    return operator.itemgetter(*names)
 
 
 class FmuError(Exception):
@@ -169,20 +182,24 @@ class Facade(Fmi2Slave):
         """What a failed call must restore. ``outputs_only``: of the values only the outputs
         (a step writes nothing else: inputs and parameters only change through fmi2Set*)."""
         if outputs_only:
-            names = self.__dict__.get("_output_names_all")
-            if names is None:
-                names = self._output_names_all = [n for n, s in self.specs.items() if s.causality == "output"]
-            values = {n: self.values[n] for n in names}
+            values = self._output_reader()(self.values)
         else:
             values = dict(self.values)
         return {"values": values, "partial": outputs_only,
                 "state": copy.deepcopy(self.state) if deep else self.state,
                 "phase": self.phase, "time": self.time}
 
+    def _output_reader(self) -> Callable[[dict], tuple]:
+        reader = self.__dict__.get("_outputs_reader")
+        if reader is None:
+            self._output_names_all = [n for n, s in self.specs.items() if s.causality == "output"]
+            reader = self._outputs_reader = values_getter(self._output_names_all)
+        return reader
+
     def _restore(self, snap: dict) -> None:
         self._version = self.__dict__.get("_version", 0) + 1  # values may change: caches keyed by it drop
         if snap.get("partial"):
-            self.values.update(snap["values"])
+            self.values.update(zip(self._output_names_all, snap["values"]))
         else:
             self.values = dict(snap["values"])
         self.state = copy.deepcopy(snap["state"])
@@ -195,15 +212,15 @@ class Facade(Fmi2Slave):
             raise FmuError("; ".join(problems))
 
     def _check_outputs(self) -> None:
-        # Per step: all Real outputs finite (one pass), bounds only where declared.
+        # Per step: all Real outputs finite (one pass: a sum of finite values is finite
+        # unless it overflows, which only costs the full check), bounds only where declared.
         cache = self.__dict__.get("_out_check")
         if cache is None:
             reals = [s.name for s in self.specs.values() if s.causality == "output" and s.is_real]
             bounded = [s for s in self.specs.values() if s.causality == "output" and s.bounded]
-            cache = self._out_check = (reals, bounded)
+            cache = self._out_check = (values_getter(reals), bounded)
         reals, bounded = cache
-        v = self.values
-        if not all(map(math.isfinite, [v[n] for n in reals])) or bounded:
+        if bounded or not math.isfinite(sum(reals(self.values))):
             self._check_values(("output",))
 
     def _check_step_values(self) -> None:
@@ -217,8 +234,8 @@ class Facade(Fmi2Slave):
         if specs is None:
             specs = self._step_specs = [s for s in self.specs.values() if s.causality == "input" or (
                 s.causality == "parameter" and s.variability == "tunable")]
-            self._step_names = [s.name for s in specs]
-        current = [self.values[n] for n in self._step_names]
+            self._step_reader = values_getter([s.name for s in specs])
+        current = self._step_reader(self.values)
         last = self.__dict__.get("_step_checked")
         if current != last:
             # only the values that changed since they last passed (usually one or two inputs)
@@ -344,10 +361,13 @@ class Facade(Fmi2Slave):
     def get_real(self, vrs):
         try:
             # pythonfmu's get_real calls one bound getter per variable; this reads the
-            # values directly (the same values, 3x faster for a few dozen outputs)
-            names = self._real_names
-            values = self.values
-            return [values[names[vr]] for vr in vrs]
+            # values directly (the same values, ~5x faster for a few dozen outputs), with
+            # the reader of the last list of value references kept (importers repeat it)
+            last = self.__dict__.get("_get_real_last")
+            if last is None or last[0] != vrs:
+                names = self._real_names
+                last = self._get_real_last = (list(vrs), values_getter([names[vr] for vr in vrs]))
+            return list(last[1](self.values))
         except KeyError:
             return self._get("real", vrs)  # not a Real: pythonfmu raises the right error
         except Exception as exc:

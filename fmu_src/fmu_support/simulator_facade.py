@@ -26,7 +26,7 @@ from __future__ import annotations
 from abc import abstractmethod
 from typing import Any, Sequence
 
-from .facade import INITIALIZING, Facade, FmuError
+from .facade import INITIALIZING, Facade, FmuError, values_getter
 
 
 class SimulatorFacade(Facade):
@@ -113,8 +113,10 @@ class SimulatorFacade(Facade):
         version = self.__dict__.get("_version", 0)
         if cache is not None and cache[0] == version:
             return cache[1]
-        v = self.values
-        key = tuple(v[n] for n in self.input_names)
+        reader = self.__dict__.get("_input_reader")
+        if reader is None:
+            reader = self._input_reader = values_getter(self.input_names)
+        key = reader(self.values)
         self._key_cache = (version, key)
         return key
 
