@@ -3,7 +3,10 @@
 Measures one communication step as an importer does it -- fmi2SetReal(speed, pressure)
 + fmi2DoStep + fmi2GetReal(all outputs) through fmpy -- against calling
 Simulator.advance + Simulator.outputs directly, and prints microseconds per step (best of
---repeat runs: the machine's speed varies with other load). Models: ``periodic`` (default:
+--repeat runs: the machine's speed varies with other load). Two ways through fmpy: its
+setReal/getReal wrappers (which build the ctypes arrays on every call) and fmpy's FMI
+functions with preallocated arrays (harness.run.RealIO, what the harness does and what a
+compiled importer pays); and the same for a trivial FMU (the importer's floor). Models: ``periodic`` (default:
 the flexible model with the periodic solver, ~14 us of physics per step, the steadiest
 reference), ``pinned`` (the pressure through the input port; its numpy physics costs
 ~400 us per step and varies by +-100 us, which buries the overhead), ``flexible`` (Radau).
@@ -66,7 +69,17 @@ def _instance(fmu, name):
     return inst, vr
 
 
-def bench_fmpy(fmu, model, n, h, omega, cycle):
+def _io(inst, in_vrs, out_vrs, io):
+    """(set(values), get()) of fmi2SetReal/fmi2GetReal: fmpy's wrappers or preallocated arrays."""
+    if io == "arrays":
+        from harness.run import RealIO
+
+        i, o = RealIO(inst, in_vrs), RealIO(inst, out_vrs)
+        return i.set, o.get
+    return (lambda values: inst.setReal(in_vrs, values)), (lambda: inst.getReal(out_vrs))
+
+
+def bench_fmpy(fmu, model, n, h, omega, cycle, io):
     _, _, start, pressure = _setup(model, omega, cycle)
     inst, vr = _instance(fmu, "bench")
     inst.setString([vr[k] for k in start], list(start.values()))
@@ -75,13 +88,14 @@ def bench_fmpy(fmu, model, n, h, omega, cycle):
         inst.setReal([vr["pressure"]], [pressure(0.0)])
     inst.exitInitializationMode()
     in_vrs = [vr["speed"], vr["pressure"]] if pressure is not None else [vr["speed"]]
-    out_vrs = [vr[n] for n in simulation.OUTPUT_NAMES]
+    put, get = _io(inst, in_vrs, [vr[n] for n in simulation.OUTPUT_NAMES], io)
+    feed = [[omega, pressure(omega * k * h)] if pressure is not None else [omega] for k in range(n)]
     t = 0.0
     start_t = time.perf_counter()
     for k in range(n):
-        inst.setReal(in_vrs, [omega, pressure(omega * t)] if pressure is not None else [omega])
+        put(feed[k])
         inst.doStep(t, h)
-        out = inst.getReal(out_vrs)
+        out = get()
         t += h
     elapsed = (time.perf_counter() - start_t) / n * 1e6
     inst.terminate()
@@ -89,7 +103,7 @@ def bench_fmpy(fmu, model, n, h, omega, cycle):
     return elapsed, out
 
 
-def bench_floor(n, h):
+def bench_floor(n, h, io):
     """The importer's floor: the trivial ToyOscillator FMU (same facade base) driven the same
     way, fmi2SetReal(2 inputs) + fmi2DoStep + fmi2GetReal(48 values) -- what fmpy, pythonfmu
     and the facade cost with no physics to speak of."""
@@ -98,14 +112,13 @@ def bench_floor(n, h):
     fmu = build_fmu(REPO / "fmu_src" / "ToyOscillator.py", Path(tempfile.mkdtemp(prefix="bench_toy_")), [], ["numpy"])
     inst, vr = _instance(fmu, "toy")
     inst.exitInitializationMode()
-    in_vrs = [vr["F"], vr["F"]]
-    out_vrs = [vr["x"], vr["v"]] * 24
+    put, get = _io(inst, [vr["F"], vr["F"]], [vr["x"], vr["v"]] * 24, io)
     t = 0.0
     start = time.perf_counter()
     for k in range(n):
-        inst.setReal(in_vrs, [0.0, 0.0])
+        put([0.0, 0.0])
         inst.doStep(t, h)
-        inst.getReal(out_vrs)
+        get()
         t += h
     elapsed = (time.perf_counter() - start) / n * 1e6
     inst.terminate()
@@ -126,15 +139,15 @@ def main(argv=None) -> int:
     fmu = build_one("CompressorDynamics", out_dir)
     bench_direct(args.model, 20, h, omega, cycle)  # load the kernels
     direct, ref = min(bench_direct(args.model, args.steps, h, omega, cycle) for _ in range(args.repeat))
-    via_fmu, got = min(bench_fmpy(fmu, args.model, args.steps, h, omega, cycle) for _ in range(args.repeat))
-    same = max(abs(a - b) for a, b in zip(ref, got)) <= 1e-9 * max(1.0, max(abs(a) for a in ref))
     print(f"model {args.model}, {args.steps} steps of {h:g} s, {len(simulation.OUTPUT_NAMES)} outputs, best of {args.repeat}")
     print(f"direct Simulator.advance + outputs:          {direct:9.1f} us/step")
-    print(f"fmpy setReal + doStep + getReal (all outputs): {via_fmu:9.1f} us/step")
-    print(f"overhead of the FMU:                         {via_fmu - direct:9.1f} us/step "
-          f"({(via_fmu / direct - 1) * 100:.0f} %); same final outputs: {same}")
-    floor = min(bench_floor(args.steps, h) for _ in range(args.repeat))
-    print(f"floor: trivial ToyOscillator FMU, same calls:  {floor:9.1f} us/step (fmpy + pythonfmu + facade + its RK4)")
+    for io, how in (("arrays", "preallocated arrays"), ("fmpy", "fmpy's wrappers")):
+        via_fmu, got = min(bench_fmpy(fmu, args.model, args.steps, h, omega, cycle, io) for _ in range(args.repeat))
+        same = max(abs(a - b) for a, b in zip(ref, got)) <= 1e-9 * max(1.0, max(abs(a) for a in ref))
+        floor = min(bench_floor(args.steps, h, io) for _ in range(args.repeat))
+        print(f"{how}: setReal + doStep + getReal (all outputs): {via_fmu:7.1f} us/step; above the library "
+              f"{via_fmu - direct:6.1f} us/step (target <= 20); same final outputs: {same}; "
+              f"trivial ToyOscillator FMU, same calls: {floor:6.1f} us/step")
     return 0
 
 

@@ -319,6 +319,22 @@ def test_pressure_input_table_steps_match_the_exact_model():
         Simulator(P, "flexible", "speed", None, solver="periodic").initial_state(Inputs(speed=W, pressure=2e5), start="periodic")
 
 
+def test_table_newton_stops_on_the_estimated_error_left():
+    """The table steps stop Newton when θ/(1-θ) x the last correction is below 0.03 atol
+    units: on most steps after one iteration, with the numbers of a Newton converged to
+    1e-6 atol units (the estimate is right: the error left is θ-small)."""
+    n = 600
+    sim = Simulator(P, "flexible", "speed", None, solver="periodic")
+    st, rows = _fed(sim, n)
+    tight = Simulator(P, "flexible", "speed", None, solver="periodic")
+    tight._table_newton_tol = 1e-6
+    st_t, rows_t = _fed(tight, n)
+    assert max_err(rows, rows_t) < 1e-6  # measured 2.2e-7 (the step's own error: 3e-4)
+    assert 0.0 < st.stepper.theta[0] < 0.05  # measured 2.4e-3
+    per_step = st.stepper.counters["rhs_calls"] / n
+    assert per_step < 5.0 < st_t.stepper.counters["rhs_calls"] / n  # measured 4.7 (one iteration: 3) and 9.6
+
+
 def test_pressure_input_speed_ramp_takes_radau_and_returns():
     h, w2 = 1e-4, 1.02 * W
 
@@ -348,7 +364,7 @@ def test_when_grid_newton_never_converges_every_step_falls_back_to_radau():
     assert st.stepper.counters["grid_steps"] == 0 and st.stepper.radau is not None
     assert max_err(rows, ref) < 1e-4  # measured 1.4e-6 (Radau at rtol 1e-6 throughout)
     inp_sim = Simulator(P, "flexible", "speed", None, solver="periodic")
-    inp_sim._newton_tol = 0.0
+    inp_sim._table_newton_tol = 0.0
     st2, rows2 = _fed(inp_sim, 50)
     _, ref2 = _fed(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"), 50)
     assert st2.stepper.radau is not None and max_err(rows2, ref2) < 1e-4

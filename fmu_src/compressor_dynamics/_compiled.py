@@ -1288,11 +1288,16 @@ if numba is not None:
     # anywhere, Newton with the tabulated matrix of the nearest start angle (periodic.StepTable).
 
     @njit(cache=True)
-    def table_advance(t, n_sub, hs, y, Zp, ist, tab, md, scale, tol, max_iter):
+    def table_advance(t, n_sub, hs, y, Zp, ist, theta, tab, md, scale, tol, max_iter):
         """n_sub steps of size hs from the full state y at time t (in place). tab = (Minv (N, 3NF, 3NF),
         dphi of the table's start angles, omega, fidx, a_radau, lag). Zp: the last step's
-        stage values (predictor, valid if ist[2]). Returns the steps done (< n_sub: Newton failed
-        at the next one; y is the state before it)."""
+        stage values (predictor, valid if ist[2]). theta[0]: Newton's contraction measured on
+        the last step that took two iterations or more (0: none yet). Returns the steps done
+        (< n_sub: Newton failed at the next one; y is the state before it).
+
+        Converged when the error left after the last correction c_k, estimated as
+        θ/(1 - θ) c_k (Hairer & Wanner IV.8), is below tol: θ = c_k / c_(k-1) from the second
+        iteration on, on the first the stored contraction."""
         Minv, dphi, omega, fidx, a_radau, lag = tab
         N = Minv.shape[0]
         nf = fidx.shape[0]
@@ -1325,6 +1330,7 @@ if numba is not None:
                     for k in range(nf):
                         Z[i, k] = c[i] * hs * fs[fidx[k]]
             ok = False
+            prev = 0.0
             for it in range(max_iter):
                 for i in range(3):
                     for k in range(n):
@@ -1341,11 +1347,17 @@ if numba is not None:
                     for k in range(nf):
                         G[i * nf + k] = Z[i, k] - hs * (a_radau[i, 0] * F[0, k] + a_radau[i, 1] * F[1, k] + a_radau[i, 2] * F[2, k])
                 corr = _newton_update(Minv[j], G, Z, scale)
-                if corr < tol:
-                    ok = True
-                    break
                 if not corr < 1e30:
                     break
+                if it == 0:
+                    th = theta[0] if theta[0] > 0.0 else 1.0  # none measured yet: iterate once more
+                else:
+                    th = corr / prev if prev > 0.0 else 0.0
+                    theta[0] = th
+                if corr < tol or (th < 0.5 and th / (1.0 - th) * corr < tol):
+                    ok = True
+                    break
+                prev = corr
             if not ok:
                 ist[2] = 0
                 return s
@@ -1359,3 +1371,20 @@ if numba is not None:
             ist[4] += 1
             ist[5] += 1
         return n_sub
+
+    @njit(cache=True)
+    def table_advance_out(t, n_sub, hs, y, Zp, ist, theta, tab, md, scale, tol, max_iter, vol, clear, out):
+        """table_advance, then (all n_sub steps done) the outputs at t + n_sub hs into ``out``:
+        one call per communication step. Returns the steps done, or -1 if the state or an
+        output is not finite."""
+        done = table_advance(t, n_sub, hs, y, Zp, ist, theta, tab, md, scale, tol, max_iter)
+        if done < n_sub:
+            return done
+        for i in range(y.shape[0]):
+            if not math.isfinite(y[i]):
+                return -1
+        flex_outputs(t + n_sub * hs, y, md, vol, clear, out)
+        for i in range(out.shape[0]):
+            if not math.isfinite(out[i]):
+                return -1
+        return done

@@ -294,6 +294,7 @@ class PeriodicStepperState:
         self.t_ref = self._t
         self.phi_ref = float(self.yg[I_PHI])
         self.hsub = 0.0
+        self.theta = np.zeros(1)  # table steps: Newton's last measured contraction
 
     @property
     def t(self) -> float:
@@ -312,7 +313,7 @@ class PeriodicStepperState:
     def copy(self) -> "PeriodicStepperState":
         new = PeriodicStepperState.__new__(PeriodicStepperState)
         new.__dict__.update(self.__dict__)
-        for k in ("yg", "ist", "e", "Z"):
+        for k in ("yg", "ist", "e", "Z", "theta"):
             new.__dict__[k] = self.__dict__[k].copy()
         new.radau = None if self.radau is None else self.radau.copy()
         return new

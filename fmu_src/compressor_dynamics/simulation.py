@@ -676,13 +676,19 @@ class Simulator:
                 st.ist[2] = 0  # the predictor extrapolates the last step of the same size
             st.hsub = hkey
             tab = self._step_table(speed, hkey)
-            done = _compiled.table_advance(st.t, m, span / m, st.yg, st.Z, st.ist, tab.table, md, tab._scale,
-                                           self._newton_tol, self._newton_maxiter)
+            out = np.empty(len(OUTPUT_NAMES))
+            done = _compiled.table_advance_out(st.t, m, span / m, st.yg, st.Z, st.ist, st.theta, tab.table, md,
+                                               tab._scale, self._table_newton_tol, self._newton_maxiter,
+                                               self._vol, self._clear, out)
             if done == m:
                 st._t = t_end
-            else:  # Newton failed on sub-step `done`: the adaptive Radau from there
-                st.radau = _compiled.CompiledStepperState(st.t + done * span / m, st.yg.copy(), self.integrator.first_step)
-                self._advance_compiled(st.radau, t_end, inputs, state.t)
+                new.out, new.outputs_for = out, inputs  # (outputs() returns them: no second call)
+                return new
+            if done < 0:
+                raise StepFailure(f"the solution became non-finite at t = {t_end:.9g} s")
+            # Newton failed on sub-step `done`: the adaptive Radau from there
+            st.radau = _compiled.CompiledStepperState(st.t + done * span / m, st.yg.copy(), self.integrator.first_step)
+            self._advance_compiled(st.radau, t_end, inputs, state.t)
         else:
             if st.radau is None:
                 st.radau = _compiled.CompiledStepperState(st.t, st.yg.copy(), self.integrator.first_step)
@@ -700,7 +706,8 @@ class Simulator:
         if tab is None:
             from .periodic import StepTable
 
-            md = self._model_data(Inputs(speed=speed, pressure=float(self.params.shell_pressure)), 0.0)
+            # (a model data of its own: the cached one belongs to the step being taken)
+            md = self._build_model_data(Inputs(speed=speed, pressure=float(self.params.shell_pressure)))
             tab = StepTable(self.params, md, speed, self.integrator.atol, h)
             if len(self._tables) >= 4:
                 self._tables.pop(next(iter(self._tables)))
@@ -709,33 +716,49 @@ class Simulator:
 
     _newton_maxiter = 8  # grid and table Newton: iterations before the step goes to Radau
     _newton_tol = 1e-2  # grid Newton: converged when the correction is below 1e-2 atol units
+    # table steps: converged when the error left, θ/(1-θ) x the last correction, is below 0.03
+    # atol units (Hairer & Wanner's Newton tolerance; θ ~ 2e-3 measured): one iteration on
+    # most steps; the results equal those at 1e-2 to 1e-10 of the force scale (measured)
+    _table_newton_tol = 0.03
     _switch_tol = 1.0  # the linear deviation takes over when the predictor's error is < 1 atol unit
 
     def _model_data(self, inputs: Inputs, t_in: float):
         """The tuple the compiled kernels take: drive, inputs, pressure source, parameters, workspace.
 
-        Built once per Inputs object (immutable); only the ramps' origin t_in is updated."""
+        Built once per Inputs object (immutable), or updated in place when only the pressure
+        input changed; the ramps' origin t_in is set at every call. (Use it at once: the next
+        call may change it.)"""
         last, md = self._md
-        if last is not inputs:
-            if self._spec is not None:
-                kind, consts, xa, xp = self._spec
-            else:
-                consts = np.array([float(inputs.pressure), float(inputs.pressure_rate), 0.0])
-                kind, xa, xp = 0, self._nowhere, self._nowhere
-            drive = np.array([float(inputs.torque), float(inputs.torque_rate), float(inputs.speed_rate), 0.0])
-            # frame rows: 0-2 the block motion (acceleration, omega, alpha), 3-5 their rates,
-            # 6 (t_in, ramped?, 0), 7-9 the kernels' scratch for the motion at t (_compiled.frame_now)
-            frame = np.zeros((10, 3))
-            frame[0:3] = inputs.frame.matrix
-            frame[3:6] = inputs.frame_rate.matrix
-            frame[6, 1] = 0.0 if inputs.frame_rate.is_fixed else 1.0
-            md = (self.drive == "speed", drive, frame, kind, consts, xa, xp) + self._packed + (self._ws,)
+        if (last is not inputs and self._spec is None and last is not None and last.frame is inputs.frame
+                and last.frame_rate is inputs.frame_rate and last.speed_rate == inputs.speed_rate
+                and last.torque == inputs.torque and last.torque_rate == inputs.torque_rate):
+            # only the pressure input changed (every step when it is fed)
+            md[4][0], md[4][1] = float(inputs.pressure), float(inputs.pressure_rate)
+            self._md = (inputs, md)
+        elif last is not inputs:
+            md = self._build_model_data(inputs)
             self._md = (inputs, md)
         md[1][3] = t_in
         md[2][6, 0] = t_in
         if self._spec is None:
             md[4][2] = t_in
         return md
+
+    def _build_model_data(self, inputs: Inputs):
+        """A new model-data tuple for ``inputs`` (ramps from t_in = 0)."""
+        if self._spec is not None:
+            kind, consts, xa, xp = self._spec
+        else:
+            consts = np.array([float(inputs.pressure), float(inputs.pressure_rate), 0.0])
+            kind, xa, xp = 0, self._nowhere, self._nowhere
+        drive = np.array([float(inputs.torque), float(inputs.torque_rate), float(inputs.speed_rate), 0.0])
+        # frame rows: 0-2 the block motion (acceleration, omega, alpha), 3-5 their rates,
+        # 6 (t_in, ramped?, 0), 7-9 the kernels' scratch for the motion at t (_compiled.frame_now)
+        frame = np.zeros((10, 3))
+        frame[0:3] = inputs.frame.matrix
+        frame[3:6] = inputs.frame_rate.matrix
+        frame[6, 1] = 0.0 if inputs.frame_rate.is_fixed else 1.0
+        return (self.drive == "speed", drive, frame, kind, consts, xa, xp) + self._packed + (self._ws,)
 
     def _advance_compiled(self, st, t_end, inputs: Inputs, t_in: float):
         md = self._model_data(inputs, t_in)
