@@ -253,13 +253,15 @@ def main(argv=None) -> int:
     ref4 = last_cycle_summary(rl4, 1e-4)
     err_p = max_rel(last_cycle_summary(rows_p, 1e-4), ref4)
     print(f"FMU, pressure input + rate, 1e-4 s, adaptive Radau: {wall_p:7.3f} s per simulated s (target <= 0.2); "
-          f"vs library with the internal cycle {err_p * 100:.3f} %")
+          f"vs the library with the internal cycle {err_p * 100:.3f} % (the input's first-order hold of the cycle's kinks)")
+    ref_p = last_cycle_summary(rows_p, 1e-4)
     for io in ("arrays", "fmpy"):
         wall_q, rows_q, _ = min((fmu_run(fmu, 1.0, 1e-4, port=True, io=io, **{"solver.method": "periodic"})
                                  for _ in range(3)), key=lambda r: r[0])
-        err_q = max_rel(last_cycle_summary(rows_q, 1e-4), ref4)
+        err_q = max_rel(last_cycle_summary(rows_q, 1e-4), ref_p)
         print(f"FMU, pressure input + rate, 1e-4 s, periodic solver (table steps){', fmpy wrappers' if io == 'fmpy' else ''}: "
-              f"{wall_q:7.3f} s per simulated s (target <= 0.2); vs library with the internal cycle {err_q * 100:.3f} %")
+              f"{wall_q:7.3f} s per simulated s (target <= 0.2); summaries vs the adaptive Radau fed the same input "
+              f"{err_q * 100:.4f} %")
     print(f"FMU instantiation + initialisation: {t_init:.3f} s (target <= 0.5); per-step overhead: "
           f"benchmarks/bench_fmu_overhead.py")
 

@@ -180,14 +180,16 @@ def test_grid_puts_every_breakpoint_on_a_grid_point_and_refines_after_it():
     assert np.array_equal(periodic._grid(n, ()), np.linspace(0, 2 * math.pi, n + 1))
 
 
-def test_newton_inverse_by_schur_complement_is_the_inverse():
+@pytest.mark.parametrize("inverse", ["_newton_inverse", "_newton_inverse_reference"])
+def test_newton_inverse_by_schur_complement_is_the_inverse(inverse):
+    """Both the compiled Schur-complement inverse and its numpy formula invert M_k."""
     rng = np.random.default_rng(3)
     nf, m = periodic.NF, periodic.NF // 2
     J = np.zeros((4, 3, nf, nf))
     J[:, :, :m, m:] = np.eye(m)
     J[:, :, m:, :] = rng.normal(size=(4, 3, m, nf)) * 1e4
     h = np.array([1e-4, 3e-4, 5e-5, 2e-5])
-    Minv = periodic._newton_inverse(J, h)
+    Minv = getattr(periodic, inverse)(J, h)
     for k in range(4):
         Mk = np.eye(3 * nf)
         for i in range(3):

@@ -1147,15 +1147,20 @@ if numba is not None:
         ys = np.empty(2 * NQ)
         fs = np.empty(2 * NQ)
         first = 0.0
+        prev = 0.0
         for it in range(max_iter):
             _grid_stage_residual_at(k, Y[k], e, Z, tab, md, F, G, ys, fs)
             corr = _newton_update(Minv[k], G, Z, scale)
-            if it == 0:
-                first = corr
             if not math.isfinite(corr):
                 return -1, first
-            if corr < tol:
+            # converged when the correction, or from the second iteration on the error it
+            # leaves, θ/(1 - θ) c_k with θ = c_k / c_(k-1) (Hairer & Wanner IV.8), is below tol
+            th = corr / prev if it > 0 and prev > 0.0 else 1.0
+            if it == 0:
+                first = corr
+            if corr < tol or (th < 0.5 and th / (1.0 - th) * corr < tol):
                 return it + 1, first
+            prev = corr
         return -1, first
 
     @njit(cache=True)
@@ -1232,6 +1237,109 @@ if numba is not None:
         y[I_PHI] = phi_end
         y[NQ + I_PHI] = omega
         return 0
+
+    @njit(cache=True)
+    def newton_inverses(J, h, a, Minv):
+        """periodic._newton_inverse compiled: Minv[k] = (I - h_k (A ⊗ I) diag(J_k1, J_k2, J_k3))⁻¹
+        through the Schur complement Σ = I - h P Dv - h² P Dq P of the velocity blocks
+        (see there; the numpy version is the reference). J (N, 3, nf, nf), Minv (N, 3nf, 3nf)."""
+        N = J.shape[0]
+        nf = J.shape[2]
+        m = nf // 2
+        sig = np.empty((3 * m, 3 * m))
+        pdq = np.empty((3 * m, 3 * m))
+        for k in range(N):
+            hk = h[k]
+            for i in range(3):
+                for j in range(3):
+                    for r in range(m):
+                        for c in range(m):
+                            v = -hk * a[i, j] * J[k, j, m + r, m + c]
+                            for l in range(3):  # (P Dq P)_ij = Σ_l a_il a_lj Aq_l
+                                v -= hk * hk * a[i, l] * a[l, j] * J[k, l, m + r, c]
+                            if i == j and r == c:
+                                v += 1.0
+                            sig[i * m + r, j * m + c] = v
+                            pdq[i * m + r, j * m + c] = a[i, j] * J[k, j, m + r, c]
+            si = np.linalg.inv(sig)
+            vx = hk * (si @ pdq)
+            # stage-major blocks: row (i, q/q', a), column (j, q/q', b)
+            for i in range(3):
+                for j in range(3):
+                    for r in range(m):
+                        for c in range(m):
+                            xv = 0.0
+                            xx = 0.0
+                            for l in range(3):
+                                xv += a[i, l] * si[l * m + r, j * m + c]
+                                xx += a[i, l] * vx[l * m + r, j * m + c]
+                            xx *= hk
+                            if i == j and r == c:
+                                xx += 1.0
+                            Minv[k, i * nf + r, j * nf + c] = xx
+                            Minv[k, i * nf + r, j * nf + m + c] = hk * xv
+                            Minv[k, i * nf + m + r, j * nf + c] = vx[i * m + r, j * m + c]
+                            Minv[k, i * nf + m + r, j * nf + m + c] = si[i * m + r, j * m + c]
+
+    @njit(cache=True)
+    def orbit_newton_update(G, Minv, S, inv_periodic, Yg, Z, fidx, scale):
+        """One Newton update of the periodic orbit from the stage residuals G (N, 3nf), in place
+        (periodic.PeriodicOrbit._solve_orbit): ΔZ_k = -M_k⁻¹G_k + (S_k - 1 ⊗ I) Δy_k with the grid
+        corrections Δy_(k+1) = R_k Δy_k + d_k closed periodically by (I - Φ)⁻¹. Returns the
+        largest correction in tolerance units."""
+        N = G.shape[0]
+        nf = fidx.shape[0]
+        MG = np.empty((N, 3 * nf))
+        for k in range(N):
+            for r in range(3 * nf):
+                acc = 0.0
+                for q in range(3 * nf):
+                    acc += Minv[k, r, q] * G[k, q]
+                MG[k, r] = acc
+        # d_k = -[M⁻¹G]_end + (y_k + Z_k,end - y_(k+1))
+        d = np.empty((N, nf))
+        for k in range(N):
+            for j in range(nf):
+                d[k, j] = -MG[k, 2 * nf + j] + (Yg[k, fidx[j]] + Z[k, 2, j] - Yg[k + 1, fidx[j]])
+        g = np.zeros(nf)
+        tmp = np.empty(nf)
+        for k in range(N):
+            for j in range(nf):
+                acc = d[k, j]
+                for q in range(nf):
+                    acc += S[k, 2, j, q] * g[q]
+                tmp[j] = acc
+            g[:] = tmp
+        dy = np.empty((N + 1, nf))
+        for j in range(nf):
+            acc = 0.0
+            for q in range(nf):
+                acc += inv_periodic[j, q] * g[q]
+            dy[0, j] = acc
+        for k in range(N):
+            for j in range(nf):
+                acc = d[k, j]
+                for q in range(nf):
+                    acc += S[k, 2, j, q] * dy[k, q]
+                dy[k + 1, j] = acc
+        err = 0.0
+        for k in range(N + 1):
+            for j in range(nf):
+                Yg[k, fidx[j]] += dy[k, j]
+                x = abs(dy[k, j]) / scale[j]
+                if not x <= err:
+                    err = x if x == x else np.inf
+        for k in range(N):
+            for i in range(3):
+                for j in range(nf):
+                    acc = -MG[k, i * nf + j] - dy[k, j]
+                    for q in range(nf):
+                        acc += S[k, i, j, q] * dy[k, q]
+                    Z[k, i, j] += acc
+                    x = abs(acc) / scale[j]
+                    if not x <= err:
+                        err = x if x == x else np.inf
+        return err
 
     @njit(cache=True)
     def rigid_jacobians(Ys, T, md, atol, fidx, J):

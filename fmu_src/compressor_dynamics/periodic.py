@@ -120,6 +120,14 @@ def _stage_jacobians(params, md, omega, atol, phi, stage_phi):
 
 
 def _newton_inverse(J, h):
+    """M_k⁻¹ for M_k = I - h_k (A ⊗ I) diag(J_k1, J_k2, J_k3), all k, (N, 3NF, 3NF): compiled
+    (_compiled.newton_inverses, 2x faster); :func:`_newton_inverse_reference` is the formula."""
+    Minv = np.empty((J.shape[0], 3 * NF, 3 * NF))
+    _compiled.newton_inverses(np.ascontiguousarray(J), np.ascontiguousarray(h, dtype=float), A_RADAU, Minv)
+    return Minv
+
+
+def _newton_inverse_reference(J, h):
     """M_k⁻¹ for M_k = I - h_k (A ⊗ I) diag(J_k1, J_k2, J_k3), all k at once, (N, 3NF, 3NF).
 
     With y = (q, q') each J = [[0, I], [Aq, Av]]; in the (X, V) = (q-, q'-parts of all
@@ -203,23 +211,13 @@ class PeriodicOrbit:
         for k in range(N):
             Phi = R[k] @ Phi
         inv_periodic = np.linalg.inv(np.eye(NF) - Phi)  # closes the sweep: Δy_0 = (I - Φ)⁻¹ g
+        Z = np.ascontiguousarray(Z)
+        fidx = FIDX.astype(np.int64)
         for it in range(1, max_iter + 1):
-            G = self._stage_residual(Yg, Z)
-            MG = np.einsum("kij,kj->ki", self.Minv, G).reshape(N, 3, NF)
-            # Δy_{k+1} = R_k Δy_k + d_k, d_k = -[M⁻¹G]_end + (y_k + Z_end - y_{k+1}); periodic
-            d = -MG[:, 2] + (Yg[:N, FIDX] + Z[:, 2] - Yg[1:, FIDX])
-            g = np.zeros(NF)
-            for k in range(N):
-                g = R[k] @ g + d[k]
-            dy = np.empty((N + 1, NF))
-            dy[0] = inv_periodic @ g
-            for k in range(N):
-                dy[k + 1] = R[k] @ dy[k] + d[k]
-            # ΔZ_k = -M⁻¹G + (S_k - 1⊗I) Δy_k
-            dZ = -MG + np.einsum("kinm,km->kin", self.S, dy[:N]) - dy[:N, None, :]
-            Yg[:, FIDX] += dy
-            Z += dZ
-            err = max(np.max(np.abs(dy) / self._scale), np.max(np.abs(dZ) / self._scale))
+            # Δy_{k+1} = R_k Δy_k + d_k, d_k = -[M⁻¹G]_end + (y_k + Z_end - y_{k+1}), closed
+            # periodically; ΔZ_k = -M⁻¹G + (S_k - 1⊗I) Δy_k (in place, compiled)
+            err = _compiled.orbit_newton_update(self._stage_residual(Yg, Z), self.Minv, self.S, inv_periodic, Yg, Z,
+                                                fidx, self._scale)
             if err < tol:
                 break
             if not err < 1e30:  # diverging (or NaN): no point in going on
