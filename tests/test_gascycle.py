@@ -98,7 +98,10 @@ N_CYCLES = 9
 def periodic():
     """The valve model driven by the rigid slider-crank volume at 3261 rpm: 9 revolutions, the
     last one sampled at 360 points."""
-    m = valves.GasCycleModel(model="valves", rtol=1e-8)
+    # the numpy reference path: the cycle-to-cycle change after N_CYCLES is ~1e-6, at
+    # which the compiled path's rounding (equal to 1e-12, the test below) takes another
+    # reed-impact sequence
+    m = valves.GasCycleModel(model="valves", rtol=1e-8, backend="numpy")
     f, jac = m.rhs_driven(volume, volume_rate)
     st = m.initial_state(valves.GasCycleInputs(float(volume(0.0)), float(volume_rate(0.0))))
     u0 = m.internal_energy(st)
@@ -117,6 +120,36 @@ def periodic():
         rows.append(m.outputs(st, inp))
     return {"model": m, "start": start, "end": st.y.copy(), "rows": np.array(rows), "y0": y0, "u0": u0,
             "u1": m.internal_energy(st), "state": st}
+
+
+def test_valve_model_compiled_right_hand_side_equals_the_numpy_one(periodic):
+    """The numba kernel against the numpy reference over the states of a periodic cycle
+    and through every branch: reeds on the seat and on the stop (contacts), open, back-flow,
+    choked and near-equal pressures (the nozzle's linear band), both volume directions."""
+    pytest.importorskip("numba")
+    m_nb = valves.GasCycleModel(model="valves", backend="numba")
+    m_np = valves.GasCycleModel(model="valves", backend="numpy")
+    rng = np.random.default_rng(7)
+    st = periodic["state"]
+    y0 = st.y
+    K = 400
+    Y = np.tile(y0, (K, 1))
+    s, d = m_np.params.suction, m_np.params.discharge
+    Y[:, 0] *= rng.uniform(0.3, 3.0, K)  # pressures from below suction to above discharge
+    Y[:, 1] *= rng.uniform(0.8, 1.4, K)
+    Y[:, 2] = rng.uniform(-0.2, 1.2, K) * s.max_lift
+    Y[:, 3] = rng.normal(0.0, 2.0, K)
+    Y[:, 4] = rng.uniform(-0.2, 1.2, K) * d.max_lift
+    Y[:, 5] = rng.normal(0.0, 2.0, K)
+    V = volume(rng.uniform(0.0, PERIOD, K))
+    Vd = rng.normal(0.0, 1e-3, K)
+    a, b = m_nb.derivatives(Y, V, Vd), m_np.derivatives(Y, V, Vd)
+    scale = np.max(np.abs(b), axis=0)
+    assert np.max(np.abs(a - b) / scale) < 1e-12
+    x, z = m_nb.derivatives(y0, V[0], Vd[0]), m_np.derivatives(y0, V[0], Vd[0])
+    assert x.shape == z.shape == (11,) and np.allclose(x, z, rtol=1e-13, atol=0.0)
+    with pytest.raises(ValueError, match="backend must be 'auto', 'numba' or 'numpy', got 'c'"):
+        valves.GasCycleModel(backend="c")
 
 
 def test_valve_model_reaches_a_periodic_cycle_with_mass_conservation(periodic):

@@ -1496,3 +1496,73 @@ if numba is not None:
             if not math.isfinite(out[i]):
                 return -1
         return done
+
+
+# ------------------------------------------------------------------------------------------
+# The gas cycle's valve model (valves.GasCycleModel, model "valves"): its right-hand side
+# point by point, the numpy version (valves.GasCycleModel.derivatives) the reference.
+# prm: GAS_* below, then the suction and the discharge reed, VALVE_* each.
+GAS_R, GAS_CP, GAS_CV, GAS_GAMMA, GAS_PS, GAS_TS, GAS_PD, GAS_TD, GAS_BAND, GAS_PSI_BAND = range(10)
+VALVE_CD, VALVE_D, VALVE_AREA, VALVE_XMAX, VALVE_KC, VALVE_CC, VALVE_AF, VALVE_PRE, VALVE_K, VALVE_C, VALVE_M = range(11)
+GAS_N, VALVE_N = 10, 11
+
+if numba is not None:
+
+    @njit(cache=True)
+    def _gas_psi(r, g):
+        v = 2.0 * g / (g - 1.0) * (r ** (2.0 / g) - r ** ((g + 1.0) / g))
+        return math.sqrt(v) if v > 0.0 else 0.0
+
+    @njit(cache=True)
+    def _gas_nozzle(area, p_a, t_a, p_b, t_b, prm):
+        fwd = p_a >= p_b
+        p_u, p_dn, t_u = (p_a, p_b, t_a) if fwd else (p_b, p_a, t_b)
+        g = prm[GAS_GAMMA]
+        r_crit = (2.0 / (g + 1.0)) ** (g / (g - 1.0))
+        r = p_dn / p_u
+        if r < r_crit:
+            r = r_crit
+        s = 1.0 - r
+        band = prm[GAS_BAND]
+        ps = prm[GAS_PSI_BAND] * s / band if s < band else _gas_psi(r, g)
+        m = area * p_u / math.sqrt(prm[GAS_R] * t_u) * ps
+        return m if fwd else -m
+
+    @njit(cache=True)
+    def _gas_area(prm, o, x):
+        x = min(max(x, 0.0), prm[o + VALVE_XMAX])
+        return prm[o + VALVE_CD] * min(math.pi * prm[o + VALVE_D] * x, prm[o + VALVE_AREA])
+
+    @njit(cache=True)
+    def _gas_reed(prm, o, x, xd, dp):
+        kc, cc = prm[o + VALVE_KC], prm[o + VALVE_CC]
+        seat = max(-kc * x - cc * xd, 0.0) if x < 0.0 else 0.0
+        xmax = prm[o + VALVE_XMAX]
+        stop = max(kc * (x - xmax) + cc * xd, 0.0) if x > xmax else 0.0
+        f = prm[o + VALVE_AF] * dp - prm[o + VALVE_PRE] - prm[o + VALVE_K] * x - prm[o + VALVE_C] * xd + seat - stop
+        return f / prm[o + VALVE_M]
+
+    @njit(cache=True)
+    def gas_valves_derivatives(Y, V, Vd, prm, out):
+        """dy/dt of the valve model at the K states Y (K, 11), volumes V (K,), rates Vd (K,)."""
+        R, cp, cv = prm[GAS_R], prm[GAS_CP], prm[GAS_CV]
+        ps, ts, pd, td = prm[GAS_PS], prm[GAS_TS], prm[GAS_PD], prm[GAS_TD]
+        so, do = GAS_N, GAS_N + VALVE_N
+        for k in range(Y.shape[0]):
+            m, T = Y[k, 0], Y[k, 1]
+            pr = m * R * T / V[k]
+            ms = _gas_nozzle(_gas_area(prm, so, Y[k, 2]), ps, ts, pr, T, prm)
+            md = _gas_nozzle(_gas_area(prm, do, Y[k, 4]), pr, T, pd, td, prm)
+            hs = cp * ms * (ts if ms > 0.0 else T)
+            hd = cp * md * (T if md > 0.0 else td)
+            out[k, 0] = ms - md
+            out[k, 1] = (hs - hd - pr * Vd[k] - cv * T * (ms - md)) / (m * cv)
+            out[k, 2] = Y[k, 3]
+            out[k, 3] = _gas_reed(prm, so, Y[k, 2], Y[k, 3], ps - pr)
+            out[k, 4] = Y[k, 5]
+            out[k, 5] = _gas_reed(prm, do, Y[k, 4], Y[k, 5], pr - pd)
+            out[k, 6] = ms
+            out[k, 7] = md
+            out[k, 8] = hs
+            out[k, 9] = hd
+            out[k, 10] = -pr * Vd[k]

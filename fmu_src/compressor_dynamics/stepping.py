@@ -22,7 +22,27 @@ import copy
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import lu_factor, lu_solve
+from scipy.linalg import lapack
+
+# LAPACK's LU directly: scipy.linalg.lu_factor / lu_solve cost ~8-10 µs per call in their
+# Python wrappers for these 10-20 unknowns, getrf / getrs ~1-2 µs (the same factors and
+# solutions, bit for bit). A singular matrix gives inf/nan solutions, as lu_factor's does
+# after its warning, and the Newton iteration then fails on them.
+_GETRF = {k: lapack.get_lapack_funcs("getrf", (np.empty((1, 1), dtype=k),)) for k in (float, complex)}
+_GETRS = {k: lapack.get_lapack_funcs("getrs", (np.empty((1, 1), dtype=k),)) for k in (float, complex)}
+
+
+def lu_factor(a, check_finite=False):
+    """(LU, pivots) of a square real or complex matrix, as scipy.linalg.lu_factor."""
+    lu, piv, _ = _GETRF[complex if np.iscomplexobj(a) else float](a)
+    return lu, piv
+
+
+def lu_solve(lu_piv, b, check_finite=False):
+    """x with A x = b from lu_factor's (LU, pivots), as scipy.linalg.lu_solve."""
+    lu, piv = lu_piv
+    x, _ = _GETRS[complex if np.iscomplexobj(lu) else float](lu, piv, b)
+    return x
 
 _S6 = 6**0.5
 _C = np.array([(4 - _S6) / 10, (4 + _S6) / 10, 1.0])

@@ -358,6 +358,21 @@ class GasCycleState(SteppedState):
         return copy.deepcopy(self)
 
 
+def _gas_kernel_parameters(p: GasCycleParams) -> np.ndarray:
+    """The flat parameter array of _compiled.gas_valves_derivatives (its GAS_*, VALVE_* order)."""
+    gamma = p.gamma
+    head = [p.gas_constant, p.cp, p.cv, gamma, p.suction_pressure, p.suction_temperature,
+            p.discharge_pressure, p.discharge_temperature, _LINEAR_BAND,
+            float(np.sqrt(max(2 * gamma / (gamma - 1) * ((1.0 - _LINEAR_BAND) ** (2 / gamma)
+                                                        - (1.0 - _LINEAR_BAND) ** ((gamma + 1) / gamma)), 0.0)))]
+
+    def valve(v: ValveParams):
+        return [v.discharge_coefficient, v.port_diameter, v.port_area, v.max_lift, v.contact_stiffness,
+                v.contact_damping, v.force_area, v.preload, v.stiffness, v.damping, v.mass]
+
+    return np.array(head + valve(p.suction) + valve(p.discharge), dtype=float)
+
+
 # ------------------------------------------------------------------------------- the model
 I_M, I_T, I_XS, I_VS, I_XD, I_VD = range(6)
 N_ACC = 5  # accumulators M_s, M_d, H_s, H_d, W
@@ -378,9 +393,11 @@ class GasCycleModel:
     """
 
     def __init__(self, params: GasCycleParams | None = None, model: str = "valves",
-                 rtol: float = 1e-7, atol_scale: float = 1e-6, max_step: float = 1e-3):
+                 rtol: float = 1e-7, atol_scale: float = 1e-6, max_step: float = 1e-3, backend: str = "auto"):
         if model not in MODELS:
             raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+        if backend not in ("auto", "numba", "numpy"):
+            raise ValueError(f"backend must be 'auto', 'numba' or 'numpy', got {backend!r}")
         self.params = params = GasCycleParams() if params is None else params
         self.model = model
         self.cycle = gas.IdealCycle(params.compressor)
@@ -398,6 +415,14 @@ class GasCycleModel:
         self.scale = np.array(scale)
         self.integrator = Radau5(rtol=rtol, atol=atol_scale * self.scale, max_step=max_step, first_step=1e-6)
         self.n = self.scale.size
+        # the valve model's right-hand side compiled (~50x fewer µs per call than the numpy
+        # path on these few states; the numpy path is the reference and the fallback)
+        from . import _compiled
+
+        if backend == "numba" and not _compiled.available():
+            raise ValueError("backend 'numba' needs numba (pip install numba)")
+        self.backend = "numba" if backend != "numpy" and _compiled.available() else "numpy"
+        self._prm = _gas_kernel_parameters(params) if model == "valves" else None
 
     # -- inputs -------------------------------------------------------------------------
     def check_inputs(self, inputs: GasCycleInputs) -> GasCycleInputs:
@@ -419,6 +444,13 @@ class GasCycleModel:
         """
         Y = np.atleast_2d(np.asarray(y, dtype=float))
         K = Y.shape[0]
+        if self.backend == "numba" and self.model == "valves":
+            from ._compiled import gas_valves_derivatives
+
+            out = np.empty_like(Y)
+            gas_valves_derivatives(np.ascontiguousarray(Y), np.ascontiguousarray(np.broadcast_to(volume, (K,)), dtype=float),
+                                   np.ascontiguousarray(np.broadcast_to(volume_rate, (K,)), dtype=float), self._prm, out)
+            return out if np.ndim(y) == 2 else out[0]
         V = np.broadcast_to(np.asarray(volume, float), (K,))
         Vd = np.broadcast_to(np.asarray(volume_rate, float), (K,))
         out = np.zeros_like(Y)
