@@ -46,7 +46,6 @@ must hand over its load torque without the rotor's own spin-inertia term
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -437,7 +436,10 @@ class MotorState(SteppedState):
         return float(self.stepper.y[-1])
 
     def copy(self) -> "MotorState":
-        return copy.deepcopy(self)
+        return MotorState(self.stepper.copy(), self.held)  # held: a tuple of floats, shared safely
+
+    def __deepcopy__(self, memo):
+        return self.copy()
 
 
 class InductionMotor:

@@ -138,6 +138,9 @@ class SimState(SteppedState):
         # written in place (a new array per step)
         return SimState(self.stepper.copy(), self.held, self.t_in, self.outputs_for, self.out)
 
+    def __deepcopy__(self, memo):  # (an FMU's state snapshot: the exact copy, without walking Inputs)
+        return self.copy()
+
 
 def _check_finite(name, v, lo=-math.inf, hi=math.inf):
     if v is None:

@@ -126,6 +126,9 @@ class StepperState:
         new.counters = copy.copy(self.counters)
         return new
 
+    def __deepcopy__(self, memo):  # (an FMU's state snapshot: copy() is exact, and ~10x cheaper)
+        return self.copy()
+
     def forget_history(self) -> None:
         """Drop what depends on the right-hand side's inputs (call when they change).
 

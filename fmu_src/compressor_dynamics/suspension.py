@@ -42,7 +42,6 @@ rotor (for a speed-driven CompressorDynamics: -shaft.torque).
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass, field
 
@@ -363,7 +362,10 @@ class SuspensionState:
     t_in: float = 0.0
 
     def copy(self) -> "SuspensionState":
-        return copy.deepcopy(self)
+        return SuspensionState(float(self.t), self.y.copy(), float(self.t_in))
+
+    def __deepcopy__(self, memo):
+        return self.copy()
 
 
 # ------------------------------------------------------------------------------ the model

@@ -36,7 +36,6 @@ keeps only the five accumulators.
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass, field
 
@@ -355,7 +354,11 @@ class GasCycleState(SteppedState):
     v_end: float | None = None  # the extrapolated volume at stepper.t, where the next step starts
 
     def copy(self) -> "GasCycleState":
-        return copy.deepcopy(self)
+        # held: a tuple of floats, shared safely
+        return GasCycleState(self.stepper.copy(), self.t_in, self.held, self.v_end)
+
+    def __deepcopy__(self, memo):
+        return self.copy()
 
 
 def _gas_kernel_parameters(p: GasCycleParams) -> np.ndarray:
