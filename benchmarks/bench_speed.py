@@ -280,6 +280,7 @@ def main(argv=None) -> int:
         w, sol = scipy_baseline(method, seconds)
         print(f"  scipy {method:5s}: {w:7.3f} s, {sol.t.size - 1} steps ({(sol.t.size - 1) * T_REV / seconds:.0f} per revolution), "
               f"{w / own:.1f}x this stepper, status {sol.status}")
+    memory_run(0.01, "periodic")  # a child that compiles whatever kernel is not cached yet (~300 MB while compiling)
     for secs in (10.0, 100.0):
         mb, w = memory_run(secs, "periodic")
         print(f"streamed run of {secs:g} s simulated, periodic solver: peak RSS {mb:.0f} MB, {w:.1f} s wall (process included)")
