@@ -230,8 +230,10 @@ class FmuInstance:
         return self.fmu.getReal(vrs)
 
     def reals(self, names) -> "RealIO":
-        """Per-step fmi2GetReal/fmi2SetReal of the Real variables ``names`` (see RealIO)."""
-        return RealIO(self.fmu, [self.vr[n] for n in names])
+        """Per-step fmi2GetReal/fmi2SetReal of the Real variables ``names`` (see RealIO); a
+        rejected call raises RunError with the FMU's message, as the other calls do."""
+        names = list(names)
+        return RealIO(self.fmu, [self.vr[n] for n in names], call=self._call, what=", ".join(names))
 
     def do_step(self, t: float, h: float) -> None:
         self._call(f"the step at t = {t:.6g} s (fmi2DoStep)", self.fmu.doStep, t, h)
@@ -251,7 +253,7 @@ class RealIO:
     call, ~14 µs per step on a trivial FMU (benchmarks/bench_fmu_overhead.py); these call
     the same fmpy-wrapped FMI functions (a failing status still raises) without that."""
 
-    def __init__(self, fmu, vrs):
+    def __init__(self, fmu, vrs, call=None, what: str = ""):
         from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
         self.n = len(vrs)
@@ -259,14 +261,23 @@ class RealIO:
         self._vr = (fmi2ValueReference * self.n)(*vrs)
         self._val = (fmi2Real * self.n)()
         self._get, self._set = fmu.fmi2GetReal, fmu.fmi2SetReal
+        # call(what, fn, *args): FmuInstance._call, which turns a failing status into RunError
+        self._call = call
+        self._what_get, self._what_set = f"fmi2GetReal({what})", f"fmi2SetReal({what})"
 
     def get(self) -> list:
-        self._get(self._fmu.component, self._vr, self.n, self._val)
+        if self._call is None:
+            self._get(self._fmu.component, self._vr, self.n, self._val)
+        else:
+            self._call(self._what_get, self._get, self._fmu.component, self._vr, self.n, self._val)
         return self._val[:]
 
     def set(self, values) -> None:
         self._val[:] = values  # (a sequence of exactly n numbers)
-        self._set(self._fmu.component, self._vr, self.n, self._val)
+        if self._call is None:
+            self._set(self._fmu.component, self._vr, self.n, self._val)
+        else:
+            self._call(self._what_set, self._set, self._fmu.component, self._vr, self.n, self._val)
 
 
 @contextlib.contextmanager

@@ -162,6 +162,25 @@ def test_torque_drive_feeds_the_pinned_torque(build_dir, tmp_path):
     assert abs(speed.mean() / (3261 * 2 * 3.141592653589793 / 60) - 1) < 0.01
 
 
+def test_a_rejected_input_value_is_a_run_error_naming_it(build_dir):
+    """The per-step setReal of run_model (preallocated arrays) maps a rejected value to the
+    FMU's message, as every other call does (it once escaped as fmpy's bare 'status 4')."""
+    from fmpy import read_model_description
+
+    from harness import run as R
+
+    fmu = build_dir / "CompressorDynamics.fmu"
+    values = {**R.start_values(read_model_description(str(fmu))), "pressure_source": "input"}
+    calls = []
+
+    def pressure(phi):
+        calls.append(phi)
+        return 2e5 if len(calls) < 20 else float("nan")
+
+    with R.quiet_stderr(), pytest.raises(R.RunError, match=r"rejected fmi2SetReal\(pressure\): pressure must be finite, got nan"):
+        R.run_model(fmu, "pinned", values, cycles=1, pressure=pressure)
+
+
 # ---------------------------------------------------------------------- bad input
 def one_line_error(r, *fragments):
     assert r.returncode != 0
