@@ -720,8 +720,9 @@ class Simulator:
     _newton_maxiter = 8  # grid and table Newton: iterations before the step goes to Radau
     _newton_tol = 1e-2  # grid Newton: converged when the correction is below 1e-2 atol units
     # table steps: converged when the error left, θ/(1-θ) x the last correction, is below 0.03
-    # atol units (Hairer & Wanner's Newton tolerance; θ ~ 2e-3 measured): one iteration on
-    # most steps; the results equal those at 1e-2 to 1e-10 of the force scale (measured)
+    # atol units (Hairer & Wanner's Newton tolerance; θ ~ 2e-3 measured): 4.8 right-hand sides
+    # per step instead of 9.4, within 2.2e-7 of the force scale of a Newton converged to 1e-6
+    # units (tests/test_periodic.py)
     _table_newton_tol = 0.03
     _switch_tol = 1.0  # the linear deviation takes over when the predictor's error is < 1 atol unit
 
