@@ -14,7 +14,8 @@ import numpy as np
 
 try:  # numba is optional: without it the numpy path is used
     import numba
-    from numba import njit
+    from numba import njit, types
+    from numba.extending import overload
 except ImportError:  # pragma: no cover - exercised where numba is missing
     numba = None
 
@@ -134,7 +135,7 @@ class CompiledStepperState:
     f, Jacobian, LU pairs, step-control history, last collocation polynomial, counters).
     """
 
-    def __init__(self, t, y, h):
+    def __init__(self, t, y, h, full_lu: bool = False):
         n = y.size
         self.sc = np.array([t, h, np.nan, np.nan, np.nan, np.nan, np.nan])  # t, h, lu_h, h_old, err_old, t_old, h_newton
         self.fl = np.zeros(5, dtype=np.int64)  # have f, have jac, jac current, have LU, have Q
@@ -142,7 +143,9 @@ class CompiledStepperState:
         self.y = np.array(y, dtype=float)
         self.f = np.zeros(n)
         self.jac = np.zeros((n, n))
-        m = n // 2  # y = (q, q'): the Newton matrices are factorised as m x m Schur complements
+        # y = (q, q'): the Newton matrices are factorised as m x m Schur complements;
+        # full_lu: any state vector, n x n factors (the gas cycle's valve model)
+        m = n if full_lu else n // 2
         self.lu_r = np.zeros((m, m))
         self.piv_r = np.zeros(m, dtype=np.int64)
         self.lu_c = np.zeros((m, m), dtype=np.complex128)
@@ -897,14 +900,18 @@ if numba is not None:
 
     @njit(cache=True)
     def radau_advance(t_end, sc, fl, cnt, y, f, jac, LUr, pivr, LUc, pivc, y_old, Q, md, rtol, atol, max_step, newton_tol, jac_rate):
-        """Integrate in place to exactly t_end. Returns 0 on success, 1 on step-size underflow."""
+        """Integrate in place to exactly t_end. Returns 0 on success, 1 on step-size underflow.
+
+        The model is chosen by the type of ``md`` at compile time (model_rhs, model_jacobian,
+        model_factor, model_solve below): the flexible model's tuple, or the gas cycle's
+        valve model as a flat array (gas_model_data)."""
         n = y.shape[0]
         if not fl[FL_F]:
-            flex_rhs(sc[SC_T], y, md, f)
+            model_rhs(sc[SC_T], y, md, f)
             cnt[CN_NFEV] += 1
             fl[FL_F] = 1
         if not fl[FL_JAC]:
-            hybrid_jacobian(sc[SC_T], y, f, md, atol, jac)
+            model_jacobian(sc[SC_T], y, f, md, atol, jac)
             cnt[CN_NJEV] += 1
             fl[FL_JAC] = 1
             fl[FL_JAC_CURRENT] = 1
@@ -952,7 +959,7 @@ if numba is not None:
                 converged = False
                 while not converged:
                     if not fl[FL_LU] or sc[SC_LU_H] != h:
-                        _factor(jac, h, LUr, pivr, LUc, pivc)
+                        model_factor(jac, h, LUr, pivr, LUc, pivc, md)
                         sc[SC_LU_H] = h
                         fl[FL_LU] = 1
                         cnt[CN_NLU] += 1
@@ -973,7 +980,7 @@ if numba is not None:
                         for st in range(3):
                             for i in range(n):
                                 ys[i] = y[i] + Z[st, i]
-                            flex_rhs(t + h * _C[st], ys, md, fs)
+                            model_rhs(t + h * _C[st], ys, md, fs)
                             for i in range(n):
                                 Fst[st, i] = fs[i]
                                 if not math.isfinite(fs[i]):
@@ -989,8 +996,8 @@ if numba is not None:
                                 + Fst[2, i] * (_TI[1, 2] + 1j * _TI[2, 2])
                                 - mc * (W[1, i] + 1j * W[2, i])
                             )
-                        dr = _solve_schur(LUr, pivr, jac, _MU_REAL / h, f_real)
-                        dc = _solve_schur(LUc, pivc, jac, _MU_COMPLEX / h, f_cplx)
+                        dr = model_solve(LUr, pivr, jac, _MU_REAL / h, f_real, md)
+                        dc = model_solve(LUc, pivc, jac, _MU_COMPLEX / h, f_cplx, md)
                         acc = 0.0
                         for i in range(n):
                             dW[0, i] = dr[i]
@@ -1017,7 +1024,7 @@ if numba is not None:
                     if not converged:
                         if fl[FL_JAC_CURRENT]:
                             break
-                        hybrid_jacobian(t, y, f, md, atol, jac)
+                        model_jacobian(t, y, f, md, atol, jac)
                         cnt[CN_NJEV] += 1
                         fl[FL_JAC_CURRENT] = 1
                         fl[FL_LU] = 0
@@ -1029,7 +1036,7 @@ if numba is not None:
                 for i in range(n):
                     y_new[i] = y[i] + Z[2, i]
                     f_real[i] = f[i] + (Z[0, i] * _E[0] + Z[1, i] * _E[1] + Z[2, i] * _E[2]) / h
-                ev = _solve_schur(LUr, pivr, jac, _MU_REAL / h, f_real)
+                ev = model_solve(LUr, pivr, jac, _MU_REAL / h, f_real, md)
                 for i in range(n):
                     scale[i] = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
                     err_v[i] = ev[i] / scale[i]
@@ -1038,11 +1045,11 @@ if numba is not None:
                 if rejected and err > 1.0:
                     for i in range(n):
                         ys[i] = y[i] + ev[i]
-                    flex_rhs(t, ys, md, fs)
+                    model_rhs(t, ys, md, fs)
                     cnt[CN_NFEV] += 1
                     for i in range(n):
                         f_real[i] = fs[i] + (Z[0, i] * _E[0] + Z[1, i] * _E[1] + Z[2, i] * _E[2]) / h
-                    ev = _solve_schur(LUr, pivr, jac, _MU_REAL / h, f_real)
+                    ev = model_solve(LUr, pivr, jac, _MU_REAL / h, f_real, md)
                     for i in range(n):
                         err_v[i] = ev[i] / scale[i]
                     err = _rms(err_v)
@@ -1060,10 +1067,10 @@ if numba is not None:
             factor = min(10.0, safety * _predict(h, sc[SC_H_OLD], err, sc[SC_ERR_OLD]))
             if not recompute_jac and factor < 1.2:
                 factor = 1.0
-            flex_rhs(t_new, y_new, md, fs)
+            model_rhs(t_new, y_new, md, fs)
             cnt[CN_NFEV] += 1
             if recompute_jac:
-                hybrid_jacobian(t_new, y_new, fs, md, atol, jac)
+                model_jacobian(t_new, y_new, fs, md, atol, jac)
                 cnt[CN_NJEV] += 1
                 fl[FL_JAC_CURRENT] = 1
             else:
@@ -1505,6 +1512,10 @@ if numba is not None:
 GAS_R, GAS_CP, GAS_CV, GAS_GAMMA, GAS_PS, GAS_TS, GAS_PD, GAS_TD, GAS_BAND, GAS_PSI_BAND = range(10)
 VALVE_CD, VALVE_D, VALVE_AREA, VALVE_XMAX, VALVE_KC, VALVE_CC, VALVE_AF, VALVE_PRE, VALVE_K, VALVE_C, VALVE_M = range(11)
 GAS_N, VALVE_N = 10, 11
+# gas_model_data: the valve model's parameters (GAS_*, VALVE_* x 2), then V0, V', t_in of the
+# step's volume ramp, then the states' scales (the Jacobian's difference steps)
+GM_V0 = GAS_N + 2 * VALVE_N
+GM_VD, GM_TIN, GM_SCALE = GM_V0 + 1, GM_V0 + 2, GM_V0 + 3
 
 if numba is not None:
 
@@ -1543,26 +1554,110 @@ if numba is not None:
         return f / prm[o + VALVE_M]
 
     @njit(cache=True)
-    def gas_valves_derivatives(Y, V, Vd, prm, out):
-        """dy/dt of the valve model at the K states Y (K, 11), volumes V (K,), rates Vd (K,)."""
+    def _gas_point(y, V, Vd, prm, out):
+        """dy/dt of the valve model at one state y (11,), volume V, rate Vd, into out (11,)."""
         R, cp, cv = prm[GAS_R], prm[GAS_CP], prm[GAS_CV]
         ps, ts, pd, td = prm[GAS_PS], prm[GAS_TS], prm[GAS_PD], prm[GAS_TD]
         so, do = GAS_N, GAS_N + VALVE_N
+        m, T = y[0], y[1]
+        pr = m * R * T / V
+        ms = _gas_nozzle(_gas_area(prm, so, y[2]), ps, ts, pr, T, prm)
+        md = _gas_nozzle(_gas_area(prm, do, y[4]), pr, T, pd, td, prm)
+        hs = cp * ms * (ts if ms > 0.0 else T)
+        hd = cp * md * (T if md > 0.0 else td)
+        out[0] = ms - md
+        out[1] = (hs - hd - pr * Vd - cv * T * (ms - md)) / (m * cv)
+        out[2] = y[3]
+        out[3] = _gas_reed(prm, so, y[2], y[3], ps - pr)
+        out[4] = y[5]
+        out[5] = _gas_reed(prm, do, y[4], y[5], pr - pd)
+        out[6] = ms
+        out[7] = md
+        out[8] = hs
+        out[9] = hd
+        out[10] = -pr * Vd
+
+    @njit(cache=True)
+    def gas_valves_derivatives(Y, V, Vd, prm, out):
+        """dy/dt of the valve model at the K states Y (K, 11), volumes V (K,), rates Vd (K,)."""
         for k in range(Y.shape[0]):
-            m, T = Y[k, 0], Y[k, 1]
-            pr = m * R * T / V[k]
-            ms = _gas_nozzle(_gas_area(prm, so, Y[k, 2]), ps, ts, pr, T, prm)
-            md = _gas_nozzle(_gas_area(prm, do, Y[k, 4]), pr, T, pd, td, prm)
-            hs = cp * ms * (ts if ms > 0.0 else T)
-            hd = cp * md * (T if md > 0.0 else td)
-            out[k, 0] = ms - md
-            out[k, 1] = (hs - hd - pr * Vd[k] - cv * T * (ms - md)) / (m * cv)
-            out[k, 2] = Y[k, 3]
-            out[k, 3] = _gas_reed(prm, so, Y[k, 2], Y[k, 3], ps - pr)
-            out[k, 4] = Y[k, 5]
-            out[k, 5] = _gas_reed(prm, do, Y[k, 4], Y[k, 5], pr - pd)
-            out[k, 6] = ms
-            out[k, 7] = md
-            out[k, 8] = hs
-            out[k, 9] = hd
-            out[k, 10] = -pr * Vd[k]
+            _gas_point(Y[k], V[k], Vd[k], prm, out[k])
+
+    @njit(cache=True)
+    def gas_rhs_ramp(t, y, gm, f):
+        """The valve model with V(t) = V0 + V' (t - t_in) (gm: gas_model_data's layout)."""
+        vd = gm[GM_VD]
+        _gas_point(y, gm[GM_V0] + vd * (t - gm[GM_TIN]), vd, gm, f)
+
+    @njit(cache=True)
+    def gas_jacobian(t, y, f0, gm, J):
+        """∂f/∂y by forward differences, steps 1e-7 max(|y_i|, scale_i) (as GasCycleModel.jacobian)."""
+        n = y.shape[0]
+        yp = y.copy()
+        f1 = np.empty(n)
+        for j in range(n):
+            h = 1e-7 * max(abs(y[j]), gm[GM_SCALE + j])
+            yp[j] = y[j] + h
+            gas_rhs_ramp(t, yp, gm, f1)
+            yp[j] = y[j]
+            for i in range(n):
+                J[i, j] = (f1[i] - f0[i]) / h
+
+    @njit(cache=True)
+    def _full_factor(jac, h, LUr, pivr, LUc, pivc):
+        """LU of (μ/h I - J) for both Radau eigenvalues, n x n (no block structure assumed)."""
+        n = LUr.shape[0]
+        gr = _MU_REAL / h
+        gc = _MU_COMPLEX / h
+        for i in range(n):
+            for j in range(n):
+                LUr[i, j] = -jac[i, j]
+                LUc[i, j] = -jac[i, j]
+            LUr[i, i] += gr
+            LUc[i, i] += gc
+        lu_factor(LUr, pivr)
+        lu_factor(LUc, pivc)
+
+    # radau_advance's model-dependent pieces, chosen at compile time by the type of md:
+    # the flexible model's tuple (Schur-complement solves of the (q, q') structure) or the
+    # gas cycle's flat array (full LU).
+    def model_rhs(t, y, md, f):  # pragma: no cover - compiled only (overload below)
+        raise NotImplementedError
+
+    def model_jacobian(t, y, f0, md, atol, J):  # pragma: no cover
+        raise NotImplementedError
+
+    def model_factor(jac, h, LUr, pivr, LUc, pivc, md):  # pragma: no cover
+        raise NotImplementedError
+
+    def model_solve(LU, piv, jac, gamma, r, md):  # pragma: no cover
+        raise NotImplementedError
+
+    @overload(model_rhs)
+    def _ov_model_rhs(t, y, md, f):
+        if isinstance(md, types.BaseTuple):
+            return lambda t, y, md, f: flex_rhs(t, y, md, f)
+        return lambda t, y, md, f: gas_rhs_ramp(t, y, md, f)
+
+    @overload(model_jacobian)
+    def _ov_model_jacobian(t, y, f0, md, atol, J):
+        if isinstance(md, types.BaseTuple):
+            return lambda t, y, f0, md, atol, J: hybrid_jacobian(t, y, f0, md, atol, J)
+        return lambda t, y, f0, md, atol, J: gas_jacobian(t, y, f0, md, J)
+
+    @overload(model_factor)
+    def _ov_model_factor(jac, h, LUr, pivr, LUc, pivc, md):
+        if isinstance(md, types.BaseTuple):
+            return lambda jac, h, LUr, pivr, LUc, pivc, md: _factor(jac, h, LUr, pivr, LUc, pivc)
+        return lambda jac, h, LUr, pivr, LUc, pivc, md: _full_factor(jac, h, LUr, pivr, LUc, pivc)
+
+    @overload(model_solve)
+    def _ov_model_solve(LU, piv, jac, gamma, r, md):
+        if isinstance(md, types.BaseTuple):
+            return lambda LU, piv, jac, gamma, r, md: _solve_schur(LU, piv, jac, gamma, r)
+        return lambda LU, piv, jac, gamma, r, md: lu_solve(LU, piv, r)
+
+
+def gas_model_data(prm, scale) -> np.ndarray:
+    """The flat array radau_advance takes for the valve model (ramp entries set per step)."""
+    return np.concatenate([np.asarray(prm, dtype=float), np.zeros(3), np.asarray(scale, dtype=float)])

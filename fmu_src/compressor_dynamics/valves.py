@@ -426,6 +426,10 @@ class GasCycleModel:
             raise ValueError("backend 'numba' needs numba (pip install numba)")
         self.backend = "numba" if backend != "numpy" and _compiled.available() else "numpy"
         self._prm = _gas_kernel_parameters(params) if model == "valves" else None
+        # the valve model on numba: the compiled Radau IIA as well (the same method and step
+        # control as stepping.Radau5, full LU factors); the numpy Radau5 otherwise
+        self._gm = _compiled.gas_model_data(self._prm, self.scale) if (
+            self.backend == "numba" and model == "valves") else None
 
     # -- inputs -------------------------------------------------------------------------
     def check_inputs(self, inputs: GasCycleInputs) -> GasCycleInputs:
@@ -563,7 +567,14 @@ class GasCycleModel:
             T = p.suction_temperature * (pr / p.suction_pressure) ** ((p.gamma - 1.0) / p.gamma)
             y[I_M] = pr * inputs.volume / (p.gas_constant * T)
             y[I_T] = T
-        return GasCycleState(self.integrator.start(t0, y), t_in=t0, v_end=float(inputs.volume))
+        if self._gm is not None:
+            from ._compiled import CompiledStepperState
+
+            it = self.integrator
+            stepper = CompiledStepperState(t0, y, min(it.first_step, it.max_step), full_lu=True)
+        else:
+            stepper = self.integrator.start(t0, y)
+        return GasCycleState(stepper, t_in=t0, v_end=float(inputs.volume))
 
     def advance(self, state: GasCycleState, t_end: float, inputs: GasCycleInputs) -> GasCycleState:
         """A new state at ``t_end`` [s] with V extrapolated linearly from the step start; ``state`` untouched.
@@ -582,14 +593,27 @@ class GasCycleModel:
             self._volume_jump(st.y, new.v_end, float(inputs.volume), float(inputs.volume_rate))
         new.t_in = state.t
         new.held = (inputs.volume, inputs.volume_rate)
-        f, jac = self.rhs(inputs, new.t_in)
-        self.integrator.advance(st, t_end, f, jac)
+        if self._gm is not None and not isinstance(st, StepperState):
+            self._advance_compiled(st, t_end, inputs, new.t_in)
+        else:
+            f, jac = self.rhs(inputs, new.t_in)
+            self.integrator.advance(st, t_end, f, jac)
         new.v_end = float(inputs.volume) + float(inputs.volume_rate) * (t_end - new.t_in)
         if not np.all(np.isfinite(st.y)):
             raise StepFailure(f"the gas state became non-finite at t = {st.t:.9g} s")
         if self.model == "valves" and not (st.y[I_M] > 0 and st.y[I_T] > 0):
             raise StepFailure(f"the gas mass or temperature became non-positive at t = {st.t:.9g} s")
         return new
+
+    def _advance_compiled(self, st, t_end: float, inputs: GasCycleInputs, t_in: float) -> None:
+        from ._compiled import GM_TIN, GM_V0, GM_VD, radau_advance
+
+        gm, it = self._gm, self.integrator
+        gm[GM_V0], gm[GM_VD], gm[GM_TIN] = float(inputs.volume), float(inputs.volume_rate), t_in
+        code = radau_advance(t_end, st.sc, st.fl, st.cnt, st.y, st.f, st.jac, st.lu_r, st.piv_r, st.lu_c,
+                             st.piv_c, st.y_old, st.Q, gm, it.rtol, it.atol, it.max_step, it.newton_tol, it.jac_rate)
+        if code != 0:
+            raise StepFailure(f"step size fell below the minimum at t = {st.t:.9g} s")
 
     def _volume_jump(self, y, v_from: float, v_to: float, volume_rate: float) -> None:
         """Take up, in place, the mismatch between the extrapolated volume at the end of the
