@@ -1137,7 +1137,7 @@ if numba is not None:
         return corr
 
     @njit(cache=True)
-    def grid_newton_step(k, rev, e, Z, tab, md, scale, tol, max_iter):
+    def grid_newton_step(k, rev, e, Z, theta, tab, md, scale, tol, max_iter):
         """Solve grid step k's stage equations for Z in place (Newton with the tabulated M_k⁻¹),
         from the predictor Z̄_k + (S_k - 1) e. Returns (iterations or -1 if not converged,
         size of the first correction in atol units: the predictor's, i.e. linearisation's, error)."""
@@ -1162,16 +1162,19 @@ if numba is not None:
                 return -1, first
             # converged when the correction, or from the second iteration on the error it
             # leaves, θ/(1 - θ) c_k with θ = c_k / c_(k-1) (Hairer & Wanner IV.8), is below tol
-            th = corr / prev if it > 0 and prev > 0.0 else 1.0
             if it == 0:
+                th = theta[0] if theta[0] > 0.0 else 1.0  # the contraction of an earlier step
                 first = corr
+            else:
+                th = corr / prev if prev > 0.0 else 0.0
+                theta[0] = th
             if corr < tol or (th < 0.5 and th / (1.0 - th) * corr < tol):
                 return it + 1, first
             prev = corr
         return -1, first
 
     @njit(cache=True)
-    def periodic_advance(phi_end, ist, e, Z, y, tab, md, scale, newton_tol, max_iter, switch_tol):
+    def periodic_advance(phi_end, ist, e, Z, theta, y, tab, md, scale, newton_tol, max_iter, switch_tol):
         """Advance the grid state to crank angle ``phi_end`` and write the dense state there into y.
 
         ist = [K (absolute grid index of the last grid point), phase (0 Newton, 1 linear),
@@ -1190,7 +1193,7 @@ if numba is not None:
             phi_k1 = phi[k + 1] + rev * two_pi
             need_step = phi_k1 <= phi_end + 1e-12 * max(1.0, abs(phi_end))
             if ist[1] == 0 and (need_step or phi_end > phi[k] + rev * two_pi) and ist[2] == 0:
-                n_it, first = grid_newton_step(k, rev, e, Z, tab, md, scale, newton_tol, max_iter)
+                n_it, first = grid_newton_step(k, rev, e, Z, theta, tab, md, scale, newton_tol, max_iter)
                 ist[5] += 1
                 ist[6] += 3 * (n_it if n_it > 0 else max_iter)
                 if n_it < 0:
@@ -1378,10 +1381,10 @@ if numba is not None:
                 G[k, r] = g[r]
 
     @njit(cache=True)
-    def periodic_advance_out(phi_end, ist, e, Z, y, tab, md, scale, newton_tol, max_iter, switch_tol, vol, clear, out):
+    def periodic_advance_out(phi_end, ist, e, Z, theta, y, tab, md, scale, newton_tol, max_iter, switch_tol, vol, clear, out):
         """periodic_advance, then the outputs at the new state into ``out`` (one call per step).
         Returns periodic_advance's code, or 2 if an output is not finite."""
-        code = periodic_advance(phi_end, ist, e, Z, y, tab, md, scale, newton_tol, max_iter, switch_tol)
+        code = periodic_advance(phi_end, ist, e, Z, theta, y, tab, md, scale, newton_tol, max_iter, switch_tol)
         if code == 0:
             flex_outputs(phi_end / tab[10], y, md, vol, clear, out)
             for i in range(out.shape[0]):
@@ -1390,11 +1393,11 @@ if numba is not None:
         return code
 
     @njit(cache=True)
-    def periodic_trajectory(phis, ist, e, Z, y, tab, md, scale, newton_tol, max_iter, switch_tol, vol, clear, out):
+    def periodic_trajectory(phis, ist, e, Z, theta, y, tab, md, scale, newton_tol, max_iter, switch_tol, vol, clear, out):
         """periodic_advance_out to each crank angle of ``phis`` in turn; out (K, n_outputs).
         Returns the number of points done (< K: Newton failed there)."""
         for i in range(phis.shape[0]):
-            if periodic_advance_out(phis[i], ist, e, Z, y, tab, md, scale, newton_tol, max_iter, switch_tol, vol, clear, out[i]) != 0:
+            if periodic_advance_out(phis[i], ist, e, Z, theta, y, tab, md, scale, newton_tol, max_iter, switch_tol, vol, clear, out[i]) != 0:
                 return i  # (the state may be partly advanced: callers work on a copy)
         return phis.shape[0]
 

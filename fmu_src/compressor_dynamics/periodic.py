@@ -292,7 +292,7 @@ class PeriodicStepperState:
         self.t_ref = self._t
         self.phi_ref = float(self.yg[I_PHI])
         self.hsub = 0.0
-        self.theta = np.zeros(1)  # table steps: Newton's last measured contraction
+        self.theta = np.zeros(1)  # grid and table Newton: the last measured contraction
 
     @property
     def t(self) -> float:

@@ -514,7 +514,7 @@ class Simulator:
                 orb = self.orbit(st.omega)
                 out = np.empty(len(OUTPUT_NAMES))
                 code = _compiled.periodic_advance_out(
-                    st.phi_ref + st.omega * (t_end - st.t_ref), st.ist, st.e, st.Z, st.yg, orb.table, orb.md, orb._scale,
+                    st.phi_ref + st.omega * (t_end - st.t_ref), st.ist, st.e, st.Z, st.theta, st.yg, orb.table, orb.md, orb._scale,
                     self._newton_tol, self._newton_maxiter, self._switch_tol, self._vol, self._clear, out)
                 if code == 0:  # (2: a non-finite output, 1: Newton failed -- the general path below)
                     st._t = t_end
@@ -576,11 +576,11 @@ class Simulator:
                 phis = st.phi_ref + st.omega * (times[i:] - st.t_ref)
                 args = (orb.table, orb.md, orb._scale, self._newton_tol, self._newton_maxiter, self._switch_tol,
                         self._vol, self._clear)
-                done = _compiled.periodic_trajectory(phis, st.ist, st.e, st.Z, st.yg, *args, out[i:])
+                done = _compiled.periodic_trajectory(phis, st.ist, st.e, st.Z, st.theta, st.yg, *args, out[i:])
                 if 0 < done < phis.size:  # failed at point done: the copy went past the last good point
                     new = state.copy()
                     st = new.stepper
-                    _compiled.periodic_trajectory(phis[:done], st.ist, st.e, st.Z, st.yg, *args, out[i:i + done])
+                    _compiled.periodic_trajectory(phis[:done], st.ist, st.e, st.Z, st.theta, st.yg, *args, out[i:i + done])
                 if done:
                     st._t = float(times[i + done - 1])
                     new.t_in = float(times[i + done - 2]) if done > 1 else state.t
@@ -636,7 +636,7 @@ class Simulator:
                 st.yg = st.radau.y.copy()
                 st.radau = None
             phi_end = st.phi_ref + speed * (t_end - st.t_ref)
-            code = _compiled.periodic_advance(phi_end, st.ist, st.e, st.Z, st.yg, orb.table, orb.md, orb._scale,
+            code = _compiled.periodic_advance(phi_end, st.ist, st.e, st.Z, st.theta, st.yg, orb.table, orb.md, orb._scale,
                                               self._newton_tol, self._newton_maxiter, self._switch_tol)
             if code == 0:
                 st._t = t_end
