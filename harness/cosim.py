@@ -266,6 +266,7 @@ def run_cosim(system: System, fmus: dict, options: CosimOptions, csv_path=None,
     n_steps = int(round((opt.stop - opt.start) / H))
     names = {n: s.outputs for n, s in slaves.items()}
     order = [c.name for c in system.components]
+    plan = _exchange_plan(system, slaves, opt)
     need_state = opt.reject_tol is not None or opt.iterations > 0
     if need_state:
         bad = [n for n, s in slaves.items() if not s.can_state]
@@ -337,7 +338,7 @@ def run_cosim(system: System, fmus: dict, options: CosimOptions, csv_path=None,
                     h = t_target - t  # land on the grid (no sliver step from rounding)
                 saved = {n: s.call("fmi2GetFMUstate", s.inst.fmu.getFMUstate) for n, s in slaves.items()} \
                     if need_state else None
-                y_new, err, inputs_used = _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale)
+                y_new, err, inputs_used = _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale, plan=plan)
                 # coupling iteration: redo the step from the saved states with every input's ramp
                 # (or held mean) through the end values the previous pass produced
                 passes, change = 0, math.inf
@@ -345,7 +346,7 @@ def run_cosim(system: System, fmus: dict, options: CosimOptions, csv_path=None,
                     _restore(slaves, saved)
                     y_prev = y_new
                     y_new, _, inputs_used = _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale,
-                                                        guess=y_prev)
+                                                        guess=y_prev, plan=plan)
                     passes += 1
                     change = _coupling_change(system, slaves, y_prev, y_new, scale)
                     if change < opt.iteration_tol:
@@ -451,7 +452,22 @@ def _coupling_change(system, slaves, y_a, y_b, scale) -> float:
     return worst
 
 
-def _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale, guess=None):
+def _exchange_plan(system, slaves, opt) -> dict:
+    """Per component, its inputs' connections resolved once per run: (connection, source
+    component, source output index, input name, its rate input or None, held by the FMU)."""
+    plan = {}
+    for c in system.components:
+        rows = []
+        for k in system.inputs_of(c.name):
+            sc, sv = split(k.src)
+            dv = split(k.dst)[1]
+            rows.append((k, sc, slaves[sc].index[sv], dv, c.rates.get(dv) if opt.rates else None,
+                         dv in c.start_value_inputs))
+        plan[c.name] = rows
+    return plan
+
+
+def _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale, guess=None, plan=None):
     """One communication step [t, t+h] of every component (Jacobi or Gauss-Seidel).
 
     ``guess``: end values of a previous pass over the same step (coupling iteration):
@@ -463,25 +479,23 @@ def _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale, guess=None):
     err = 0.0
     k_pts = opt.order + 1
     jobs = [c.name for c in system.components]
+    plan = plan if plan is not None else _exchange_plan(system, slaves, opt)
+    hist_ts = list(hist_t[-k_pts:])
+    hist_ts_end = (hist_ts + [t + h])[-k_pts:]
 
     def exchange(name):
-        comp = slaves[name].comp
         values = {}
-        nonlocal err
-        for k in system.inputs_of(name):
-            sc, sv = split(k.src)
-            i = slaves[sc].index[sv]
-            ts = list(hist_t[-k_pts:])
+        for k, sc, i, dv, rate, hold in plan[name]:
             ys = [k.gain * y[i] for y in hist_y[sc][-k_pts:]]
             end = y_new.get(sc, guess.get(sc) if guess is not None else None)
             interp = end is not None
             if interp:  # Gauss-Seidel (the source already reached t+h) or an iteration pass
-                ts = (ts + [t + h])[-k_pts:]
+                ts = hist_ts_end
                 ys = (ys + [k.gain * end[i]])[-k_pts:]
-            dv = split(k.dst)[1]
-            rate = comp.rates.get(dv) if opt.rates else None
+            else:
+                ts = hist_ts
             u, r, pred = coupling_values(ts, ys, t, h, ramp=rate is not None)
-            if dv in comp.start_value_inputs:  # the FMU ramps it with its own rate input
+            if hold:  # the FMU ramps it with its own rate input
                 u, r = lagrange(ts, ys, t), 0.0
             values[dv] = u
             if rate is not None:

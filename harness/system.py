@@ -19,6 +19,7 @@ how the tests run the master with stand-in FMUs.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from typing import Optional
@@ -30,6 +31,7 @@ from compressor_dynamics import parameters
 AXES = "xyz"
 
 
+@functools.lru_cache(maxsize=4096)  # the master splits the same few dozen names at every step
 def split(name: str) -> tuple[str, str]:
     """``"motor.speed"`` -> ``("motor", "speed")`` (component names have no dot)."""
     comp, sep, var = name.partition(".")
