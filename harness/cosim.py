@@ -467,8 +467,9 @@ def _exchange_plan(system, slaves, opt) -> dict:
     return plan
 
 
-def _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale, guess=None, plan=None):
-    """One communication step [t, t+h] of every component (Jacobi or Gauss-Seidel).
+def _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale, plan, guess=None):
+    """One communication step [t, t+h] of every component (Jacobi or Gauss-Seidel);
+    ``plan``: the run's _exchange_plan.
 
     ``guess``: end values of a previous pass over the same step (coupling iteration):
     every source is then interpolated through them (or through its new value once it has
@@ -479,7 +480,6 @@ def _macro_step(system, slaves, opt, hist_t, hist_y, t, h, scale, guess=None, pl
     err = 0.0
     k_pts = opt.order + 1
     jobs = [c.name for c in system.components]
-    plan = plan if plan is not None else _exchange_plan(system, slaves, opt)
     hist_ts = list(hist_t[-k_pts:])
     hist_ts_end = (hist_ts + [t + h])[-k_pts:]
 

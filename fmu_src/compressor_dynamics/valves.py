@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import gas
+from . import _compiled, gas
 from .parameters import CompressorParams, check_number, preset
 from .stepping import Radau5, StepFailure, SteppedState, StepperState
 
@@ -420,8 +420,6 @@ class GasCycleModel:
         self.n = self.scale.size
         # the valve model's right-hand side compiled (9-15 µs per call for 1-12 states against
         # 96-132 µs on the numpy path, which stays the reference and the fallback)
-        from . import _compiled
-
         if backend == "numba" and not _compiled.available():
             raise ValueError("backend 'numba' needs numba (pip install numba)")
         self.backend = "numba" if backend != "numpy" and _compiled.available() else "numpy"
@@ -452,10 +450,8 @@ class GasCycleModel:
         Y = np.atleast_2d(np.asarray(y, dtype=float))
         K = Y.shape[0]
         if self.backend == "numba" and self.model == "valves":
-            from ._compiled import gas_valves_derivatives
-
             out = np.empty_like(Y)
-            gas_valves_derivatives(np.ascontiguousarray(Y), np.ascontiguousarray(np.broadcast_to(volume, (K,)), dtype=float),
+            _compiled.gas_valves_derivatives(np.ascontiguousarray(Y), np.ascontiguousarray(np.broadcast_to(volume, (K,)), dtype=float),
                                    np.ascontiguousarray(np.broadcast_to(volume_rate, (K,)), dtype=float), self._prm, out)
             return out if np.ndim(y) == 2 else out[0]
         V = np.broadcast_to(np.asarray(volume, float), (K,))
@@ -568,10 +564,8 @@ class GasCycleModel:
             y[I_M] = pr * inputs.volume / (p.gas_constant * T)
             y[I_T] = T
         if self._gm is not None:
-            from ._compiled import CompiledStepperState
-
             it = self.integrator
-            stepper = CompiledStepperState(t0, y, min(it.first_step, it.max_step), full_lu=True)
+            stepper = _compiled.CompiledStepperState(t0, y, min(it.first_step, it.max_step), full_lu=True)
         else:
             stepper = self.integrator.start(t0, y)
         return GasCycleState(stepper, t_in=t0, v_end=float(inputs.volume))
@@ -606,11 +600,9 @@ class GasCycleModel:
         return new
 
     def _advance_compiled(self, st, t_end: float, inputs: GasCycleInputs, t_in: float) -> None:
-        from ._compiled import GM_TIN, GM_V0, GM_VD, radau_advance
-
         gm, it = self._gm, self.integrator
-        gm[GM_V0], gm[GM_VD], gm[GM_TIN] = float(inputs.volume), float(inputs.volume_rate), t_in
-        code = radau_advance(t_end, st.sc, st.fl, st.cnt, st.y, st.f, st.jac, st.lu_r, st.piv_r, st.lu_c,
+        gm[_compiled.GM_V0], gm[_compiled.GM_VD], gm[_compiled.GM_TIN] = float(inputs.volume), float(inputs.volume_rate), t_in
+        code = _compiled.radau_advance(t_end, st.sc, st.fl, st.cnt, st.y, st.f, st.jac, st.lu_r, st.piv_r, st.lu_c,
                              st.piv_c, st.y_old, st.Q, gm, it.rtol, it.atol, it.max_step, it.newton_tol, it.jac_rate)
         if code != 0:
             raise StepFailure(f"step size fell below the minimum at t = {st.t:.9g} s")
