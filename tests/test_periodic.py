@@ -312,7 +312,7 @@ def test_pressure_input_table_steps_match_the_exact_model():
     matrices, no orbit) against the adaptive Radau at rtol 1e-9 fed the same input."""
     n = 1500
     _, ref = _fed(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"), n)
-    st, rows = _fed(Simulator(P, "flexible", "speed", None, solver="periodic"), n)
+    st, rows = _fed(Simulator(P, "flexible", "speed", None, solver="periodic", input_response="exact"), n)
     rev = int(round(T_REV / 1e-4))
     assert st.stepper.radau is None and st.stepper.counters["newton_steps"] == n
     assert max_err(rows, ref) < 1e-3  # measured 3.1e-4 (fixed 2° steps across the input's kinks)
@@ -326,9 +326,9 @@ def test_table_newton_stops_on_the_estimated_error_left():
     units: on most steps after one iteration, with the numbers of a Newton converged to
     1e-6 atol units (the estimate is right: the error left is θ-small)."""
     n = 600
-    sim = Simulator(P, "flexible", "speed", None, solver="periodic")
+    sim = Simulator(P, "flexible", "speed", None, solver="periodic", input_response="exact")
     st, rows = _fed(sim, n)
-    tight = Simulator(P, "flexible", "speed", None, solver="periodic")
+    tight = Simulator(P, "flexible", "speed", None, solver="periodic", input_response="exact")
     tight._table_newton_tol = 1e-6
     st_t, rows_t = _fed(tight, n)
     assert max_err(rows, rows_t) < 1e-6  # measured 2.2e-7 (the step's own error: 3e-4)
@@ -370,3 +370,124 @@ def test_when_grid_newton_never_converges_every_step_falls_back_to_radau():
     st2, rows2 = _fed(inp_sim, 50)
     _, ref2 = _fed(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"), 50)
     assert st2.stepper.radau is not None and max_err(rows2, ref2) < 1e-4
+
+
+# -- the pressure input's linear response around the reference cycle's orbit (derivation §6.7)
+
+def _fed_scaled(sim, n, shape, h=1e-4):
+    """As _fed, with the input pressure shape(p_cycle) instead of the ideal cycle itself."""
+    st = sim.initial_state(Inputs(speed=W, pressure=float(shape(CYCLE.pressure(0.0)))))
+    rows = []
+    for k in range(n):
+        phi = st.y[4]
+        p0, p1 = float(shape(CYCLE.pressure(phi))), float(shape(CYCLE.pressure(phi + W * h)))
+        inp = Inputs(speed=W, pressure=p0, pressure_rate=(p1 - p0) / h)
+        st = sim.advance(st, (k + 1) * h, inp)
+        rows.append(sim.outputs(st, inp))
+    return st, np.array(rows)
+
+
+@pytest.fixture(scope="module")
+def fed_exact_scaled():
+    """The adaptive Radau at rtol 1e-9 fed 1.2 x and 0.5 x + 0.5 p_s of the ideal cycle."""
+    shapes = {"x1.2": lambda p: 1.2 * p, "x0.5": lambda p: 0.5 * p + 0.5 * CYCLE.p_s}
+    return shapes, {k: _fed_scaled(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"), 1500, f)[1]
+                    for k, f in shapes.items()}
+
+
+def test_pressure_input_linear_response_matches_the_exact_model():
+    """The default with the pressure input: after one revolution of exact table steps (the
+    tables are built then) every step is linear around the ideal cycle's orbit, checked
+    every 32 steps against the exact model, and the numbers are the exact model's."""
+    n = 1500
+    _, ref = _fed(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"), n)
+    st, rows = _fed(Simulator(P, "flexible", "speed", None, solver="periodic"), n)
+    c = st.stepper.counters
+    rev = int(round(T_REV / 1e-4))
+    assert c["input_failed_checks"] == 0 and c["input_checks"] >= (n - rev) / 32
+    assert c["input_linear_steps"] > n - rev - 5 and c["newton_steps"] == n - c["input_linear_steps"]
+    # measured 1.0e-3, right after the discharge kink in every revolution (the orbit's dense
+    # output and the interpolated output tables there); the exact table steps 3.1e-4
+    assert max_err(rows, ref) < 1.5e-3
+    # measured 7.1e-4 over the revolution to 0.15 s (the start transient is linear from the
+    # second revolution), 1.5e-4 to 0.35 s; the exact table steps 4.9e-4
+    assert summary_err(rows[-rev:], ref[-rev:]) < 1e-3
+
+
+def test_linear_response_is_the_derivative_of_the_exact_step():
+    """Independent check of the tables: central differences of one exact Radau IIA step (the
+    nonlinear collocation equations, Newton to 1e-9 units) from the orbit, in the state and in
+    the pressure, against the interpolated S and T at a start angle between table entries."""
+    h = 1e-4
+    sim = Simulator(P, "flexible", "speed", None, solver="periodic")
+    _fed(sim, 200)
+    resp, tab = sim._responses[(W, h)], sim._step_table(W, h)
+    phi0 = 2.0 + 0.37 * resp.dphi  # between two table angles
+    j, w = int(phi0 // resp.dphi), (phi0 / resp.dphi) % 1.0
+    R = (1 - w) * resp.S[j, 2] + w * resp.S[j + 1, 2]
+    Q = ((1 - w) * resp.T[j, 2] + w * resp.T[j + 1, 2]).sum(axis=1)  # a pressure held over the step
+    y0 = resp.orbit.orbit_state(phi0)
+    p = float(CYCLE.pressure(phi0))
+    fidx = periodic.FIDX
+
+    def step(y, pressure):
+        y = y.copy()
+        md = sim._build_model_data(Inputs(speed=W, pressure=pressure), None)
+        ist, theta = np.zeros(7, dtype=np.int64), np.zeros(1)
+        done = _compiled.table_advance(phi0 / W, 1, h, y, np.zeros((3, periodic.NF)), ist, theta, tab.table, md,
+                                       tab._scale, 1e-9, 40)
+        assert done == 1
+        return y[fidx]
+
+    rng = np.random.default_rng(1)
+    scale = tab._scale
+    for _ in range(3):
+        v = rng.standard_normal(periodic.NF) * scale * 50.0  # 50 tolerance units: µm-small
+        yp, ym = y0.copy(), y0.copy()
+        yp[fidx] += v
+        ym[fidx] -= v
+        fd = (step(yp, p) - step(ym, p)) / 2
+        # measured 8.2e-4 (1.3e-3 with 5 units), the same at 0, 0.37 and 0.5 of a table spacing:
+        # not the interpolation; the hybrid Jacobian's approximations are the likely source
+        assert np.max(np.abs(fd - R @ v) / scale) < 3e-3 * np.max(np.abs(fd) / scale)
+    dp = 1e3
+    fd = (step(y0, p + dp) - step(y0, p - dp)) / (2 * dp)
+    assert np.max(np.abs(fd - Q) / scale) < 3e-3 * np.max(np.abs(fd) / scale)  # measured 1.0e-3
+
+
+@pytest.mark.parametrize("shape, linear", [("x1.2", True), ("x0.5", False)])
+def test_linear_response_check_hands_a_large_deviation_to_the_exact_steps(fed_exact_scaled, shape, linear):
+    """An input 20 % above the reference cycle stays mostly linear; one that never reaches the
+    discharge pressure (0.5 p + 0.5 p_s, whose linear response is 1.5e-3 off in the summaries)
+    fails its checks and is taken by the exact table steps: both within the target of the
+    adaptive Radau fed the same input."""
+    shapes, refs = fed_exact_scaled
+    n = 1500
+    st, rows = _fed_scaled(Simulator(P, "flexible", "speed", None, solver="periodic"), n, shapes[shape])
+    c = st.stepper.counters
+    rev = int(round(T_REV / 1e-4))
+    if linear:  # measured: 1120 of the 1316 steps after the first revolution, 9 of 44 checks failed
+        assert c["input_linear_steps"] > 0.6 * (n - rev)
+    else:  # measured: 160 linear steps, 16 of 21 checks failed
+        assert c["input_failed_checks"] > 0 and c["input_linear_steps"] < 0.2 * (n - rev)
+    assert summary_err(rows[-rev:], refs[shape][-rev:]) < 1e-3  # measured 4.6e-4 (x1.2), 6.2e-4 (x0.5)
+    assert max_err(rows, refs[shape]) < 2e-3  # measured 8.4e-4, 8.2e-4
+
+
+def test_linear_response_state_copies_continue_identically():
+    sim = Simulator(P, "flexible", "speed", None, solver="periodic")
+    st, _ = _fed(sim, 260)
+    assert st.stepper.lin[_compiled.LN_MODE] == 1
+    a, b = st, st.copy()
+    for k in range(40):  # across a check
+        phi = a.y[4]
+        inp = Inputs(speed=W, pressure=float(CYCLE.pressure(phi)), pressure_rate=0.0)
+        a = sim.advance(a, a.t + 1e-4, inp)
+        b = sim.advance(b, b.t + 1e-4, inp)
+        assert np.array_equal(sim.outputs(a, inp), sim.outputs(b, inp)) and np.array_equal(a.y, b.y)
+    assert a.stepper.counters["input_checks"] > st.stepper.counters["input_checks"]
+
+
+def test_input_response_setting_is_validated():
+    with pytest.raises(ValueError, match="input_response must be 'linear' or 'exact', got 'fast'"):
+        Simulator(P, "flexible", "speed", None, solver="periodic", input_response="fast")

@@ -91,6 +91,14 @@ ROTOR, ROD, PISTON = 0, 1, 2
 PT_R1, PT_R2, PT_R3, PT_C3, PT_C4, PT_P4, PT_P5, PT_P6 = range(8)
 S_MR, S_MC, S_MP, S_G, S_AREA, S_PSHELL, S_DY, S_DZ, S_N5Y, S_N5Z, S_N6Y, S_N6Z = range(12)
 SRC_CONSTANT, SRC_CYCLE, SRC_TABLE = 0, 1, 2
+# periodic.InputResponse's packed form: meta entries (counts, offsets into data, then fidx)
+(LI_N, LI_NG, LI_NO, LI_NF, LI_NSTATE, LI_IANG, LI_EVERY, LI_OS, LI_OT, LI_OC, LI_OD, LI_OON, LI_OPHI, LI_OY, LI_OZ,
+ LI_OLAG, LI_OCONS, LI_OSCALE, LI_OSC, LI_FIDX) = range(20)
+LI_FLOOR = 100.0  # tolerance units: deviations below it are checked at the regular interval only
+# its stepper state (periodic.PeriodicStepperState.lin): mode (1 linear), steps since the last
+# check, exact steps left before the next try, the length of that wait, linear steps, checks,
+# failed checks, the last check's error (milli tolerance units)
+LN_MODE, LN_SINCE, LN_BACKOFF, LN_WAIT, LN_STEPS, LN_CHECKS, LN_FAILS, LN_LASTERR = range(8)
 
 
 def pack(params, laws=None):
@@ -1506,6 +1514,258 @@ if numba is not None:
             if not math.isfinite(out[i]):
                 return -1
         return done
+
+
+    # -------------------------------------------------------------------------------------
+    # The pressure input's linear response around a periodic orbit (periodic.InputResponse,
+    # derivation §6.7): one flat float array ``data`` and one int array ``meta`` (LI_* below)
+    # so that a step unboxes few arrays; the check of the linearisation with the exact model.
+
+    @njit(cache=True)
+    def _li_views(data, meta):
+        N, Ng, NO, nf, n = meta[LI_N], meta[LI_NG], meta[LI_NO], meta[LI_NF], meta[LI_NSTATE]
+        o = meta[LI_OS]
+        S = data[o:o + N * 3 * nf * nf].reshape((N, 3, nf, nf))
+        o = meta[LI_OT]
+        T = data[o:o + N * 3 * nf * 3].reshape((N, 3, nf, 3))
+        o = meta[LI_OC]
+        C = data[o:o + N * NO * nf].reshape((N, NO, nf))
+        o = meta[LI_OD]
+        D = data[o:o + N * NO].reshape((N, NO))
+        o = meta[LI_OON]
+        ON = data[o:o + Ng * 4 * NO].reshape((Ng, 4, NO))
+        o = meta[LI_OPHI]
+        PHI = data[o:o + Ng + 1]
+        o = meta[LI_OY]
+        Y = data[o:o + (Ng + 1) * n].reshape((Ng + 1, n))
+        o = meta[LI_OZ]
+        Z = data[o:o + Ng * 3 * nf].reshape((Ng, 3, nf))
+        o = meta[LI_OLAG]
+        LAG = data[o:o + 16].reshape((4, 4))
+        o = meta[LI_OCONS]
+        CONS = data[o:o + 12]
+        o = meta[LI_OSCALE]
+        SCALE = data[o:o + nf]
+        o = meta[LI_OSC]
+        return S, T, C, D, ON, PHI, Y, Z, LAG, CONS, SCALE, data[o], data[o + 1], data[o + 2]
+
+    @njit(cache=True)
+    def _li_dense(phi_abs, PHI, Y, Z, LAG, fidx, omega, y, L):
+        """The orbit's full state at crank angle phi_abs into y (its collocation polynomial) and
+        the Lagrange weights L (4) there; returns the grid step."""
+        Ng = Z.shape[0]
+        two_pi = 2.0 * math.pi
+        x = phi_abs - PHI[0]
+        x = PHI[0] + x - math.floor(x / two_pi) * two_pi
+        lo, hi = 0, Ng
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if PHI[mid] <= x:
+                lo = mid
+            else:
+                hi = mid
+        tau = (x - PHI[lo]) / (PHI[lo + 1] - PHI[lo])
+        for j in range(4):
+            L[j] = LAG[j, 0] + tau * (LAG[j, 1] + tau * (LAG[j, 2] + tau * LAG[j, 3]))
+        for j in range(y.shape[0]):
+            y[j] = Y[lo, j]
+        for m in range(fidx.shape[0]):
+            y[fidx[m]] += L[1] * Z[lo, 0, m] + L[2] * Z[lo, 1, m] + L[3] * Z[lo, 2, m]
+        y[I_PHI] = phi_abs
+        y[NQ + I_PHI] = omega
+        return lo
+
+    @njit(cache=True)
+    def _li_index(phi, dphi, N):
+        x = phi / dphi
+        f = math.floor(x)
+        j = int(f) % N
+        if j < 0:
+            j += N
+        return j, (j + 1) % N, x - f
+
+    @njit(cache=True)
+    def _li_dp(phi, t_off, hs, p0, rate, CONS, omega, dps):
+        """The input's deviation from the reference cycle at the three stages of a step that
+        starts t_off after the input's time (first-order hold, never below 1 Pa)."""
+        c1 = (4.0 - math.sqrt(6.0)) / 10.0
+        c2 = (4.0 + math.sqrt(6.0)) / 10.0
+        nowhere = CONS[:1]
+        for i in range(3):
+            c = c1 if i == 0 else (c2 if i == 1 else 1.0)
+            p = p0 + rate * (t_off + c * hs)
+            if p < 1.0:
+                p = 1.0
+            dps[i] = p - source_pressure(phi + c * hs * omega, 0.0, SRC_CYCLE, CONS, nowhere, nowhere)
+
+    @njit(cache=True)
+    def linear_input_advance(n_sub, hs, phi0, p0, rate, data, meta, lin, lok, e, y, out, force):
+        """n_sub steps of size hs of the deviation e from the orbit (free states), linear:
+        e_(k+1) = R e_k + Q δp (R, Q the last stage rows of the tabulated S, T, interpolated in the
+        start angle); then y = orbit + e and the outputs, linearised (orbit's outputs + C e + D δp).
+        Returns 3 (nothing changed) when a check of the linearisation is due: not in the linear
+        mode, check_every steps since the last, or |e| above twice the largest checked (unless
+        ``force``); else 0."""
+        if not force and (lin[LN_MODE] == 0 or lin[LN_SINCE] + n_sub > meta[LI_EVERY]):
+            return 3
+        S, T, C, D, ON, PHI, Y, Z, LAG, CONS, SCALE, dphi, h_tab, omega = _li_views(data, meta)
+        N = S.shape[0]
+        nf = S.shape[2]
+        fidx = meta[LI_FIDX:LI_FIDX + nf]
+        ec = e.copy()
+        en = np.empty(nf)
+        dps = np.empty(3)
+        j, j1, w = 0, 0, 0.0
+        for s in range(n_sub):
+            ph = phi0 + s * hs * omega
+            _li_dp(ph, s * hs, hs, p0, rate, CONS, omega, dps)
+            j, j1, w = _li_index(ph, dphi, N)
+            for a in range(nf):
+                acc = 0.0
+                for b in range(nf):
+                    acc += ((1.0 - w) * S[j, 2, a, b] + w * S[j1, 2, a, b]) * ec[b]
+                for i in range(3):
+                    acc += ((1.0 - w) * T[j, 2, a, i] + w * T[j1, 2, a, i]) * dps[i]
+                # a decayed deviation is zero (subnormal numbers are ~100x slower)
+                en[a] = acc if abs(acc) > 1e-12 * SCALE[a] else 0.0
+            for a in range(nf):
+                ec[a] = en[a]
+        if not force:
+            emax = 0.0
+            for a in range(nf):
+                x = abs(ec[a]) / SCALE[a]
+                if not x <= emax:
+                    emax = x if x == x else np.inf
+            if not emax <= 2.0 * lok[0]:
+                return 3
+        phi1 = phi0 + n_sub * hs * omega
+        L = np.empty(4)
+        k = _li_dense(phi1, PHI, Y, Z, LAG, fidx, omega, y, L)
+        for a in range(nf):
+            e[a] = ec[a]
+            y[fidx[a]] += ec[a]
+        for o in range(out.shape[0]):
+            acc = L[0] * ON[k, 0, o] + L[1] * ON[k, 1, o] + L[2] * ON[k, 2, o] + L[3] * ON[k, 3, o]
+            for b in range(nf):
+                acc += ((1.0 - w) * C[j, o, b] + w * C[j1, o, b]) * ec[b]
+            out[o] = acc + ((1.0 - w) * D[j, o] + w * D[j1, o]) * dps[2]
+        out[meta[LI_IANG]] = phi1
+        lin[LN_SINCE] += n_sub
+        lin[LN_STEPS] += n_sub
+        return 0
+
+    @njit(cache=True)
+    def linear_input_check(n_sub, hs, phi0, p0, rate, data, meta, lin, lok, e, y, out, md, Minv, dphi_n, tol):
+        """Check the linearisation on the first of the coming steps, then take them linearly.
+
+        The stage values of the linear step (orbit + deviation) put into the exact collocation
+        equations with the input, minus the orbit's own residual with the reference pressure
+        (which the orbit's grid leaves), is the linearisation's residual; the Newton matrix of
+        the nearest start angle (Minv, periodic.StepTable) turns it into the correction a Newton
+        iteration would make: its largest entry in tolerance units is the error measured. Out
+        of the linear mode the deviation is taken from y first. Returns 0 (checked, stepped),
+        1 (the error is above tol: nothing changed; the caller takes exact steps), 2 (not finite)."""
+        S, T, C, D, ON, PHI, Y, Z, LAG, CONS, SCALE, dphi, h_tab, omega = _li_views(data, meta)
+        N = S.shape[0]
+        nf = S.shape[2]
+        n = y.shape[0]
+        fidx = meta[LI_FIDX:LI_FIDX + nf]
+        a_r = np.array([[(88.0 - 7.0 * math.sqrt(6.0)) / 360.0, (296.0 - 169.0 * math.sqrt(6.0)) / 1800.0, (-2.0 + 3.0 * math.sqrt(6.0)) / 225.0],
+                        [(296.0 + 169.0 * math.sqrt(6.0)) / 1800.0, (88.0 + 7.0 * math.sqrt(6.0)) / 360.0, (-2.0 - 3.0 * math.sqrt(6.0)) / 225.0],
+                        [(16.0 - math.sqrt(6.0)) / 36.0, (16.0 + math.sqrt(6.0)) / 36.0, 1.0 / 9.0]])
+        c = np.array([(4.0 - math.sqrt(6.0)) / 10.0, (4.0 + math.sqrt(6.0)) / 10.0, 1.0])
+        L = np.empty(4)
+        yb0 = np.empty(n)
+        _li_dense(phi0, PHI, Y, Z, LAG, fidx, omega, yb0, L)
+        e0 = np.empty(nf)
+        for a in range(nf):
+            e0[a] = e[a] if lin[LN_MODE] == 1 else y[fidx[a]] - yb0[fidx[a]]
+        dps = np.empty(3)
+        _li_dp(phi0, 0.0, hs, p0, rate, CONS, omega, dps)
+        j, j1, w = _li_index(phi0, dphi, N)
+        consts = md[4]
+        ys = np.empty(n)
+        yb = np.empty(n)
+        fs = np.empty(n)
+        F1 = np.empty((3, nf))
+        F0 = np.empty((3, nf))
+        Zl = np.empty((3, nf))
+        Zb = np.empty((3, nf))
+        for i in range(3):
+            ph = phi0 + c[i] * hs * omega
+            _li_dense(ph, PHI, Y, Z, LAG, fidx, omega, yb, L)
+            for k in range(n):
+                ys[k] = yb[k]
+            for a in range(nf):
+                acc = 0.0
+                for b in range(nf):
+                    acc += ((1.0 - w) * S[j, i, a, b] + w * S[j1, i, a, b]) * e0[b]
+                for q in range(3):
+                    acc += ((1.0 - w) * T[j, i, a, q] + w * T[j1, i, a, q]) * dps[q]
+                ys[fidx[a]] += acc
+                Zb[i, a] = yb[fidx[a]] - yb0[fidx[a]]
+                Zl[i, a] = Zb[i, a] + acc - e0[a]
+            pbar = source_pressure(ph, 0.0, SRC_CYCLE, CONS, CONS[:1], CONS[:1])
+            consts[0], consts[1] = pbar + dps[i], 0.0
+            flex_rhs(ph / omega, ys, md, fs)
+            for a in range(nf):
+                F1[i, a] = fs[fidx[a]]
+            consts[0] = pbar
+            flex_rhs(ph / omega, yb, md, fs)
+            for a in range(nf):
+                F0[i, a] = fs[fidx[a]]
+        lin[LN_CHECKS] += 1
+        G = np.empty(3 * nf)
+        for i in range(3):
+            for a in range(nf):
+                G[i * nf + a] = Zl[i, a] - Zb[i, a] - hs * (a_r[i, 0] * (F1[0, a] - F0[0, a]) + a_r[i, 1] * (F1[1, a] - F0[1, a])
+                                                           + a_r[i, 2] * (F1[2, a] - F0[2, a]))
+        jn = int(math.floor(phi0 / dphi_n + 0.5)) % Minv.shape[0]
+        if jn < 0:
+            jn += Minv.shape[0]
+        err = 0.0
+        for r in range(3 * nf):
+            acc = 0.0
+            for q in range(3 * nf):
+                acc += Minv[jn, r, q] * G[q]
+            x = abs(acc) / SCALE[r % nf]
+            if not x <= err:
+                err = x if x == x else np.inf
+        lin[LN_LASTERR] = int(min(err, 1e15) * 1000.0)  # (milli tolerance units, for the record)
+        if not err < 1e30:
+            lin[LN_FAILS] += 1
+            lin[LN_MODE] = 0
+            return 2
+        if not err <= tol:
+            lin[LN_FAILS] += 1
+            lin[LN_MODE] = 0
+            return 1
+        emax = 0.0
+        for a in range(nf):
+            emax = max(emax, abs(e0[a]) / SCALE[a])
+        lok[0] = max(emax, LI_FLOOR) if lin[LN_MODE] == 0 else max(lok[0], emax)
+        for a in range(nf):
+            e[a] = e0[a]
+        lin[LN_MODE] = 1
+        lin[LN_SINCE] = 0
+        return linear_input_advance(n_sub, hs, phi0, p0, rate, data, meta, lin, lok, e, y, out, True)
+
+    @njit(cache=True)
+    def outputs_at(Ys, P, md, vol, clear, O):
+        """flex_outputs at the states Ys (K, n) with the input pressures P (K,) held (md: the
+        pressure input's model data, its constants overwritten): the tables of periodic.InputResponse."""
+        consts = md[4]
+        for s in range(Ys.shape[0]):
+            consts[0], consts[1] = P[s], 0.0
+            flex_outputs(Ys[s, I_PHI] / Ys[s, NQ + I_PHI], Ys[s], md, vol, clear, O[s])
+
+    @njit(cache=True)
+    def rhs_at(Ys, P, md, F):
+        """flex_rhs at the states Ys (K, n) with the input pressures P (K,) held (as outputs_at)."""
+        consts = md[4]
+        for s in range(Ys.shape[0]):
+            consts[0], consts[1] = P[s], 0.0
+            flex_rhs(Ys[s, I_PHI] / Ys[s, NQ + I_PHI], Ys[s], md, F[s])
 
 
 # ------------------------------------------------------------------------------------------

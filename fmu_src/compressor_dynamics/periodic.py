@@ -259,6 +259,10 @@ class PeriodicOrbit:
             self._table = tab
         return tab
 
+    def states(self, phis) -> np.ndarray:
+        """The orbit's full states at crank angles ``phis`` (K,) -> (K, 22) (collocation polynomials)."""
+        return np.array([self.orbit_state(float(p)) for p in np.ravel(phis)])
+
     def orbit_state(self, phi: float) -> np.ndarray:
         """The orbit's full state at crank angle ``phi`` (collocation polynomial)."""
         K, tau = self.grid_index(phi)
@@ -293,6 +297,10 @@ class PeriodicStepperState:
         self.phi_ref = float(self.yg[I_PHI])
         self.hsub = 0.0
         self.theta = np.zeros(1)  # grid and table Newton: the last measured contraction
+        # the pressure input's linear response (InputResponse): _compiled.LN_* and the
+        # largest deviation checked [tolerance units]; e is then the deviation from its orbit
+        self.lin = np.zeros(8, dtype=np.int64)
+        self.lok = np.zeros(1)
 
     @property
     def t(self) -> float:
@@ -306,12 +314,14 @@ class PeriodicStepperState:
     def counters(self):
         """Grid steps, Newton steps and their rhs calls (+ the adaptive Radau's counters)."""
         return {"grid_steps": int(self.ist[4]), "newton_steps": int(self.ist[5]), "rhs_calls": int(self.ist[6]),
-                "linear": bool(self.ist[1]), "radau": None if self.radau is None else self.radau.counters}
+                "linear": bool(self.ist[1]), "radau": None if self.radau is None else self.radau.counters,
+                "input_linear_steps": int(self.lin[_compiled.LN_STEPS]), "input_checks": int(self.lin[_compiled.LN_CHECKS]),
+                "input_failed_checks": int(self.lin[_compiled.LN_FAILS])}
 
     def copy(self) -> "PeriodicStepperState":
         new = PeriodicStepperState.__new__(PeriodicStepperState)
         new.__dict__.update(self.__dict__)
-        for k in ("yg", "ist", "e", "Z", "theta"):
+        for k in ("yg", "ist", "e", "Z", "theta", "lin", "lok"):
             new.__dict__[k] = self.__dict__[k].copy()
         new.radau = None if self.radau is None else self.radau.copy()
         return new
@@ -345,3 +355,98 @@ class StepTable:
         self.Minv = np.ascontiguousarray(_newton_inverse(J, np.full(N, self.h)))
         self._scale = np.asarray(atol, dtype=float)[FIDX]
         self.table = (self.Minv, self.dphi, self.omega, FIDX.astype(np.int64), A_RADAU, np.ascontiguousarray(LAG))
+        self.uses = 0  # steps taken with it (Simulator._input_response)
+
+
+class InputResponse:
+    """The response to the pressure input linearised around the periodic orbit of a
+    reference cycle, for Radau IIA steps of one size ``h`` at a constant speed (derivation §6.7).
+
+    The deviation e = y - ȳ from the orbit ȳ of the reference pressure p̄(φ) obeys, to first
+    order, e' = J(t) e + b(t) δp with δp = p - p̄ the input's deviation. One Radau IIA step of
+    that linear equation from e_k gives the stage values S e_k + T δp_s (δp at the three
+    stages) with S = M⁻¹ (1 ⊗ I), T = M⁻¹ h (A ⊗ I) diag(b_i), M = I - h (A ⊗ I) diag(J_i), the
+    Jacobians and b = ∂f/∂p at the orbit's stage states with its own pressure. S and T are
+    tabulated at N start angles and interpolated linearly (spacing at most half a step); the
+    outputs likewise: the orbit's own at the grid's collocation nodes (its dense output's
+    polynomial), C = ∂g/∂y and D = ∂g/∂p at the step's end. A step then costs two small
+    matrix-vector products, no evaluation of the model; the exact model checks it
+    (_compiled.linear_input_check) at regular intervals and whenever the deviation grows.
+    """
+
+    def __init__(self, orbit: PeriodicOrbit, ref_spec, md_in, atol, h: float, vol, clear, n_out: int, i_angle: int,
+                 check_every: int = 32):
+        omega = orbit.omega
+        self.omega, self.h = omega, float(h)
+        step = omega * self.h
+        self.n = N = max(144, 2 * int(math.ceil(TWO_PI / step)))
+        self.dphi = TWO_PI / N
+        phi = self.dphi * np.arange(N)
+        kind, consts, _, _ = ref_spec
+        if kind != _compiled.SRC_CYCLE:
+            raise ValueError("the input response needs the ideal cycle as its reference")
+        self.cons = np.asarray(consts, dtype=float)
+        fidx = FIDX.astype(np.int64)
+        atol = np.asarray(atol, dtype=float)
+        # the orbit's stage states of the steps from each start angle; J and b there
+        stage_phi = (phi[:, None] + step * C_RADAU[None, :]).ravel()
+        Ys = orbit.states(stage_phi)
+        J = np.empty((3 * N, NF, NF))
+        _compiled.rigid_jacobians(Ys, stage_phi / omega, orbit.md, atol, fidx, J)
+        Minv = _newton_inverse(J.reshape(N, 3, NF, NF), np.full(N, self.h))
+        pbar = self._pbar(stage_phi)
+        dp = 1e4  # f is linear in p: the difference is exact up to rounding
+        F1, F0 = np.empty((3 * N, 2 * NQ)), np.empty((3 * N, 2 * NQ))
+        _compiled.rhs_at(Ys, pbar + dp, md_in, F1)
+        _compiled.rhs_at(Ys, pbar, md_in, F0)
+        b = ((F1 - F0)[:, fidx] / dp).reshape(N, 3, NF)
+        self.S = np.ascontiguousarray((Minv @ np.tile(np.eye(NF), (3, 1))).reshape(N, 3, NF, NF))
+        hb = np.zeros((N, 3 * NF, 3))  # h (A ⊗ I) diag(b_i): column i the stage-i pressure
+        for r in range(3):
+            for i in range(3):
+                hb[:, r * NF:(r + 1) * NF, i] = self.h * A_RADAU[r, i] * b[:, i]
+        self.T = np.ascontiguousarray((Minv @ hb).reshape(N, 3, NF, 3))
+        # outputs at the steps' ends: C by forward differences (the outputs are near-linear in
+        # the µm deflections), D by a pressure difference
+        end = phi + step
+        Ye = orbit.states(end)
+        pe = self._pbar(end)
+        d = atol[fidx] * 0.1
+        Yp = np.repeat(Ye[:, None, :], NF + 2, axis=1)
+        for k in range(NF):
+            Yp[:, k + 1, fidx[k]] += d[k]
+        Pp = np.repeat(pe[:, None], NF + 2, axis=1)
+        Pp[:, NF + 1] += dp
+        O = np.empty((N * (NF + 2), n_out))
+        _compiled.outputs_at(np.ascontiguousarray(Yp.reshape(-1, 2 * NQ)), Pp.ravel(), md_in, vol, clear, O)
+        O = O.reshape(N, NF + 2, n_out)
+        self.C = np.ascontiguousarray(((O[:, 1:NF + 1] - O[:, :1]) / d[None, :, None]).transpose(0, 2, 1))
+        self.D = np.ascontiguousarray((O[:, NF + 1] - O[:, 0]) / dp)
+        # the orbit's outputs at its collocation nodes (grid point, three stages)
+        Ng = orbit.n
+        nodes = orbit.Y[:Ng, None, :].repeat(4, axis=1).copy()
+        nodes[:, 1:, FIDX] += orbit.Z
+        node_phi = orbit.phi[:Ng, None] + orbit.dphi[:, None] * _NODES[None, :]
+        nodes[:, :, I_PHI] = node_phi
+        ON = np.empty((Ng * 4, n_out))
+        _compiled.outputs_at(np.ascontiguousarray(nodes.reshape(-1, 2 * NQ)), self._pbar(node_phi.ravel()), md_in, vol,
+                             clear, ON)
+        self.ON = ON.reshape(Ng, 4, n_out)
+        self.orbit = orbit
+        self._scale = atol[FIDX]
+        self._pack(check_every, i_angle)
+
+    def _pbar(self, phi):
+        nowhere = np.zeros(1)
+        return np.array([_compiled.source_pressure(float(x), 0.0, _compiled.SRC_CYCLE, self.cons, nowhere, nowhere)
+                         for x in np.ravel(phi)])
+
+    def _pack(self, check_every, i_angle):
+        orb = self.orbit
+        parts = [self.S, self.T, self.C, self.D, self.ON, orb.phi, orb.Y, orb.Z, LAG, self.cons, self._scale,
+                 np.array([self.dphi, self.h, self.omega])]
+        offsets = np.cumsum([0] + [p.size for p in parts])
+        self.data = np.concatenate([np.ravel(p) for p in parts])
+        meta = [self.n, orb.n, self.C.shape[1], NF, 2 * NQ, i_angle, check_every, *offsets[:-1]]
+        self.meta = np.array(meta + list(FIDX), dtype=np.int64)
+        assert self.meta.size == _compiled.LI_FIDX + NF

@@ -20,7 +20,7 @@ import numpy as np
 
 from . import _compiled, kinematics
 from .flexible import FIXED, FREE, I_PHI, I_XP, NQ, FlexibleModel, Frame
-from .gas import ConstantPressure, PressureSource
+from .gas import MAX_PRESSURE, ConstantPressure, PressureSource
 from .parameters import BEARINGS, JOURNALS, CompressorParams
 from .pinned import block_wrench as pinned_block_wrench
 from .pinned import solve_pinned
@@ -113,13 +113,19 @@ class Inputs:
     def key(self) -> tuple:
         """The values as a tuple (inputs are immutable: computed once)."""
         k = self.__dict__.get("_key")
-        if k is None:
+        if k is None and self.frame is FIXED and self.frame_rate is FIXED:
+            k = (self.speed, self.torque, self.pressure, self.speed_rate, self.torque_rate, self.pressure_rate) + _ZEROS18
+            object.__setattr__(self, "_key", k)
+        elif k is None:
             fr, rr = self.frame, self.frame_rate
             k = (self.speed, self.torque, self.pressure, self.speed_rate, self.torque_rate, self.pressure_rate,
                  *fr.acceleration.tolist(), *fr.omega.tolist(), *fr.alpha.tolist(),
                  *rr.acceleration.tolist(), *rr.omega.tolist(), *rr.alpha.tolist())
             object.__setattr__(self, "_key", k)
         return k
+
+
+_ZEROS18 = (0.0,) * 18  # Inputs.key() of a fixed housing: the frame's and its rate's components
 
 
 @dataclass
@@ -174,11 +180,17 @@ class Simulator:
         speed-driven, compiled backend; :mod:`.periodic`): with a pressure source of the crank
         angle a crank-angle grid with the periodic orbit and tabulated Newton matrices
         (~20-40x faster at a constant speed); with the pressure input fixed-size steps with
-        tabulated Newton matrices (~3x). Steps that leave that case -- speed ramps, block
-        motion -- are taken by the adaptive Radau, and a new constant speed gets its own
-        tables. The speed-driven pinned model is solved in closed form under either setting.
+        tabulated Newton matrices (~3x), or their response linearised (``input_response``).
+        Steps that leave that case -- speed ramps, block motion -- are taken by the adaptive
+        Radau, and a new constant speed gets its own tables. The speed-driven pinned model
+        is solved in closed form under either setting.
     n_grid : the periodic solver's grid steps per revolution (before the refinement at the
         pressure source's kinks).
+    input_response : the periodic solver with the pressure input: "linear" (the response
+        linearised around the orbit of the ideal cycle, derivation §6.7, once the speed and
+        step size have held for a revolution; checked against the exact model every 32
+        steps and where the deviation grows, exact steps where a check fails) or "exact"
+        (the fixed-size Radau steps on every step).
     """
 
     def __init__(
@@ -195,6 +207,7 @@ class Simulator:
         backend: str = "auto",
         solver: str = "radau",
         n_grid: int = 48,
+        input_response: str = "linear",
     ):
         if model not in MODELS:
             raise ValueError(f"model must be one of {MODELS}, got {model!r}")
@@ -225,6 +238,9 @@ class Simulator:
             self._clear = np.array([params.bearings[b].clearance for b in BEARINGS])
         _, _, self._x_tdc, _ = kinematics.dead_centres(params)
         self.solver = self._choose_solver(solver, n_grid)
+        if input_response not in ("linear", "exact"):
+            raise ValueError(f"input_response must be 'linear' or 'exact', got {input_response!r}")
+        self.input_response = input_response
 
     def _choose_solver(self, solver, n_grid):
         if solver not in ("radau", "periodic"):
@@ -246,6 +262,7 @@ class Simulator:
             self.n_grid = int(n_grid)
             self._orbits = {}
             self._tables = {}
+            self._responses = {}  # (speed, h) -> periodic.InputResponse, or None (no orbit)
         return solver
 
     def orbit(self, speed: float):
@@ -260,20 +277,26 @@ class Simulator:
                              f"solver integrates this speed with the adaptive Radau (start 'quasi-static' or 'rigid')")
         return orb
 
-    def _orbit_or_none(self, speed: float):
-        orb = self._orbits.get(speed)
+    def _orbit_or_none(self, speed: float, source=None):
+        """The orbit at ``speed`` of the pressure source (or of ``source``: the pressure input's
+        reference cycle), None if its Newton did not converge (remembered: not tried again)."""
+        key = speed if source is None else (speed, "reference")
+        orb = self._orbits.get(key)
         if orb is None:
             from .periodic import OrbitDidNotConverge, PeriodicOrbit
 
-            inp = Inputs(speed=speed)
-            md = self._model_data(inp, 0.0)
+            src = self.source if source is None else source
+            if source is None:
+                md = self._model_data(Inputs(speed=speed), 0.0)
+            else:  # (a model data of its own: the cached one belongs to the step being taken)
+                md = self._build_model_data(Inputs(speed=speed), source.compiled_spec())
             try:
-                orb = PeriodicOrbit(self.params, md, speed, self.integrator.atol, self.n_grid, self.source.breakpoints())
+                orb = PeriodicOrbit(self.params, md, speed, self.integrator.atol, self.n_grid, src.breakpoints())
             except OrbitDidNotConverge as exc:
-                orb = (None, str(exc))  # remembered: not tried again at this speed
-            if len(self._orbits) >= 4:
+                orb = (None, str(exc))
+            if len(self._orbits) >= 8:
                 self._orbits.pop(next(iter(self._orbits)))
-            self._orbits[speed] = orb
+            self._orbits[key] = orb
         return orb if not isinstance(orb, tuple) else None
 
     def _choose_backend(self, backend, laws):
@@ -337,6 +360,12 @@ class Simulator:
         return inputs
 
     def _check_inputs(self, inputs: Inputs) -> None:
+        if (self.drive == "speed" and self.source is None and inputs.frame is FIXED and inputs.frame_rate is FIXED
+                and isinstance(inputs.speed, float) and isinstance(inputs.pressure, float)
+                and 0.0 <= inputs.speed <= 2e3 and 0.0 < inputs.pressure < MAX_PRESSURE
+                and -1e6 <= inputs.speed_rate <= 1e6 and -1e7 <= inputs.torque_rate <= 1e7
+                and -1e12 <= inputs.pressure_rate <= 1e12):
+            return  # the pressure input's usual case, every value within its bounds (NaN fails them)
         if self.drive == "speed":
             _check_finite("speed", inputs.speed, 0.0, 2e3)
         elif self.torque_source is None:
@@ -658,7 +687,25 @@ class Simulator:
         """The periodic solver with the pressure input (derivation §6.6): the step cut into
         equal Radau IIA steps of at most 1/(2 n_grid) revolution, Newton with the tabulated matrix of
         the nearest start angle (periodic.StepTable, one per speed and step size); the
-        adaptive Radau for steps with a speed ramp or block motion, and where Newton fails."""
+        adaptive Radau for steps with a speed ramp or block motion, and where Newton fails.
+        With ``input_response="linear"`` the linear response takes the steps it can (§6.7)."""
+        st0 = state.stepper
+        if (st0.lin[_compiled.LN_MODE] == 1 and st0.radau is None and inputs.speed == st0.omega
+                and inputs.speed_rate == 0.0 and inputs.fixed_housing):
+            # in the linear mode with nothing changed but the pressure: the step in one kernel call
+            m, hkey = self._substeps(t_end - st0._t, st0.omega)
+            resp = self._responses.get((st0.omega, hkey)) if hkey == st0.hsub else None
+            if resp is not None:
+                new = state.copy()
+                st = new.stepper
+                out = np.empty(len(OUTPUT_NAMES))
+                if _compiled.linear_input_advance(m, (t_end - st0._t) / m, float(st.yg[I_PHI]), float(inputs.pressure),
+                                                  float(inputs.pressure_rate), resp.data, resp.meta, st.lin, st.lok,
+                                                  st.e, st.yg, out, False) == 0:
+                    st._t = t_end
+                    new.t_in, new.held, new.out, new.outputs_for = state.t, inputs.key(), out, inputs
+                    return new
+                # (a check is due: the path below, from the untouched state)
         new = state.copy()
         new.out = new.outputs_for = None
         new.t_in, new.held = state.t, inputs.key()
@@ -672,14 +719,19 @@ class Simulator:
             if st.omega != speed or st.yg[NQ + I_PHI] != speed:
                 st.yg[NQ + I_PHI] = st.omega = speed
                 st.ist[2] = 0
+                st.lin[_compiled.LN_MODE] = 0  # (the deviation was from another speed's orbit)
             span = t_end - st.t
-            m = max(1, math.ceil(span * speed * 2 * self.n_grid / (2 * math.pi) - 1e-9))
-            hkey = float(f"{span / m:.9g}")  # equal communication steps give one key despite rounding
+            m, hkey = self._substeps(span, speed)
             if hkey != st.hsub:
                 st.ist[2] = 0  # the predictor extrapolates the last step of the same size
+                st.lin[_compiled.LN_MODE] = 0
             st.hsub = hkey
             tab = self._step_table(speed, hkey)
             out = np.empty(len(OUTPUT_NAMES))
+            if self.input_response == "linear" and self._advance_linear(st, speed, hkey, tab, m, span / m, inputs, out):
+                st._t = t_end
+                new.out, new.outputs_for = out, inputs
+                return new
             done = _compiled.table_advance_out(st.t, m, span / m, st.yg, st.Z, st.ist, st.theta, tab.table, md,
                                                tab._scale, self._table_newton_tol, self._newton_maxiter,
                                                self._vol, self._clear, out)
@@ -693,6 +745,7 @@ class Simulator:
             st.radau = _compiled.CompiledStepperState(st.t + done * span / m, st.yg.copy(), self.integrator.first_step)
             self._advance_compiled(st.radau, t_end, inputs, state.t)
         else:
+            st.lin[_compiled.LN_MODE] = 0
             if st.radau is None:
                 st.radau = _compiled.CompiledStepperState(st.t, st.yg.copy(), self.integrator.first_step)
             if st.radau.y[NQ + I_PHI] != speed:
@@ -703,6 +756,67 @@ class Simulator:
         if not np.all(np.isfinite(st.y)):
             raise StepFailure(f"the solution became non-finite at t = {st.t:.9g} s")
         return new
+
+    def _substeps(self, span: float, speed: float):
+        """(m, h): a step of ``span`` is cut into m equal steps of at most 1/(2 n_grid)
+        revolution; h their size rounded to 9 digits (the tables' key: equal communication
+        steps give one key despite rounding)."""
+        m = max(1, math.ceil(span * speed * 2 * self.n_grid / (2 * math.pi) - 1e-9))
+        return m, float(f"{span / m:.9g}")
+
+    def _advance_linear(self, st, speed, h, tab, m, hs, inputs, out) -> bool:
+        """The pressure input's linear response around the reference cycle's orbit
+        (periodic.InputResponse, derivation §6.7) over m steps of size hs, with the outputs into
+        ``out``: True if it took them. False: the exact table steps must -- no response yet
+        (built after a revolution at this speed and step size), or its check failed (then
+        exact steps for a wait that doubles with each failure in a row, 16 to 4096 steps)."""
+        lin = st.lin
+        LN = _compiled
+        if lin[LN.LN_MODE] == 0 and lin[LN.LN_BACKOFF] > 0:
+            lin[LN.LN_BACKOFF] -= 1
+            return False
+        resp = self._input_response(speed, h, tab)
+        if resp is None:
+            return False
+        phi0, p0, rate = float(st.yg[I_PHI]), float(inputs.pressure), float(inputs.pressure_rate)
+        code = _compiled.linear_input_advance(m, hs, phi0, p0, rate, resp.data, resp.meta, lin, st.lok, st.e, st.yg, out,
+                                              False)
+        if code == 3:  # a check is due
+            code = _compiled.linear_input_check(m, hs, phi0, p0, rate, resp.data, resp.meta, lin, st.lok, st.e, st.yg,
+                                                out, self._check_md, tab.Minv, tab.dphi, self._linear_tol)
+            if code != 0:
+                lin[LN.LN_WAIT] = min(2 * lin[LN.LN_WAIT], 4096) if lin[LN.LN_WAIT] else 16
+                lin[LN.LN_BACKOFF] = lin[LN.LN_WAIT]
+                return False
+            lin[LN.LN_WAIT] = 0
+        st.ist[2] = 0  # (the exact steps' predictor is not kept up in the linear mode)
+        return True
+
+    def _input_response(self, speed: float, h: float, tab):
+        key = (speed, h)
+        if key in self._responses:
+            return self._responses[key]
+        # built once the speed and the step size have held for a revolution: a speed that
+        # changes at every step must not build one per step
+        tab.uses += 1
+        if tab.uses * h * speed < 2 * math.pi:
+            return None
+        from .gas import IdealCycle
+        from .periodic import InputResponse
+
+        ref = IdealCycle(self.params)
+        orb = self._orbit_or_none(speed, ref)
+        resp = None
+        if orb is not None:
+            if self.__dict__.get("_check_md") is None:
+                self._check_md = self._build_model_data(Inputs(speed=speed, pressure=float(self.params.shell_pressure)), None)
+            md_in = self._build_model_data(Inputs(speed=speed, pressure=float(self.params.shell_pressure)), None)
+            resp = InputResponse(orb, ref.compiled_spec(), md_in, self.integrator.atol, h, self._vol, self._clear,
+                                 len(OUTPUT_NAMES), OUT["crank.angle"])
+        if len(self._responses) >= 4:
+            self._responses.pop(next(iter(self._responses)))
+        self._responses[key] = resp
+        return resp
 
     def _step_table(self, speed: float, h: float):
         tab = self._tables.get((speed, h))
@@ -725,6 +839,7 @@ class Simulator:
     # units (tests/test_periodic.py)
     _table_newton_tol = 0.03
     _switch_tol = 1.0  # the linear deviation takes over when the predictor's error is < 1 atol unit
+    _linear_tol = 30.0  # the pressure input's linear response: the largest error its check accepts [atol units]
 
     def _model_data(self, inputs: Inputs, t_in: float):
         """The tuple the compiled kernels take: drive, inputs, pressure source, parameters, workspace.
@@ -748,10 +863,12 @@ class Simulator:
             md[4][2] = t_in
         return md
 
-    def _build_model_data(self, inputs: Inputs):
-        """A new model-data tuple for ``inputs`` (ramps from t_in = 0)."""
-        if self._spec is not None:
-            kind, consts, xa, xp = self._spec
+    def _build_model_data(self, inputs: Inputs, spec=False):
+        """A new model-data tuple for ``inputs`` (ramps from t_in = 0), with the simulator's
+        pressure source or the compiled ``spec`` of another (None: the pressure input)."""
+        spec = self._spec if spec is False else spec
+        if spec is not None:
+            kind, consts, xa, xp = spec
         else:
             consts = np.array([float(inputs.pressure), float(inputs.pressure_rate), 0.0])
             kind, xa, xp = 0, self._nowhere, self._nowhere
