@@ -94,12 +94,13 @@ def fmu_instance(fmu, **start):
     return inst, vr, time.perf_counter() - t0
 
 
-def fmu_run(fmu, seconds, h, port, io="arrays", **start):
+def fmu_run(fmu, seconds, h, port, io="arrays", pressure_scale=1.0, **start):
     """Wall time of ``seconds`` through the FMU in fmpy: fmi2SetReal(pressure, rate) (``port``)
     + fmi2DoStep + fmi2GetReal(all outputs) per step of ``h``. ``io``: ``arrays`` through
     preallocated ctypes arrays (harness.run.RealIO, what the harness does), ``fmpy``
     through fmpy's setReal/getReal (which build the arrays on every call). The input
-    values are computed before the timing (the source's cost is not the FMU's)."""
+    values are computed before the timing (the source's cost is not the FMU's);
+    ``pressure_scale`` multiplies them (an input off the linear response's reference cycle)."""
     from harness.run import RealIO
 
     inst, vr, t_init = fmu_instance(fmu, pressure_source="input" if port else "cycle", speed=OMEGA, **start)
@@ -107,7 +108,7 @@ def fmu_run(fmu, seconds, h, port, io="arrays", **start):
     in_vrs = [vr["pressure"], vr["pressure_rate"]]
     n = int(round(seconds / h))
     phi = OMEGA * h * np.arange(n + 1)  # (constant speed)
-    pr = CYCLE.pressure(phi)
+    pr = pressure_scale * CYCLE.pressure(phi)
     feed = np.stack([pr[:-1], np.diff(pr) / h], axis=1).tolist()
     if io == "arrays":
         out_io, in_io = RealIO(inst, out_vrs), RealIO(inst, in_vrs)
@@ -259,9 +260,17 @@ def main(argv=None) -> int:
         wall_q, rows_q, _ = min((fmu_run(fmu, 1.0, 1e-4, port=True, io=io, **{"solver.method": "periodic"})
                                  for _ in range(3)), key=lambda r: r[0])
         err_q = max_rel(last_cycle_summary(rows_q, 1e-4), ref_p)
-        print(f"FMU, pressure input + rate, 1e-4 s, periodic solver (table steps){', fmpy wrappers' if io == 'fmpy' else ''}: "
+        print(f"FMU, pressure input + rate, 1e-4 s, periodic solver (linear response around the ideal cycle's "
+              f"orbit, checked){', fmpy wrappers' if io == 'fmpy' else ''}: "
               f"{wall_q:7.3f} s per simulated s (target <= 0.2); summaries vs the adaptive Radau fed the same input "
               f"{err_q * 100:.4f} %")
+    # an input 20 % above the reference cycle: more checks fail, those steps are exact
+    _, rl12, _ = fmu_run(fmu, 1.0, 1e-4, port=True, pressure_scale=1.2)
+    wall_12, rows_12, _ = min((fmu_run(fmu, 1.0, 1e-4, port=True, pressure_scale=1.2, **{"solver.method": "periodic"})
+                               for _ in range(3)), key=lambda r: r[0])
+    err_12 = max_rel(last_cycle_summary(rows_12, 1e-4), last_cycle_summary(rl12, 1e-4))
+    print(f"FMU, pressure input 1.2 x the ideal cycle, 1e-4 s, periodic solver: {wall_12:7.3f} s per simulated s; "
+          f"summaries vs the adaptive Radau fed the same input {err_12 * 100:.4f} %")
     print(f"FMU instantiation + initialisation: {t_init:.3f} s (target <= 0.5); per-step overhead: "
           f"benchmarks/bench_fmu_overhead.py")
 

@@ -138,9 +138,10 @@ class CompressorDynamics(SimulatorFacade):
         d("solver.method", "parameter", _SIM_DEFAULTS["solver"], None,
           "'radau': adaptive Radau IIA (every case); 'periodic' (flexible model, speed drive): at a "
           "constant speed, with pressure_source cycle or table a crank-angle grid with the periodic "
-          "orbit (~20-40x faster), with the pressure input fixed-size steps with tabulated Newton "
-          "matrices (~3x); steps with a speed ramp or block motion, and speeds without a converged "
-          "orbit, fall back to Radau")
+          "orbit (~20-40x faster), with the pressure input the response linearised around the ideal "
+          "cycle's orbit, checked against the exact model every 32 steps and where the deviation grows "
+          "(exact fixed-size steps where a check fails; ~10x); steps with a speed ramp or block motion, "
+          "and speeds without a converged orbit, fall back to Radau")
         d("solver.grid_steps", "parameter", _SIM_DEFAULTS["n_grid"], None,
           "periodic method: grid steps per revolution (refined at the pressure kinks; with the pressure "
           "input, steps of at most 1/(2 grid_steps) revolution), 8..4096")
