@@ -639,9 +639,12 @@ def test_periodic_method_state_serializes_into_a_fresh_instance(fmu):
 
 
 def test_periodic_method_with_the_pressure_input_equals_the_library(fmu):
-    """solver.method = periodic with pressure_source = input (fixed-size table steps) through
-    fmpy at 1e-4 s, the pressure and its rate set every step: the library's numbers bit for bit."""
-    n, h = 60, 1e-4
+    """solver.method = periodic with pressure_source = input through fmpy at 1e-4 s, the
+    pressure and its rate set every step: the library's numbers bit for bit, through the first
+    revolution of exact table steps and into the linear response (derivation §6.7) with its
+    checks; a state saved in the linear mode replays bit for bit, in this instance and
+    deserialized in a fresh one."""
+    n, h, k_save = 300, 1e-4, 240
     feed = CYCLE.pressure
     sim = simulation.Simulator(P0, pressure=None, solver="periodic")
     st = sim.initial_state(simulation.Inputs(speed=OMEGA, pressure=feed(0.0)))
@@ -653,13 +656,33 @@ def test_periodic_method_with_the_pressure_input_equals_the_library(fmu):
         t = t + h
         st = sim.advance(st, t, inp)
         expected.append(sim.outputs(st, inp))
+    c = st.stepper.counters
+    assert c["input_linear_steps"] > 80 and c["input_checks"] >= 3  # the linear mode is reached
+
+    def drive(inst, count):
+        rows = []
+        for _ in range(count):
+            phi = inst.get("crank.angle")[0]
+            p0 = feed(phi)
+            inst.set(pressure=p0, pressure_rate=(feed(phi + OMEGA * h) - p0) / h)
+            inst.step(h)
+            rows.append(inst.outputs())
+        return rows
+
     inst = Instance(fmu).init(speed=OMEGA, pressure=feed(0.0), **{"solver.method": "periodic"})
-    rows = []
-    for _ in range(n):
-        phi = inst.get("crank.angle")[0]
-        p0 = feed(phi)
-        inst.set(pressure=p0, pressure_rate=(feed(phi + OMEGA * h) - p0) / h)
-        inst.step(h)
-        rows.append(inst.outputs())
+    rows = drive(inst, k_save)
+    state, t_save = inst.fmu.getFMUstate(), inst.t
+    blob = inst.fmu.serializeFMUstate(state)
+    rows += drive(inst, n - k_save)
+    inst.fmu.setFMUstate(state)
+    inst.t = t_save
+    again = drive(inst, n - k_save)
+    inst.fmu.freeFMUstate(state)
     inst.close()
     assert np.array_equal(np.array(rows), np.array(expected))
+    assert np.array_equal(np.array(again), np.array(expected[k_save:]))
+    fresh = Instance(fmu, "fresh").init()
+    fresh.fmu.setFMUstate(fresh.fmu.deSerializeFMUstate(blob))
+    fresh.t = t_save
+    assert np.array_equal(np.array(drive(fresh, n - k_save)), np.array(expected[k_save:]))
+    fresh.close()

@@ -299,7 +299,7 @@ class PeriodicStepperState:
         self.theta = np.zeros(1)  # grid and table Newton: the last measured contraction
         # the pressure input's linear response (InputResponse): _compiled.LN_* and the
         # largest deviation checked [tolerance units]; e is then the deviation from its orbit
-        self.lin = np.zeros(8, dtype=np.int64)
+        self.lin = np.zeros(9, dtype=np.int64)
         self.lok = np.zeros(1)
 
     @property
@@ -324,6 +324,18 @@ class PeriodicStepperState:
         for k in ("yg", "ist", "e", "Z", "theta", "lin", "lok"):
             new.__dict__[k] = self.__dict__[k].copy()
         new.radau = None if self.radau is None else self.radau.copy()
+        return new
+
+    def copy_for_linear_step(self) -> "PeriodicStepperState":
+        """A copy for _compiled.linear_input_advance, which writes only yg, e, lin and lok:
+        those are copied, the others (ist, Z, theta) shared. Every other path that writes
+        the state's arrays works on a full :meth:`copy` first (Simulator._advance_table), so a
+        shared array is never written through either state. (Saves ~1.5 µs per 1e-4 s step.)"""
+        new = PeriodicStepperState.__new__(PeriodicStepperState)
+        d = new.__dict__
+        d.update(self.__dict__)
+        for k in ("yg", "e", "lin", "lok"):
+            d[k] = self.__dict__[k].copy()
         return new
 
     def __deepcopy__(self, memo):
@@ -355,7 +367,6 @@ class StepTable:
         self.Minv = np.ascontiguousarray(_newton_inverse(J, np.full(N, self.h)))
         self._scale = np.asarray(atol, dtype=float)[FIDX]
         self.table = (self.Minv, self.dphi, self.omega, FIDX.astype(np.int64), A_RADAU, np.ascontiguousarray(LAG))
-        self.uses = 0  # steps taken with it (Simulator._input_response)
 
 
 class InputResponse:
@@ -433,6 +444,7 @@ class InputResponse:
                              clear, ON)
         self.ON = ON.reshape(Ng, 4, n_out)
         self.orbit = orbit
+        self.n_out = n_out
         self._scale = atol[FIDX]
         self._pack(check_every, i_angle)
 

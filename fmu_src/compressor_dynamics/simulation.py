@@ -690,21 +690,21 @@ class Simulator:
         adaptive Radau for steps with a speed ramp or block motion, and where Newton fails.
         With ``input_response="linear"`` the linear response takes the steps it can (§6.7)."""
         st0 = state.stepper
-        if (st0.lin[_compiled.LN_MODE] == 1 and st0.radau is None and inputs.speed == st0.omega
-                and inputs.speed_rate == 0.0 and inputs.fixed_housing):
+        if (st0.lin[0] == 1 and st0.radau is None and inputs.speed == st0.omega and inputs.speed_rate == 0.0
+                and inputs.frame is FIXED and inputs.frame_rate is FIXED):  # (lin[0]: _compiled.LN_MODE)
             # in the linear mode with nothing changed but the pressure: the step in one kernel call
-            m, hkey = self._substeps(t_end - st0._t, st0.omega)
+            span = t_end - st0._t
+            m, hkey = self._substeps(span, st0.omega)
             resp = self._responses.get((st0.omega, hkey)) if hkey == st0.hsub else None
             if resp is not None:
-                new = state.copy()
-                st = new.stepper
-                out = np.empty(len(OUTPUT_NAMES))
-                if _compiled.linear_input_advance(m, (t_end - st0._t) / m, float(st.yg[I_PHI]), float(inputs.pressure),
-                                                  float(inputs.pressure_rate), resp.data, resp.meta, st.lin, st.lok,
-                                                  st.e, st.yg, out, False) == 0:
+                # the linear step writes only these of the stepper's arrays: the rest is shared
+                # (periodic.PeriodicStepperState.copy_for_linear_step)
+                st = st0.copy_for_linear_step()
+                out = np.empty(resp.n_out)
+                if _compiled.linear_input_advance(m, span / m, st.yg[I_PHI], float(inputs.pressure), float(inputs.pressure_rate),
+                                                  resp.data, resp.meta, st.lin, st.lok, st.e, st.yg, out, False) == 0:
                     st._t = t_end
-                    new.t_in, new.held, new.out, new.outputs_for = state.t, inputs.key(), out, inputs
-                    return new
+                    return SimState(st, inputs.key(), st0._t, inputs, out)
                 # (a check is due: the path below, from the untouched state)
         new = state.copy()
         new.out = new.outputs_for = None
@@ -719,12 +719,12 @@ class Simulator:
             if st.omega != speed or st.yg[NQ + I_PHI] != speed:
                 st.yg[NQ + I_PHI] = st.omega = speed
                 st.ist[2] = 0
-                st.lin[_compiled.LN_MODE] = 0  # (the deviation was from another speed's orbit)
+                st.lin[_compiled.LN_MODE] = st.lin[_compiled.LN_HELD] = 0  # (the deviation was from another speed's orbit)
             span = t_end - st.t
             m, hkey = self._substeps(span, speed)
             if hkey != st.hsub:
                 st.ist[2] = 0  # the predictor extrapolates the last step of the same size
-                st.lin[_compiled.LN_MODE] = 0
+                st.lin[_compiled.LN_MODE] = st.lin[_compiled.LN_HELD] = 0
             st.hsub = hkey
             tab = self._step_table(speed, hkey)
             out = np.empty(len(OUTPUT_NAMES))
@@ -745,7 +745,7 @@ class Simulator:
             st.radau = _compiled.CompiledStepperState(st.t + done * span / m, st.yg.copy(), self.integrator.first_step)
             self._advance_compiled(st.radau, t_end, inputs, state.t)
         else:
-            st.lin[_compiled.LN_MODE] = 0
+            st.lin[_compiled.LN_MODE] = st.lin[_compiled.LN_HELD] = 0
             if st.radau is None:
                 st.radau = _compiled.CompiledStepperState(st.t, st.yg.copy(), self.integrator.first_step)
             if st.radau.y[NQ + I_PHI] != speed:
@@ -761,8 +761,12 @@ class Simulator:
         """(m, h): a step of ``span`` is cut into m equal steps of at most 1/(2 n_grid)
         revolution; h their size rounded to 9 digits (the tables' key: equal communication
         steps give one key despite rounding)."""
+        last = self.__dict__.get("_last_substeps")
+        if last is not None and last[0] == span and last[1] == speed:
+            return last[2]
         m = max(1, math.ceil(span * speed * 2 * self.n_grid / (2 * math.pi) - 1e-9))
-        return m, float(f"{span / m:.9g}")
+        self._last_substeps = (span, speed, (m, float(f"{span / m:.9g}")))
+        return self._last_substeps[2]
 
     def _advance_linear(self, st, speed, h, tab, m, hs, inputs, out) -> bool:
         """The pressure input's linear response around the reference cycle's orbit
@@ -772,10 +776,11 @@ class Simulator:
         exact steps for a wait that doubles with each failure in a row, 16 to 4096 steps)."""
         lin = st.lin
         LN = _compiled
+        lin[LN.LN_HELD] += 1
         if lin[LN.LN_MODE] == 0 and lin[LN.LN_BACKOFF] > 0:
             lin[LN.LN_BACKOFF] -= 1
             return False
-        resp = self._input_response(speed, h, tab)
+        resp = self._input_response(speed, h, int(lin[LN.LN_HELD]))
         if resp is None:
             return False
         phi0, p0, rate = float(st.yg[I_PHI]), float(inputs.pressure), float(inputs.pressure_rate)
@@ -792,14 +797,14 @@ class Simulator:
         st.ist[2] = 0  # (the exact steps' predictor is not kept up in the linear mode)
         return True
 
-    def _input_response(self, speed: float, h: float, tab):
+    def _input_response(self, speed: float, h: float, held_steps: int):
         key = (speed, h)
         if key in self._responses:
             return self._responses[key]
-        # built once the speed and the step size have held for a revolution: a speed that
+        # built once the speed and the step size have held for a revolution (counted in the
+        # state, so that a restored or deserialized state makes the same choice): a speed that
         # changes at every step must not build one per step
-        tab.uses += 1
-        if tab.uses * h * speed < 2 * math.pi:
+        if held_steps * h * speed < 2 * math.pi:
             return None
         from .gas import IdealCycle
         from .periodic import InputResponse
