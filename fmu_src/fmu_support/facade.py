@@ -181,13 +181,18 @@ class Facade(Fmi2Slave):
     def _snapshot(self, deep: bool = True, outputs_only: bool = False) -> dict:
         """What a failed call must restore. ``outputs_only``: of the values only the outputs
         (a step writes nothing else: inputs and parameters only change through fmi2Set*)."""
-        if outputs_only:
-            values = self._output_reader()(self.values)
-        else:
-            values = dict(self.values)
-        return {"values": values, "partial": outputs_only,
+        return {"values": self._values_snapshot(outputs_only), "partial": outputs_only,
                 "state": copy.deepcopy(self.state) if deep else self.state,
                 "phase": self.phase, "time": self.time}
+
+    def _values_snapshot(self, outputs_only: bool):
+        return self._output_reader()(self.values) if outputs_only else dict(self.values)
+
+    def _restore_values(self, values, partial: bool) -> None:
+        if partial:
+            self.values.update(zip(self._output_names_all, values))
+        else:
+            self.values = dict(values)
 
     def _output_reader(self) -> Callable[[dict], tuple]:
         reader = self.__dict__.get("_outputs_reader")
@@ -198,10 +203,8 @@ class Facade(Fmi2Slave):
 
     def _restore(self, snap: dict) -> None:
         self._version = self.__dict__.get("_version", 0) + 1  # values may change: caches keyed by it drop
-        if snap.get("partial"):
-            self.values.update(zip(self._output_names_all, snap["values"]))
-        else:
-            self.values = dict(snap["values"])
+        self._dirty = None  # (every input is checked at the next step)
+        self._restore_values(snap["values"], snap.get("partial"))
         self.state = copy.deepcopy(snap["state"])
         self.phase, self.time = snap["phase"], snap["time"]
 
@@ -230,6 +233,16 @@ class Facade(Fmi2Slave):
         version = self.__dict__.get("_version", 0)
         if version == self.__dict__.get("_step_checked_version"):
             return  # nothing was set since the last check
+        dirty = self.__dict__.get("_dirty")
+        if dirty is not None:  # the names set through fmi2Set* since the last check
+            # (fmi2Set* rejected non-finite values already: only declared bounds are left)
+            bounded = self._step_bounded
+            problems = [p for n in dirty if n in bounded for p in [self.specs[n].check_value(self.values[n])] if p]
+            if problems:
+                raise FmuError("; ".join(problems))
+            dirty.clear()
+            self._step_checked_version = version
+            return
         specs = self.__dict__.get("_step_specs")
         if specs is None:
             specs = self._step_specs = [s for s in self.specs.values() if s.causality == "input" or (
@@ -245,6 +258,8 @@ class Facade(Fmi2Slave):
                 raise FmuError("; ".join(problems))
             self._step_checked = current
         self._step_checked_version = version
+        self._step_bounded = frozenset(s.name for s in specs if s.bounded)
+        self._dirty = set()  # from now on only what fmi2Set* changes needs checking
 
     def _expect_phase(self, *phases: str) -> None:
         if self.phase not in phases:
@@ -316,6 +331,17 @@ class Facade(Fmi2Slave):
 
     def _set(self, kind: str, vrs: List[int], values: List[Any]) -> None:
         try:
+            # the per-step case: Reals that may be set now (the same references as before),
+            # all finite (a sum of finite values is finite unless it overflows, which only
+            # costs the full path): straight into the values
+            plan = self.__dict__.setdefault("_set_plans", {}).get((self.phase, kind, tuple(vrs)))
+            if plan is not None and math.isfinite(sum(values)):
+                self.values.update(zip(plan, values))
+                self._version = self.__dict__.get("_version", 0) + 1
+                dirty = self.__dict__.get("_dirty")
+                if dirty is not None:
+                    dirty.update(plan)
+                return
             problems = []
             # per phase, per value reference: (spec, is Real, why it cannot be set or None)
             by_phase = self.__dict__.setdefault("_set_rules", {}).setdefault(self.phase, {})
@@ -337,6 +363,12 @@ class Facade(Fmi2Slave):
                 raise FmuError("; ".join(problems))
             getattr(super(), f"set_{kind}")(vrs, values)
             self._version = self.__dict__.get("_version", 0) + 1  # the values changed
+            names = tuple(by_phase[vr][0].name for vr in vrs)
+            dirty = self.__dict__.get("_dirty")
+            if dirty is not None:
+                dirty.update(names)
+            if kind == "real" and all(by_phase[vr][1] for vr in vrs):
+                self._set_plans[(self.phase, kind, tuple(vrs))] = names
         except Exception as exc:
             self._fail(f"fmi2Set{kind.capitalize()}", exc)
 

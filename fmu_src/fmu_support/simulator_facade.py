@@ -23,10 +23,19 @@ returning the validated inputs.
 """
 from __future__ import annotations
 
+import math
+import operator
 from abc import abstractmethod
-from typing import Any, Sequence
+from typing import Any, NamedTuple, Sequence
 
 from .facade import INITIALIZING, Facade, FmuError, values_getter
+
+
+class _Published(NamedTuple):
+    """do_step's rollback snapshot of the published outputs (SimulatorFacade._values_snapshot)."""
+
+    out: list
+    key: Any
 
 
 class SimulatorFacade(Facade):
@@ -126,9 +135,66 @@ class SimulatorFacade(Facade):
             self._inputs_key = key
         return self._inputs
 
+    # ------------------------------------------------------------------ published outputs
+    # A step's outputs are kept as the list ``_out`` (order ``output_names``) and written into
+    # ``values`` only when something reads them there (_flush_outputs): fmi2GetReal of outputs
+    # reads the list, do_step's rollback keeps a reference to it (48 dict writes per step saved).
     def _publish(self, out, key: tuple) -> None:
-        self.values.update(zip(self.output_names, out.tolist()))
+        vals = out.tolist()
+        self._out, self._out_pending = vals, True
         self._outputs_key = key
+        self._published_finite = math.isfinite(sum(vals))  # (see _check_outputs)
+
+    def _flush_outputs(self) -> None:
+        if self.__dict__.get("_out_pending"):
+            self.values.update(zip(self.output_names, self._out))
+            self._out_pending = False
+
+    def _values_snapshot(self, outputs_only: bool):
+        out = self.__dict__.get("_out")
+        if outputs_only and out is not None:
+            return _Published(out, self._outputs_key)  # (the list is never written in place)
+        self._flush_outputs()
+        return super()._values_snapshot(outputs_only)
+
+    def _restore_values(self, values, partial: bool) -> None:
+        if isinstance(values, _Published):
+            self._out, self._outputs_key, self._out_pending = values.out, values.key, True
+            return
+        super()._restore_values(values, partial)
+        self._out, self._out_pending = None, False  # the values hold the outputs
+
+    def _check_values(self, causalities) -> None:
+        self._flush_outputs()
+        super()._check_values(causalities)
+
+    def _output_getter(self, vrs):
+        """For fmi2GetReal of ``vrs``: a reader of the published list, or None if one of them
+        is not a published output (the last list of references kept: importers repeat it)."""
+        last = self.__dict__.get("_out_getter")
+        if last is None or last[0] != vrs:
+            index = self.__dict__.get("_out_index")
+            if index is None:
+                pos = {n: i for i, n in enumerate(self.output_names)}
+                index = self._out_index = {vr: pos[n] for vr, n in self._real_names.items() if n in pos}
+            idx = [index.get(vr) for vr in vrs]
+            reader = None
+            if idx and None not in idx:
+                reader = operator.itemgetter(*idx) if len(idx) > 1 else (lambda out, i=idx[0]: (out[i],))
+            last = self._out_getter = (list(vrs), reader)
+        return last[1]
+
+    def _check_outputs(self) -> None:
+        # the step's outputs were summed as they were published: when they are all the Real
+        # outputs and none is bounded, that sum is the base class's check
+        plain = self.__dict__.get("_outputs_plain")
+        if plain is None:
+            reals = {n for n, s in self.specs.items() if s.causality == "output" and s.is_real}
+            bounded = any(s.bounded for s in self.specs.values() if s.causality == "output")
+            plain = self._outputs_plain = reals == set(self.output_names) and not bounded
+        if not (plain and self.__dict__.pop("_published_finite", False)):  # (one check per publish)
+            self._flush_outputs()
+            super()._check_outputs()
 
     @property
     def direct_feedthrough(self) -> bool:
@@ -205,13 +271,19 @@ class SimulatorFacade(Facade):
             out = self.outputs(self.initial_state(inputs), inputs)
         except (FmuError,) + tuple(self.library_errors):
             return
-        self.values.update(zip(self.output_names, out.tolist()))
+        self._out, self._out_pending = out.tolist(), True  # (not published: _outputs_key stays)
 
     def get_real(self, vrs):
         if self.phase == INITIALIZING:
             self._preview_outputs()
         else:
             self._refresh_outputs()
+        out = self.__dict__.get("_out")
+        if out is not None:
+            reader = self._output_getter(vrs)
+            if reader is not None:
+                return list(reader(out))
+        self._flush_outputs()
         return super().get_real(vrs)
 
     def _get_fmu_state(self) -> dict:
