@@ -366,6 +366,16 @@ def test_tunable_supply(fmu):
     assert rel(inst.get("speed")[0], motor.steady_state_speed(P, T_MEAN, voltage=100.0)) < 1e-5
     expect_failure(inst.fmu.setReal, [inst.vr["rotor_resistance"]], [5.0])
     assert "rotor_resistance is a fixed parameter" in inst.error_text()
+    # a tunable value set out of its declared bounds between steps: the step is discarded
+    # naming it (only what fmi2SetReal changed is checked per step), the state kept
+    before, t = inst.outputs(), inst.t
+    inst.set(frequency=0.0)
+    assert expect_failure(inst.fmu.doStep, t, 1e-2) == 2
+    assert "frequency must be > 0" in inst.error_text()
+    assert np.array_equal(inst.outputs(), before)
+    inst.set(frequency=P.frequency)
+    inst.run(5, h=1e-2)
+    assert inst.t > t
     inst.close()
 
 

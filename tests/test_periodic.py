@@ -447,31 +447,31 @@ def test_linear_response_is_the_derivative_of_the_exact_step():
         yp[fidx] += v
         ym[fidx] -= v
         fd = (step(yp, p) - step(ym, p)) / 2
-        # measured 8.2e-4 (1.3e-3 with 5 units), the same at 0, 0.37 and 0.5 of a table spacing:
-        # not the interpolation; the hybrid Jacobian's approximations are the likely source
-        assert np.max(np.abs(fd - R @ v) / scale) < 3e-3 * np.max(np.abs(fd) / scale)
+        # measured 7.6e-6 (4.7e-6 on a table angle: the rest is the interpolation); with the
+        # hybrid Jacobian of the Newton matrices instead of central differences 8.2e-4
+        assert np.max(np.abs(fd - R @ v) / scale) < 3e-5 * np.max(np.abs(fd) / scale)
     dp = 1e3
     fd = (step(y0, p + dp) - step(y0, p - dp)) / (2 * dp)
-    assert np.max(np.abs(fd - Q) / scale) < 3e-3 * np.max(np.abs(fd) / scale)  # measured 1.0e-3
+    assert np.max(np.abs(fd - Q) / scale) < 1e-4 * np.max(np.abs(fd) / scale)  # measured 2.9e-5
 
 
 @pytest.mark.parametrize("shape, linear", [("x1.2", True), ("x0.5", False)])
 def test_linear_response_check_hands_a_large_deviation_to_the_exact_steps(fed_exact_scaled, shape, linear):
     """An input 20 % above the reference cycle stays mostly linear; one that never reaches the
-    discharge pressure (0.5 p + 0.5 p_s, whose linear response is 1.5e-3 off in the summaries)
-    fails its checks and is taken by the exact table steps: both within the target of the
-    adaptive Radau fed the same input."""
+    discharge pressure (0.5 p + 0.5 p_s; with the check's threshold at 30 instead of 3, 1100
+    linear steps and a largest force error of 2.8e-3) fails its checks and is taken by the
+    exact table steps: both within the target of the adaptive Radau fed the same input."""
     shapes, refs = fed_exact_scaled
     n = 1500
     st, rows = _fed_scaled(Simulator(P, "flexible", "speed", None, solver="periodic"), n, shapes[shape])
     c = st.stepper.counters
     rev = int(round(T_REV / 1e-4))
-    if linear:  # measured: 1120 of the 1316 steps after the first revolution, 9 of 44 checks failed
-        assert c["input_linear_steps"] > 0.6 * (n - rev)
-    else:  # measured: 160 linear steps, 16 of 21 checks failed
-        assert c["input_failed_checks"] > 0 and c["input_linear_steps"] < 0.2 * (n - rev)
+    if linear:  # measured: 885 of the 1316 steps after the first revolution, 16 of 45 checks failed
+        assert c["input_linear_steps"] > 0.5 * (n - rev)
+    else:  # measured: 32 linear steps, 11 of 12 checks failed
+        assert c["input_failed_checks"] > 0 and c["input_linear_steps"] < 0.1 * (n - rev)
     assert summary_err(rows[-rev:], refs[shape][-rev:]) < 1e-3  # measured 4.6e-4 (x1.2), 6.2e-4 (x0.5)
-    assert max_err(rows, refs[shape]) < 2e-3  # measured 8.4e-4, 8.2e-4
+    assert max_err(rows, refs[shape]) < 1e-3  # measured 7.2e-4, 8.2e-4
 
 
 def test_linear_response_state_copies_continue_identically():

@@ -1761,6 +1761,28 @@ if numba is not None:
             flex_outputs(Ys[s, I_PHI] / Ys[s, NQ + I_PHI], Ys[s], md, vol, clear, O[s])
 
     @njit(cache=True)
+    def fd_jacobians(Ys, md, steps, fidx, J):
+        """Free-state Jacobians at the states Ys (K, n) by central differences of flex_rhs
+        (steps per free state): the linear response's tables (periodic.InputResponse), where
+        the hybrid Jacobian's neglected terms (fine for Newton) cost 8e-4 in the step's derivative."""
+        n = Ys.shape[1]
+        nf = fidx.shape[0]
+        fp = np.empty(n)
+        fm = np.empty(n)
+        y = np.empty(n)
+        for p in range(Ys.shape[0]):
+            t = Ys[p, I_PHI] / Ys[p, NQ + I_PHI]
+            for c in range(nf):
+                for k in range(n):
+                    y[k] = Ys[p, k]
+                y[fidx[c]] += steps[c]
+                flex_rhs(t, y, md, fp)
+                y[fidx[c]] -= 2.0 * steps[c]
+                flex_rhs(t, y, md, fm)
+                for a in range(nf):
+                    J[p, a, c] = (fp[fidx[a]] - fm[fidx[a]]) / (2.0 * steps[c])
+
+    @njit(cache=True)
     def rhs_at(Ys, P, md, F):
         """flex_rhs at the states Ys (K, n) with the input pressures P (K,) held (as outputs_at)."""
         consts = md[4]

@@ -260,8 +260,18 @@ class PeriodicOrbit:
         return tab
 
     def states(self, phis) -> np.ndarray:
-        """The orbit's full states at crank angles ``phis`` (K,) -> (K, 22) (collocation polynomials)."""
-        return np.array([self.orbit_state(float(p)) for p in np.ravel(phis)])
+        """The orbit's full states at crank angles ``phis`` (K,) -> (K, 22) (collocation
+        polynomials; :meth:`orbit_state` at each, vectorised)."""
+        phis = np.ravel(np.asarray(phis, dtype=float))
+        x = np.mod(phis - self.phi[0], TWO_PI) + self.phi[0]
+        k = np.clip(np.searchsorted(self.phi, x, side="right") - 1, 0, self.n - 1)
+        tau = np.clip((x - self.phi[k]) / self.dphi[k], 0.0, 1.0)
+        L = np.stack([tau ** p for p in range(4)], axis=1) @ LAG.T  # (K, 4)
+        y = self.Y[k].copy()
+        y[:, FIDX] += np.einsum("ki,kij->kj", L[:, 1:], self.Z[k])
+        y[:, I_PHI] = phis
+        y[:, NQ + I_PHI] = self.omega
+        return y
 
     def orbit_state(self, phi: float) -> np.ndarray:
         """The orbit's full state at crank angle ``phi`` (collocation polynomial)."""
@@ -399,11 +409,19 @@ class InputResponse:
         self.cons = np.asarray(consts, dtype=float)
         fidx = FIDX.astype(np.int64)
         atol = np.asarray(atol, dtype=float)
-        # the orbit's stage states of the steps from each start angle; J and b there
+        # the orbit's stage states of the steps from each start angle; b there, J on the
+        # table's angles interpolated to them (as _stage_jacobians, a third of the Jacobians),
+        # by central differences: the hybrid Jacobian's small terms (fine for Newton) would put
+        # 8e-4 into S, 1e-6 with these (tests/test_periodic.py)
         stage_phi = (phi[:, None] + step * C_RADAU[None, :]).ravel()
         Ys = orbit.states(stage_phi)
-        J = np.empty((3 * N, NF, NF))
-        _compiled.rigid_jacobians(Ys, stage_phi / omega, orbit.md, atol, fidx, J)
+        grid = self.dphi * np.arange(N + 1)
+        Jg = np.empty((N + 1, NF, NF))
+        _compiled.fd_jacobians(orbit.states(grid), orbit.md, atol[fidx], fidx, Jg)
+        x = np.mod(stage_phi, TWO_PI)
+        kk = np.minimum((x / self.dphi).astype(np.int64), N - 1)
+        w = ((x - grid[kk]) / self.dphi)[:, None, None]
+        J = (1 - w) * Jg[kk] + w * Jg[kk + 1]
         Minv = _newton_inverse(J.reshape(N, 3, NF, NF), np.full(N, self.h))
         pbar = self._pbar(stage_phi)
         dp = 1e4  # f is linear in p: the difference is exact up to rounding

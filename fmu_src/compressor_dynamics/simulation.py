@@ -844,7 +844,9 @@ class Simulator:
     # units (tests/test_periodic.py)
     _table_newton_tol = 0.03
     _switch_tol = 1.0  # the linear deviation takes over when the predictor's error is < 1 atol unit
-    _linear_tol = 30.0  # the pressure input's linear response: the largest error its check accepts [atol units]
+    # the pressure input's linear response: the largest error its check accepts [atol units];
+    # calibrated against the adaptive Radau fed inputs off the reference cycle (derivation §6.7)
+    _linear_tol = 3.0
 
     def _model_data(self, inputs: Inputs, t_in: float):
         """The tuple the compiled kernels take: drive, inputs, pressure source, parameters, workspace.
