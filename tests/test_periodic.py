@@ -448,7 +448,7 @@ def test_linear_response_is_the_derivative_of_the_exact_step():
         ym[fidx] -= v
         fd = (step(yp, p) - step(ym, p)) / 2
         # measured 7.6e-6 (4.7e-6 on a table angle: the rest is the interpolation); with the
-        # hybrid Jacobian of the Newton matrices instead of central differences 8.2e-4
+        # hybrid Jacobian of the Newton matrices instead of differences 8.2e-4
         assert np.max(np.abs(fd - R @ v) / scale) < 3e-5 * np.max(np.abs(fd) / scale)
     dp = 1e3
     fd = (step(y0, p + dp) - step(y0, p - dp)) / (2 * dp)

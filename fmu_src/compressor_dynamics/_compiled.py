@@ -1762,9 +1762,10 @@ if numba is not None:
 
     @njit(cache=True)
     def fd_jacobians(Ys, md, steps, fidx, J):
-        """Free-state Jacobians at the states Ys (K, n) by central differences of flex_rhs
+        """Free-state Jacobians at the states Ys (K, n) by forward differences of flex_rhs
         (steps per free state): the linear response's tables (periodic.InputResponse), where
-        the hybrid Jacobian's neglected terms (fine for Newton) cost 8e-4 in the step's derivative."""
+        the hybrid Jacobian's neglected terms (fine for Newton) cost 8e-4 in the step's
+        derivative (forward differences of one tolerance unit: 5e-6, as central ones)."""
         n = Ys.shape[1]
         nf = fidx.shape[0]
         fp = np.empty(n)
@@ -1775,12 +1776,12 @@ if numba is not None:
             for c in range(nf):
                 for k in range(n):
                     y[k] = Ys[p, k]
+                if c == 0:
+                    flex_rhs(t, y, md, fm)
                 y[fidx[c]] += steps[c]
                 flex_rhs(t, y, md, fp)
-                y[fidx[c]] -= 2.0 * steps[c]
-                flex_rhs(t, y, md, fm)
                 for a in range(nf):
-                    J[p, a, c] = (fp[fidx[a]] - fm[fidx[a]]) / (2.0 * steps[c])
+                    J[p, a, c] = (fp[fidx[a]] - fm[fidx[a]]) / steps[c]
 
     @njit(cache=True)
     def rhs_at(Ys, P, md, F):

@@ -411,8 +411,8 @@ class InputResponse:
         atol = np.asarray(atol, dtype=float)
         # the orbit's stage states of the steps from each start angle; b there, J on the
         # table's angles interpolated to them (as _stage_jacobians, a third of the Jacobians),
-        # by central differences: the hybrid Jacobian's small terms (fine for Newton) would put
-        # 8e-4 into S, 1e-6 with these (tests/test_periodic.py)
+        # by forward differences: the hybrid Jacobian's small terms (fine for Newton) would put
+        # 8e-4 into S, 5e-6 with these (tests/test_periodic.py)
         stage_phi = (phi[:, None] + step * C_RADAU[None, :]).ravel()
         Ys = orbit.states(stage_phi)
         grid = self.dphi * np.arange(N + 1)
