@@ -508,6 +508,17 @@ if numba is not None:
         out[2] = frame[0, 2] + al[0] * r[1] - al[1] * r[0] + w[0] * u1 - w[1] * u0 + 2.0 * (w[0] * vel[1] - w[1] * vel[0])
 
     @njit(cache=True)
+    def _bisect(a, x, lo, hi):
+        """The index i in [lo, hi) with a[i] <= x < a[i + 1] (a increasing; clamped to the ends)."""
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if a[mid] <= x:
+                lo = mid
+            else:
+                hi = mid
+        return lo
+
+    @njit(cache=True)
     def source_pressure(phi, t, kind, consts, xa, xp):
         """Cylinder pressure of a compiled source (gas.PressureSource.compiled_spec).
 
@@ -534,16 +545,9 @@ if numba is not None:
             p = c_comp * vol ** (-n)
             return p if p < p_d else p_d
         t = math.degrees(phi) % 360.0
-        lo = 0
-        hi = xa.shape[0] - 1
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if xa[mid] <= t:
-                lo = mid
-            else:
-                hi = mid
-        w = (t - xa[lo]) / (xa[hi] - xa[lo])
-        return xp[lo] + w * (xp[hi] - xp[lo])
+        lo = _bisect(xa, t, 0, xa.shape[0] - 1)
+        w = (t - xa[lo]) / (xa[lo + 1] - xa[lo])
+        return xp[lo] + w * (xp[lo + 1] - xp[lo])
 
     # -------------------------------------------------------------------------------------
     # Right-hand side of the flexible model, y = (q, q'), and its finite-difference Jacobian.
@@ -1558,13 +1562,7 @@ if numba is not None:
         two_pi = 2.0 * math.pi
         x = phi_abs - PHI[0]
         x = PHI[0] + x - math.floor(x / two_pi) * two_pi
-        lo, hi = 0, Ng
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if PHI[mid] <= x:
-                lo = mid
-            else:
-                hi = mid
+        lo = _bisect(PHI, x, 0, Ng)
         tau = (x - PHI[lo]) / (PHI[lo + 1] - PHI[lo])
         for j in range(4):
             L[j] = LAG[j, 0] + tau * (LAG[j, 1] + tau * (LAG[j, 2] + tau * LAG[j, 3]))
