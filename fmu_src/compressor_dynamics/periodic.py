@@ -477,6 +477,10 @@ class InputResponse:
                  np.array([self.dphi, self.h, self.omega])]
         offsets = np.cumsum([0] + [p.size for p in parts])
         self.data = np.concatenate([np.ravel(p) for p in parts])
+        # the tables become views of the packed array (one copy of the ~7 MB)
+        for name, o in zip(("S", "T", "C", "D", "ON"), offsets):
+            a = getattr(self, name)
+            setattr(self, name, self.data[o:o + a.size].reshape(a.shape))
         meta = [self.n, orb.n, self.C.shape[1], NF, 2 * NQ, i_angle, check_every, *offsets[:-1]]
         self.meta = np.array(meta + list(FIDX), dtype=np.int64)
         assert self.meta.size == _compiled.LI_FIDX + NF
