@@ -81,7 +81,8 @@ OUTPUT_DEPENDENCIES = {n: _feedthrough(n) for n in simulation.OUTPUT_NAMES}
 # Library parameter names whose FMI name differs (the input "speed" takes the plain name).
 _RENAMED = {"speed": "nominal_speed"}
 # ... and the Simulator's own keywords, as error messages name them
-_MESSAGE_NAMES = {**_RENAMED, "solver": "solver.method", "n_grid": "solver.grid_steps", "start": "initial_state"}
+_MESSAGE_NAMES = {**_RENAMED, "solver": "solver.method", "n_grid": "solver.grid_steps", "start": "initial_state",
+                  "input_response": "solver.input_response"}
 
 
 def _fmi_message(exc: Exception) -> str:
@@ -142,6 +143,10 @@ class CompressorDynamics(SimulatorFacade):
           "cycle's orbit, checked against the exact model every 32 steps and where the deviation grows "
           "(exact fixed-size steps where a check fails; ~10x); steps with a speed ramp or block motion, "
           "and speeds without a converged orbit, fall back to Radau")
+        d("solver.input_response", "parameter", _SIM_DEFAULTS["input_response"], None,
+          "periodic method with pressure_source = input: 'linear' (the response linearised around the "
+          "ideal cycle's orbit, checked against the exact model; exact steps where a check fails) or "
+          "'exact' (exact fixed-size steps throughout)")
         d("solver.grid_steps", "parameter", _SIM_DEFAULTS["n_grid"], None,
           "periodic method: grid steps per revolution (refined at the pressure kinks; with the pressure "
           "input, steps of at most 1/(2 grid_steps) revolution), 8..4096")
@@ -174,6 +179,7 @@ class CompressorDynamics(SimulatorFacade):
         try:
             return simulation.Simulator(params, model=v["model"], drive=v["drive"], pressure=pressure,
                                         solver=v["solver.method"], n_grid=v["solver.grid_steps"],
+                                        input_response=v["solver.input_response"],
                                         **{kw: v[name] for name, kw, *_ in SOLVER})
         except ValueError as exc:
             raise ValueError(_fmi_message(exc)) from None

@@ -149,7 +149,7 @@ def test_model_description_units_descriptions_bounds(fmu):
     assert len(causality["input"]) == 24 and "speed" in causality["input"] and "pressure_rate" in causality["input"]
     assert "block.angular_acceleration_rate.z" in causality["input"]
     extra = {"model", "drive", "pressure_source", "pressure_table", "initial_crank_angle", "solver.rtol", "solver.atol",
-             "solver.max_step", "solver.method", "solver.grid_steps", "initial_state"}
+             "solver.max_step", "solver.method", "solver.grid_steps", "solver.input_response", "initial_state"}
     assert len(causality["parameter"]) == len(parameters.PARAMETER_INFO) + len(extra)
     assert extra <= set(causality["parameter"])
     assert svs["solver.grid_steps"].find("Integer").get("start") == "48"
@@ -521,6 +521,7 @@ def bad_tables(tmp_path):
     ({"pressure_source": "file"}, "pressure_source must be one of 'input', 'table', 'cycle', got 'file'"),
     ({"solver.rtol": 0.0}, "solver.rtol must be > 0"),
     ({"solver.method": "euler"}, "solver.method must be 'radau' or 'periodic', got 'euler'"),
+    ({"solver.input_response": "fast"}, "solver.input_response must be 'linear' or 'exact', got 'fast'"),
     ({"pressure_source": "cycle", "solver.method": "periodic", "solver.grid_steps": 2},
      "solver.grid_steps must be an integer within [8, 4096], got 2"),
     ({"initial_state": "periodic"}, "initial_state must be one of ('quasi-static', 'rigid'), got 'periodic'"),
@@ -535,7 +536,8 @@ def test_bad_parameters_fail_initialization_and_can_be_fixed(fmu, bad_tables, va
     assert "fmi2ExitInitializationMode" in inst.error_text() and message in inst.error_text(), inst.error_text()
     defaults = {"rotor.mass": P0.rotor.mass, "rotor.inertia.xy": 0.0, "bearing.primary.clearance": 12e-6,
                 "nominal_speed": P0.speed, "model": "flexible", "drive": "speed", "pressure_source": "input",
-                "solver.rtol": 1e-6, "solver.method": "radau", "solver.grid_steps": 48, "initial_state": "quasi-static"}
+                "solver.rtol": 1e-6, "solver.method": "radau", "solver.grid_steps": 48, "initial_state": "quasi-static",
+                "solver.input_response": "linear"}
     inst.set(**{k: defaults[k] for k in values if k in defaults})
     if "pressure_table" in values:
         inst.set(pressure_table="")  # the shipped table
@@ -638,7 +640,8 @@ def test_periodic_method_state_serializes_into_a_fresh_instance(fmu):
     b.close()
 
 
-def test_periodic_method_with_the_pressure_input_equals_the_library(fmu):
+@pytest.mark.parametrize("response", ["linear", "exact"])
+def test_periodic_method_with_the_pressure_input_equals_the_library(fmu, response):
     """solver.method = periodic with pressure_source = input through fmpy at 1e-4 s, the
     pressure and its rate set every step: the library's numbers bit for bit, through the first
     revolution of exact table steps and into the linear response (derivation §6.7) with its
@@ -646,7 +649,7 @@ def test_periodic_method_with_the_pressure_input_equals_the_library(fmu):
     deserialized in a fresh one."""
     n, h, k_save = 300, 1e-4, 240
     feed = CYCLE.pressure
-    sim = simulation.Simulator(P0, pressure=None, solver="periodic")
+    sim = simulation.Simulator(P0, pressure=None, solver="periodic", input_response=response)
     st = sim.initial_state(simulation.Inputs(speed=OMEGA, pressure=feed(0.0)))
     expected, t = [], 0.0
     for _ in range(n):
@@ -657,7 +660,10 @@ def test_periodic_method_with_the_pressure_input_equals_the_library(fmu):
         st = sim.advance(st, t, inp)
         expected.append(sim.outputs(st, inp))
     c = st.stepper.counters
-    assert c["input_linear_steps"] > 80 and c["input_checks"] >= 3  # the linear mode is reached
+    if response == "linear":  # the linear mode is reached
+        assert c["input_linear_steps"] > 80 and c["input_checks"] >= 3
+    else:
+        assert c["input_linear_steps"] == 0 and c["newton_steps"] == n
 
     def drive(inst, count):
         rows = []
@@ -669,7 +675,8 @@ def test_periodic_method_with_the_pressure_input_equals_the_library(fmu):
             rows.append(inst.outputs())
         return rows
 
-    inst = Instance(fmu).init(speed=OMEGA, pressure=feed(0.0), **{"solver.method": "periodic"})
+    inst = Instance(fmu).init(speed=OMEGA, pressure=feed(0.0),
+                              **{"solver.method": "periodic", "solver.input_response": response})
     rows = drive(inst, k_save)
     state, t_save = inst.fmu.getFMUstate(), inst.t
     blob = inst.fmu.serializeFMUstate(state)
