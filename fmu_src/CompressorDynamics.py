@@ -186,17 +186,18 @@ class CompressorDynamics(SimulatorFacade):
 
     def build_inputs(self, key: tuple) -> simulation.Inputs:
         sim = self.sim
-        # a fixed housing shares the library's FIXED frame (building two Frames per step cost ~10 µs)
-        frame = FIXED if not any(key[3:12]) else Frame(np.array(key[3:6]), np.array(key[6:9]), np.array(key[9:12]))
-        frame_rate = FIXED if not any(key[15:24]) else Frame(np.array(key[15:18]), np.array(key[18:21]),
-                                                             np.array(key[21:24]))
-        return simulation.Inputs(
-            speed=key[0] if sim.drive == "speed" else None,
-            torque=key[2] if sim.drive == "torque" else 0.0,
-            pressure=key[1] if sim.source is None else None, frame=frame,
-            speed_rate=key[12] if sim.drive == "speed" else 0.0,
-            pressure_rate=key[13] if sim.source is None else 0.0,
-            torque_rate=key[14] if sim.drive == "torque" else 0.0, frame_rate=frame_rate)
+        speed_drive, input_pressure = sim.drive == "speed", sim.source is None
+        held = (key[0] if speed_drive else None, key[2] if not speed_drive else 0.0,  # speed, torque,
+                key[1] if input_pressure else None, key[12] if speed_drive else 0.0,  # pressure, speed_rate,
+                key[14] if not speed_drive else 0.0, key[13] if input_pressure else 0.0)  # torque_rate, pressure_rate
+        moving, ramped = any(key[3:12]), any(key[15:24])
+        if not (moving or ramped):  # a fixed housing (every step of most runs): the library's FIXED frame
+            return simulation.Inputs.held_housing(*held)
+        frame = Frame(np.array(key[3:6]), np.array(key[6:9]), np.array(key[9:12])) if moving else FIXED
+        frame_rate = Frame(np.array(key[15:18]), np.array(key[18:21]), np.array(key[21:24])) if ramped else FIXED
+        speed, torque, pressure, speed_rate, torque_rate, pressure_rate = held
+        return simulation.Inputs(speed=speed, torque=torque, pressure=pressure, frame=frame, speed_rate=speed_rate,
+                                 pressure_rate=pressure_rate, torque_rate=torque_rate, frame_rate=frame_rate)
 
     def initial_state(self, inputs: simulation.Inputs) -> simulation.SimState:
         try:

@@ -211,6 +211,11 @@ def test_state_copy_restores_bit_for_bit():
         (Inputs(speed=300.0, pressure=-5.0), "pressure"),
         (Inputs(speed=300.0, pressure=2e9), "pressure"),
         (Inputs(speed=300.0, pressure=None), "pressure"),
+        # (the pressure input's fast check hands anything out of bounds to the named checks)
+        (Inputs(speed=300.0, pressure=2e5, pressure_rate=float("nan")), "pressure_rate must be finite"),
+        (Inputs(speed=300.0, pressure=2e5, speed_rate=2e6), "speed_rate must be within"),
+        (Inputs(speed=300.0, pressure=2e5, torque_rate=-1e8), "torque_rate must be within"),
+        (Inputs.held_housing(3e3, 0.0, 2e5, 0.0, 0.0, 0.0), "speed must be within"),
     ],
 )
 def test_bad_inputs_raise_value_errors_naming_them(inputs, match):
@@ -219,6 +224,17 @@ def test_bad_inputs_raise_value_errors_naming_them(inputs, match):
     st = sim.initial_state(good)
     with pytest.raises(ValueError, match=match):
         sim.advance(st, 1e-4, inputs)
+
+
+def test_inputs_held_housing_is_the_dataclass_object():
+    import dataclasses
+
+    a = Inputs.held_housing(300.0, 0.0, 2e5, 1.5, 0.0, -3e6)
+    b = Inputs(speed=300.0, pressure=2e5, speed_rate=1.5, pressure_rate=-3e6)
+    assert a == b and a.key() == b.key() and repr(a) == repr(b)
+    assert a.fixed_housing and a.frame is b.frame
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.pressure = 1e5
 
 
 def test_bad_end_time_and_options_raise():

@@ -99,6 +99,16 @@ class Inputs:
     pressure_rate: float = 0.0
     frame_rate: Frame = FIXED
 
+    @classmethod
+    def held_housing(cls, speed, torque, pressure, speed_rate, torque_rate, pressure_rate) -> "Inputs":
+        """``Inputs(...)`` with a fixed housing (frame and frame_rate FIXED), the same object:
+        built as one dict instead of the frozen dataclass's eight object.__setattr__ calls
+        (~0.4 instead of ~1.2 µs; an FMU builds one per step when an input changes)."""
+        inp = object.__new__(cls)
+        inp.__dict__.update(speed=speed, torque=torque, pressure=pressure, frame=FIXED, speed_rate=speed_rate,
+                            torque_rate=torque_rate, pressure_rate=pressure_rate, frame_rate=FIXED)
+        return inp
+
     @property
     def fixed_housing(self) -> bool:
         """The block does not move over the step: frame and frame_rate are zero."""
