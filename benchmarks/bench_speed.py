@@ -175,7 +175,12 @@ with tempfile.TemporaryFile('w') as fh:
     for k in range(1, int(round({seconds} / 1e-3)) + 1):
         st = sim.advance(st, k * 1e-3, inp)
         w.writerow(sim.outputs(st, inp).tolist())
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+try:  # the peak RSS of this process's own memory (VmHWM starts afresh at exec; ru_maxrss
+    # carries the forking parent's peak over, which made a large benchmark process look like
+    # a large child)
+    print(next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM')) / 1024)
+except (OSError, StopIteration):
+    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
 """
     t0 = time.perf_counter()
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
