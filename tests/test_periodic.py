@@ -314,11 +314,31 @@ def test_pressure_input_table_steps_match_the_exact_model():
     _, ref = _fed(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"), n)
     st, rows = _fed(Simulator(P, "flexible", "speed", None, solver="periodic", input_response="exact"), n)
     rev = int(round(T_REV / 1e-4))
-    assert st.stepper.radau is None and st.stepper.counters["newton_steps"] == n
+    waited = math.ceil(2 * math.pi / 3 / (W * 1e-4)) - 1  # the adaptive Radau until the speed held 1/3 rev
+    assert st.stepper.radau is None and st.stepper.counters["newton_steps"] == n - waited
     assert max_err(rows, ref) < 1e-3  # measured 3.1e-4 (fixed 2° steps across the input's kinks)
     assert summary_err(rows[-rev:], ref[-rev:]) < 1e-3  # measured 4.9e-4
     with pytest.raises(ValueError, match="start 'periodic' needs an internal pressure source"):
         Simulator(P, "flexible", "speed", None, solver="periodic").initial_state(Inputs(speed=W, pressure=2e5), start="periodic")
+
+
+def test_a_speed_that_changes_at_every_step_builds_no_tables():
+    """A motor's speed held over each step, a new value at every step (a master without the
+    speed_rate input): the adaptive Radau's steps, no step table built (it cost ~8 ms per
+    step, 12 ms per step in all against 0.5 ms); then a speed that holds gets its table
+    after a third of a revolution."""
+    h = 1e-4
+    sim = Simulator(P, "flexible", "speed", None, solver="periodic")
+    ref = Simulator(P, "flexible", "speed", None)
+    a = sim.initial_state(Inputs(speed=W, pressure=CYCLE.pressure(0.0)))
+    b = ref.initial_state(Inputs(speed=W, pressure=CYCLE.pressure(0.0)))
+    for k in range(80):
+        inp = Inputs(speed=W * (1 + 1e-4 * math.sin(k / 10)), pressure=CYCLE.pressure(a.y[4]))
+        a, b = sim.advance(a, (k + 1) * h, inp), ref.advance(b, (k + 1) * h, inp)
+    assert not sim._tables and np.array_equal(sim.outputs(a, inp), ref.outputs(b, inp))
+    for k in range(80, 200):
+        a = sim.advance(a, (k + 1) * h, Inputs(speed=W, pressure=CYCLE.pressure(a.y[4])))
+    assert list(sim._tables) == [(W, h)] and a.stepper.radau is None
 
 
 def test_table_newton_stops_on_the_estimated_error_left():
@@ -405,7 +425,8 @@ def test_pressure_input_linear_response_matches_the_exact_model():
     c = st.stepper.counters
     rev = int(round(T_REV / 1e-4))
     assert c["input_failed_checks"] == 0 and c["input_checks"] >= (n - rev) / 32
-    assert c["input_linear_steps"] > n - rev - 5 and c["newton_steps"] == n - c["input_linear_steps"]
+    waited = math.ceil(2 * math.pi / 3 / (W * 1e-4)) - 1  # the adaptive Radau until the speed held 1/3 rev
+    assert c["input_linear_steps"] > n - rev - 5 and c["newton_steps"] == n - c["input_linear_steps"] - waited
     # measured 1.0e-3, right after the discharge kink in every revolution (the orbit's dense
     # output and the interpolated output tables there); the exact table steps 3.1e-4
     assert max_err(rows, ref) < 1.5e-3

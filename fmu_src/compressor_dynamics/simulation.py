@@ -722,19 +722,30 @@ class Simulator:
         st = new.stepper
         speed = float(inputs.speed)
         md = self._model_data(inputs, state.t)
-        if inputs.speed_rate == 0.0 and inputs.fixed_housing:
+        lin = st.lin
+        held_case = inputs.speed_rate == 0.0 and inputs.fixed_housing
+        table_case = False
+        if held_case:
+            m, hkey = self._substeps(t_end - st.t, speed)
+            if speed != st.omega or hkey != st.hsub:
+                lin[_compiled.LN_HELD] = 0  # a new speed or step size: its steps counted afresh
+            lin[_compiled.LN_HELD] += m
+            # a speed that changes at every step (a motor's, held over each step) must not build
+            # a table per step (~8 ms each): the adaptive Radau until it has held for a third of
+            # a revolution (counted in the state: a restored state makes the same choice)
+            table_case = lin[_compiled.LN_HELD] * hkey * speed >= 2 * math.pi / 3
+        if table_case:
             if st.radau is not None:  # back from the adaptive Radau
                 st.yg, st._t, st.radau = st.radau.y.copy(), st.radau.t, None
                 st.ist[2] = 0
             if st.omega != speed or st.yg[NQ + I_PHI] != speed:
                 st.yg[NQ + I_PHI] = st.omega = speed
                 st.ist[2] = 0
-                st.lin[_compiled.LN_MODE] = st.lin[_compiled.LN_HELD] = 0  # (the deviation was from another speed's orbit)
+                lin[_compiled.LN_MODE] = 0  # (the deviation was from another speed's orbit)
             span = t_end - st.t
-            m, hkey = self._substeps(span, speed)
             if hkey != st.hsub:
                 st.ist[2] = 0  # the predictor extrapolates the last step of the same size
-                st.lin[_compiled.LN_MODE] = st.lin[_compiled.LN_HELD] = 0
+                lin[_compiled.LN_MODE] = 0
             st.hsub = hkey
             tab = self._step_table(speed, hkey)
             out = np.empty(len(OUTPUT_NAMES))
@@ -755,7 +766,11 @@ class Simulator:
             st.radau = _compiled.CompiledStepperState(st.t + done * span / m, st.yg.copy(), self.integrator.first_step)
             self._advance_compiled(st.radau, t_end, inputs, state.t)
         else:
-            st.lin[_compiled.LN_MODE] = st.lin[_compiled.LN_HELD] = 0
+            lin[_compiled.LN_MODE] = 0
+            if held_case:
+                st.hsub = hkey  # (waiting for the speed to hold)
+            else:
+                lin[_compiled.LN_HELD] = 0
             if st.radau is None:
                 st.radau = _compiled.CompiledStepperState(st.t, st.yg.copy(), self.integrator.first_step)
             if st.radau.y[NQ + I_PHI] != speed:
@@ -786,7 +801,6 @@ class Simulator:
         exact steps for a wait that doubles with each failure in a row, 16 to 4096 steps)."""
         lin = st.lin
         LN = _compiled
-        lin[LN.LN_HELD] += 1
         if lin[LN.LN_MODE] == 0 and lin[LN.LN_BACKOFF] > 0:
             lin[LN.LN_BACKOFF] -= 1
             return False
@@ -808,14 +822,14 @@ class Simulator:
         return True
 
     def _input_response(self, speed: float, h: float, held_steps: int):
+        # used once the speed and the step size have held for a revolution (counted in the
+        # state, and asked before the cache, so that a restored or deserialized state makes the
+        # same choice): a speed that changes at every step must not build one per step
+        if held_steps * h * speed < 2 * math.pi:
+            return None
         key = (speed, h)
         if key in self._responses:
             return self._responses[key]
-        # built once the speed and the step size have held for a revolution (counted in the
-        # state, so that a restored or deserialized state makes the same choice): a speed that
-        # changes at every step must not build one per step
-        if held_steps * h * speed < 2 * math.pi:
-            return None
         from .gas import IdealCycle
         from .periodic import InputResponse
 
