@@ -97,8 +97,9 @@ SRC_CONSTANT, SRC_CYCLE, SRC_TABLE = 0, 1, 2
 LI_FLOOR = 100.0  # tolerance units: deviations below it are checked at the regular interval only
 # its stepper state (periodic.PeriodicStepperState.lin): mode (1 linear), steps since the last
 # check, exact steps left before the next try, the length of that wait, linear steps, checks,
-# failed checks, the last check's error (milli tolerance units), steps taken at the current
-# speed and step size (the tables are built after a revolution of them)
+# failed checks, the last check's error (milli tolerance units), the steps of the current size
+# taken in a row at the current speed (Simulator._advance_table: the step table after a third
+# of a revolution of them, the response after one)
 LN_MODE, LN_SINCE, LN_BACKOFF, LN_WAIT, LN_STEPS, LN_CHECKS, LN_FAILS, LN_LASTERR, LN_HELD = range(9)
 
 

@@ -21,6 +21,10 @@ the rigid motion. The solver uses both facts:
    last stage block of M_k⁻¹ (1 ⊗ I): one 20 x 20 matrix-vector product per grid step.
 5. **Between grid points** (communication points anywhere) the state is the collocation
    polynomials of the orbit and of the deviation (stage order 3).
+6. **With the pressure input** (its values are not known ahead, so no orbit of its own):
+   fixed-size Radau IIA steps with tabulated Newton matrices (:class:`StepTable`, §6.6), and
+   the response linearised around the ideal cycle's orbit (:class:`InputResponse`, §6.7),
+   checked against those exact steps.
 
 Only the speed-driven flexible model with a fixed housing, a constant speed and a compiled
 pressure source of the crank angle qualifies; :class:`~compressor_dynamics.simulation.
