@@ -433,7 +433,8 @@ class InputResponse:
         _compiled.rhs_at(Ys, pbar + dp, md_in, F1)
         _compiled.rhs_at(Ys, pbar, md_in, F0)
         b = ((F1 - F0)[:, fidx] / dp).reshape(N, 3, NF)
-        self.S = np.ascontiguousarray((Minv @ np.tile(np.eye(NF), (3, 1))).reshape(N, 3, NF, NF))
+        # S = M⁻¹ (1 ⊗ I): the sum of M⁻¹'s three column blocks (the product, without its flops)
+        self.S = np.ascontiguousarray(Minv.reshape(N, 3 * NF, 3, NF).sum(axis=2).reshape(N, 3, NF, NF))
         hb = np.zeros((N, 3 * NF, 3))  # h (A ⊗ I) diag(b_i): column i the stage-i pressure
         for r in range(3):
             for i in range(3):
