@@ -495,6 +495,63 @@ def test_linear_response_check_hands_a_large_deviation_to_the_exact_steps(fed_ex
     assert max_err(rows, refs[shape]) < 1e-3  # measured 7.2e-4, 8.2e-4
 
 
+@pytest.fixture(scope="module")
+def valve_pressure():
+    """The GasCycle valve model's cylinder pressure over its 5th revolution at this speed,
+    driven by the rigid slider-crank volume, as a periodic function of the crank angle."""
+    from compressor_dynamics import kinematics, valves
+
+    def vol(t):
+        return kinematics.cylinder_volume(P, kinematics.slider_crank(P, np.asarray(W * t), omega=W).x)
+
+    def vol_rate(t):
+        return -P.cylinder.area * kinematics.slider_crank(P, np.asarray(W * t), omega=W).x_d
+
+    m = valves.GasCycleModel(model="valves", rtol=1e-8, backend="numpy")
+    f, jac = m.rhs_driven(vol, vol_rate)
+    st = m.initial_state(valves.GasCycleInputs(float(vol(0.0)), float(vol_rate(0.0))))
+    m.integrator.advance(st.stepper, 4 * T_REV, f, jac)
+    phi, p = [0.0], []
+    for k in range(1, 721):
+        t = (4 + k / 720) * T_REV
+        m.integrator.advance(st.stepper, t, f, jac)
+        st.t_in, st.v_end = t, float(vol(t))
+        phi.append(2 * math.pi * k / 720)
+        p.append(m.outputs(st, valves.GasCycleInputs(float(vol(t)), float(vol_rate(t))))[valves.OUT["cylinder.pressure"]])
+    p = [p[-1]] + p
+    return lambda x: float(np.interp(np.mod(x, 2 * math.pi), phi, p))
+
+
+def test_linear_response_with_the_valve_models_pressure(valve_pressure):
+    """The pressure a gas model with valve dynamics gives (up to 26 % of the discharge pressure
+    off the ideal cycle at the valve events, 3.4 % rms): linear throughout after the first
+    revolution, within the target of the adaptive Radau fed the same input."""
+    n = 2500
+    dev = max(abs(valve_pressure(x) - CYCLE.pressure(x)) for x in np.linspace(0, 2 * math.pi, 721))
+    assert 0.2 * CYCLE.p_d < dev < 0.3 * CYCLE.p_d  # the input is far from the reference at the valve events
+
+
+    def fed(sim):
+        st = sim.initial_state(Inputs(speed=W, pressure=valve_pressure(0.0)))
+        rows = []
+        for k in range(n):
+            phi = st.y[4]
+            p0, p1 = valve_pressure(phi), valve_pressure(phi + W * 1e-4)
+            inp = Inputs(speed=W, pressure=p0, pressure_rate=(p1 - p0) / 1e-4)
+            st = sim.advance(st, (k + 1) * 1e-4, inp)
+            rows.append(sim.outputs(st, inp))
+        return st, np.array(rows)
+
+    _, ref = fed(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"))
+    st, rows = fed(Simulator(P, "flexible", "speed", None, solver="periodic"))
+    c = st.stepper.counters
+    rev = int(round(T_REV / 1e-4))
+    assert c["input_linear_steps"] > 0.9 * (n - rev)  # measured: all 2317, 0 of 74 checks failed
+    # measured 3.3e-4 and 6.5e-4 at 0.25 s (at 0.35 s: 3.5e-4 and 7.5e-4, the exact steps 3.5e-4 and 3.0e-4)
+    assert summary_err(rows[-rev:], ref[-rev:]) < 1e-3
+    assert max_err(rows[-rev:], ref[-rev:]) < 1.5e-3
+
+
 def test_linear_response_state_copies_continue_identically():
     sim = Simulator(P, "flexible", "speed", None, solver="periodic")
     st, _ = _fed(sim, 260)
