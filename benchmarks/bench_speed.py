@@ -122,14 +122,17 @@ def fmu_run(fmu, seconds, h, port, io="arrays", pressure_scale=1.0, **start):
     rows = []
     t0 = time.perf_counter()
     for k in range(n):
+        if k == n // 2:
+            t_half = time.perf_counter()
         if port:
             put(feed[k])
         inst.doStep(k * h, h)
         rows.append(get())
-    wall = time.perf_counter() - t0
+    t1 = time.perf_counter()
     inst.terminate()
     inst.freeInstance()
-    return wall, rows, t_init
+    fmu_run.second_half_per_step = (t1 - t_half) / (n - n // 2)  # the steady cost, once-only costs excluded
+    return t1 - t0, rows, t_init
 
 
 def scipy_baseline(method, seconds):
@@ -262,13 +265,16 @@ def main(argv=None) -> int:
           f"vs the library with the internal cycle {err_p * 100:.3f} % (the input's first-order hold of the cycle's kinks)")
     ref_p = last_cycle_summary(rows_p, 1e-4)
     for io in ("arrays", "fmpy"):
-        wall_q, rows_q, _ = min((fmu_run(fmu, 1.0, 1e-4, port=True, io=io, **{"solver.method": "periodic"})
-                                 for _ in range(3)), key=lambda r: r[0])
+        runs = []
+        for _ in range(3):
+            runs.append(fmu_run(fmu, 1.0, 1e-4, port=True, io=io, **{"solver.method": "periodic"}) +
+                        (fmu_run.second_half_per_step,))
+        wall_q, rows_q, _, half_q = min(runs, key=lambda r: r[0])
         err_q = max_rel(last_cycle_summary(rows_q, 1e-4), ref_p)
         print(f"FMU, pressure input + rate, 1e-4 s, periodic solver (linear response around the ideal cycle's "
               f"orbit, checked){', fmpy wrappers' if io == 'fmpy' else ''}: "
-              f"{wall_q:7.3f} s per simulated s (target <= 0.2); summaries vs the adaptive Radau fed the same input "
-              f"{err_q * 100:.4f} %")
+              f"{wall_q:7.3f} s per simulated s (target <= 0.2; the second half {half_q * 1e6:.1f} us per step, "
+              f"the once-only costs excluded); summaries vs the adaptive Radau fed the same input {err_q * 100:.4f} %")
     # an input 20 % above the reference cycle: more checks fail, those steps are exact
     _, rl12, _ = fmu_run(fmu, 1.0, 1e-4, port=True, pressure_scale=1.2)
     wall_12, rows_12, _ = min((fmu_run(fmu, 1.0, 1e-4, port=True, pressure_scale=1.2, **{"solver.method": "periodic"})
