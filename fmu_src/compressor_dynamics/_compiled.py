@@ -849,7 +849,7 @@ if numba is not None:
     # Radau IIA (order 5): the algorithm of stepping.Radau5, compiled, on flat state arrays.
 
     # The method's coefficients, shared with the reference integrator.
-    from .stepping import _C, _E, _MU_COMPLEX, _MU_REAL, _NEWTON_CAP_GROWTH, _NEWTON_MAXITER, _P, _T, _TI
+    from .stepping import _A, _C, _E, _MU_COMPLEX, _MU_REAL, _NEWTON_CAP_GROWTH, _NEWTON_MAXITER, _P, _T, _TI
 
     # Scalars of a compiled stepper state (index into `sc`), flags (`fl`) and counters (`cnt`).
     SC_T, SC_H, SC_LU_H, SC_H_OLD, SC_ERR_OLD, SC_T_OLD, SC_H_NEWTON = range(7)
@@ -1439,7 +1439,7 @@ if numba is not None:
         G = np.empty(3 * nf)
         ys = np.empty(n)
         fs = np.empty(n)
-        c = np.array([(4.0 - math.sqrt(6.0)) / 10.0, (4.0 + math.sqrt(6.0)) / 10.0, 1.0])
+        c = _C
         for s in range(n_sub):
             ts = t + s * hs  # the input ramps (pressure) are functions of time
             phi0 = y[I_PHI]
@@ -1588,15 +1588,24 @@ if numba is not None:
     def _li_dp(phi, t_off, hs, p0, rate, CONS, omega, dps):
         """The input's deviation from the reference cycle at the three stages of a step that
         starts t_off after the input's time (first-order hold, never below 1 Pa)."""
-        c1 = (4.0 - math.sqrt(6.0)) / 10.0
-        c2 = (4.0 + math.sqrt(6.0)) / 10.0
         nowhere = CONS[:1]
         for i in range(3):
-            c = c1 if i == 0 else (c2 if i == 1 else 1.0)
+            c = _C[i]
             p = p0 + rate * (t_off + c * hs)
             if p < 1.0:
                 p = 1.0
             dps[i] = p - source_pressure(phi + c * hs * omega, 0.0, SRC_CYCLE, CONS, nowhere, nowhere)
+
+    @njit(cache=True)
+    def _li_stage(S, T, j, j1, w, i, a, e, dps):
+        """Component a of stage i's deviation in the linear step from e: (S e + T δp)_ia with S
+        and T interpolated between start angles j and j1 (weight w)."""
+        acc = 0.0
+        for b in range(e.shape[0]):
+            acc += ((1.0 - w) * S[j, i, a, b] + w * S[j1, i, a, b]) * e[b]
+        for q in range(3):
+            acc += ((1.0 - w) * T[j, i, a, q] + w * T[j1, i, a, q]) * dps[q]
+        return acc
 
     @njit(cache=True)
     def linear_input_advance(n_sub, hs, phi0, p0, rate, data, meta, lin, lok, e, y, out, force):
@@ -1621,11 +1630,7 @@ if numba is not None:
             _li_dp(ph, s * hs, hs, p0, rate, CONS, omega, dps)
             j, j1, w = _li_index(ph, dphi, N)
             for a in range(nf):
-                acc = 0.0
-                for b in range(nf):
-                    acc += ((1.0 - w) * S[j, 2, a, b] + w * S[j1, 2, a, b]) * ec[b]
-                for i in range(3):
-                    acc += ((1.0 - w) * T[j, 2, a, i] + w * T[j1, 2, a, i]) * dps[i]
+                acc = _li_stage(S, T, j, j1, w, 2, a, ec, dps)
                 # a decayed deviation is zero (subnormal numbers are ~100x slower)
                 en[a] = acc if abs(acc) > 1e-12 * SCALE[a] else 0.0
             for a in range(nf):
@@ -1670,10 +1675,7 @@ if numba is not None:
         nf = S.shape[2]
         n = y.shape[0]
         fidx = meta[LI_FIDX:LI_FIDX + nf]
-        a_r = np.array([[(88.0 - 7.0 * math.sqrt(6.0)) / 360.0, (296.0 - 169.0 * math.sqrt(6.0)) / 1800.0, (-2.0 + 3.0 * math.sqrt(6.0)) / 225.0],
-                        [(296.0 + 169.0 * math.sqrt(6.0)) / 1800.0, (88.0 + 7.0 * math.sqrt(6.0)) / 360.0, (-2.0 - 3.0 * math.sqrt(6.0)) / 225.0],
-                        [(16.0 - math.sqrt(6.0)) / 36.0, (16.0 + math.sqrt(6.0)) / 36.0, 1.0 / 9.0]])
-        c = np.array([(4.0 - math.sqrt(6.0)) / 10.0, (4.0 + math.sqrt(6.0)) / 10.0, 1.0])
+        a_r, c = _A, _C
         L = np.empty(4)
         yb0 = np.empty(n)
         _li_dense(phi0, PHI, Y, Z, LAG, fidx, omega, yb0, L)
@@ -1697,11 +1699,7 @@ if numba is not None:
             for k in range(n):
                 ys[k] = yb[k]
             for a in range(nf):
-                acc = 0.0
-                for b in range(nf):
-                    acc += ((1.0 - w) * S[j, i, a, b] + w * S[j1, i, a, b]) * e0[b]
-                for q in range(3):
-                    acc += ((1.0 - w) * T[j, i, a, q] + w * T[j1, i, a, q]) * dps[q]
+                acc = _li_stage(S, T, j, j1, w, i, a, e0, dps)
                 ys[fidx[a]] += acc
                 Zb[i, a] = yb[fidx[a]] - yb0[fidx[a]]
                 Zl[i, a] = Zb[i, a] + acc - e0[a]

@@ -41,16 +41,9 @@ import numpy as np
 from . import _compiled
 from .flexible import FREE, I_PHI, NQ
 from .kinematics import slider_crank
+from .stepping import _A, _C
 
-_S6 = 6**0.5
-A_RADAU = np.array(
-    [
-        [(88 - 7 * _S6) / 360, (296 - 169 * _S6) / 1800, (-2 + 3 * _S6) / 225],
-        [(296 + 169 * _S6) / 1800, (88 + 7 * _S6) / 360, (-2 - 3 * _S6) / 225],
-        [(16 - _S6) / 36, (16 + _S6) / 36, 1 / 9],
-    ]
-)
-C_RADAU = np.array([(4 - _S6) / 10, (4 + _S6) / 10, 1.0])
+A_RADAU, C_RADAU = _A, _C  # Radau IIA's collocation matrix and nodes (stepping.py's)
 FIDX = np.concatenate([FREE, NQ + FREE])  # the free states (all but φ and φ')
 NF = FIDX.size
 # Lagrange basis on the nodes (0, c1, c2, c3) as polynomial coefficients: L_j(τ) = Σ_p LAG[j, p] τ^p

@@ -46,6 +46,12 @@ def lu_solve(lu_piv, b, check_finite=False):
 
 _S6 = 6**0.5
 _C = np.array([(4 - _S6) / 10, (4 + _S6) / 10, 1.0])
+# the collocation matrix itself (the periodic solver's stage equations, derivation §6.1)
+_A = np.array([
+    [(88 - 7 * _S6) / 360, (296 - 169 * _S6) / 1800, (-2 + 3 * _S6) / 225],
+    [(296 + 169 * _S6) / 1800, (88 + 7 * _S6) / 360, (-2 - 3 * _S6) / 225],
+    [(16 - _S6) / 36, (16 + _S6) / 36, 1 / 9],
+])
 _E = np.array([-13 - 7 * _S6, -13 + 7 * _S6, -1.0]) / 3
 _MU_REAL = 3 + 3 ** (2 / 3) - 3 ** (1 / 3)
 _MU_COMPLEX = 3 + 0.5 * (3 ** (1 / 3) - 3 ** (2 / 3)) - 0.5j * (3 ** (5 / 6) + 3 ** (7 / 6))
