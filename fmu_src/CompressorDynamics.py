@@ -114,6 +114,7 @@ class CompressorDynamics(SimulatorFacade):
     input_names = INPUT_NAMES
     output_names = simulation.OUTPUT_NAMES
     library_errors = (ValueError, StepFailure)
+    lane_inputs = ("pressure", "pressure_rate")  # the steady step of the pressure input (advance_lane)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -198,6 +199,9 @@ class CompressorDynamics(SimulatorFacade):
         speed, torque, pressure, speed_rate, torque_rate, pressure_rate = held
         return simulation.Inputs(speed=speed, torque=torque, pressure=pressure, frame=frame, speed_rate=speed_rate,
                                  pressure_rate=pressure_rate, torque_rate=torque_rate, frame_rate=frame_rate)
+
+    def advance_lane(self, state, t_end, values):
+        return self.sim.advance_pressure(state, t_end, *values)
 
     def initial_state(self, inputs: simulation.Inputs) -> simulation.SimState:
         try:

@@ -700,22 +700,15 @@ class Simulator:
         adaptive Radau for steps with a speed ramp or block motion, and where Newton fails.
         With ``input_response="linear"`` the linear response takes the steps it can (§6.7)."""
         st0 = state.stepper
-        if (st0.lin[0] == 1 and st0.radau is None and inputs.speed == st0.omega and inputs.speed_rate == 0.0
+        if (st0.lin[0] == 1 and inputs.speed == st0.omega and inputs.speed_rate == 0.0
                 and inputs.frame is FIXED and inputs.frame_rate is FIXED):  # (lin[0]: _compiled.LN_MODE)
-            # in the linear mode with nothing changed but the pressure: the step in one kernel call
-            span = t_end - st0._t
-            m, hkey = self._substeps(span, st0.omega)
-            resp = self._responses.get((st0.omega, hkey)) if hkey == st0.hsub else None
-            if resp is not None:
-                # the linear step writes only these of the stepper's arrays: the rest is shared
-                # (periodic.PeriodicStepperState.copy_for_linear_step)
-                st = st0.copy_for_linear_step()
-                out = np.empty(resp.n_out)
-                if _compiled.linear_input_advance(m, span / m, st.yg[I_PHI], float(inputs.pressure), float(inputs.pressure_rate),
-                                                  resp.data, resp.meta, st.lin, st.lok, st.e, st.yg, out, False) == 0:
-                    st._t = t_end
-                    return SimState(st, inputs.key(), st0._t, inputs, out)
-                # (a check is due: the path below, from the untouched state)
+            # in the linear mode with nothing changed but the pressure: the step in one kernel call,
+            # on a copy of the arrays it writes (periodic.PeriodicStepperState.copy_for_linear_step)
+            st = st0.copy_for_linear_step()
+            out = self._linear_into(st, t_end, float(inputs.pressure), float(inputs.pressure_rate))
+            if out is not None:
+                return SimState(st, inputs.key(), st0._t, inputs, out)
+            # (a check is due: the path below, from the untouched state)
         new = state.copy()
         new.out = new.outputs_for = None
         new.t_in, new.held = state.t, inputs.key()
@@ -782,6 +775,52 @@ class Simulator:
             raise StepFailure(f"the solution became non-finite at t = {st.t:.9g} s")
         return new
 
+    def advance_pressure(self, state: SimState, t_end: float, pressure: float, pressure_rate: float):
+        """In place: ``state`` advanced to ``t_end`` with the inputs of the step that led to it
+        but the pressure and its rate -- the steady step of the pressure input (the periodic
+        solver's linear mode, at the speed of that step, a fixed housing) in one kernel call,
+        without an :class:`Inputs` or a copy of the state -- and its outputs returned (the numbers
+        :meth:`advance` + :meth:`outputs` give). None, ``state`` untouched, wherever
+        :meth:`advance` must take the step: another mode or solver, a check of the linear
+        response due, a new step size, a pressure out of bounds (advance reports it). The
+        outputs are finite: the orbit's and the tables' are (:meth:`_input_response`), the
+        deviation is checked finite and bounded, the pressure bounded."""
+        if not (0.0 < pressure < MAX_PRESSURE and -1e12 <= pressure_rate <= 1e12 and self.source is None
+                and self.solver == "periodic"):  # (NaN fails the bounds)
+            return None
+        st = state.stepper
+        if st.lin[0] != 1:  # (_compiled.LN_MODE: entered only at a held speed with a fixed housing)
+            return None
+        t0 = st._t
+        out = self._linear_into(st, t_end, pressure, pressure_rate)
+        if out is None:
+            return None
+        held = state.held  # (a fixed housing: the frame's components are zeros)
+        state.held = (held[0], held[1], pressure, held[3], held[4], pressure_rate) + _ZEROS18
+        state.t_in, state.out, state.outputs_for = t0, out, None
+        return out
+
+    def _linear_into(self, st, t_end: float, pressure: float, pressure_rate: float):
+        """The linear mode's step of the stepper state ``st`` (in that mode: the speed of its last
+        step held, a fixed housing), in place, and its outputs; None, ``st`` untouched, if a
+        check is due or the step size is new (_compiled.linear_input_advance writes nothing
+        before it decides to take the step)."""
+        if st.radau is not None:
+            return None
+        span = t_end - st._t
+        if not 0.0 < span < math.inf:  # (advance reports it)
+            return None
+        m, hkey = self._substeps(span, st.omega)
+        resp = self._responses.get((st.omega, hkey)) if hkey == st.hsub else None
+        if resp is None:
+            return None
+        out = np.empty(resp.n_out)
+        if _compiled.linear_input_advance(m, span / m, st.yg[I_PHI], pressure, pressure_rate, resp.data, resp.meta,
+                                          st.lin, st.lok, st.e, st.yg, out, False) != 0:
+            return None
+        st._t = t_end
+        return out
+
     def _substeps(self, span: float, speed: float):
         """(m, h): a step of ``span`` is cut into m equal steps of at most 1/(2 n_grid)
         revolution; h their size rounded to 9 digits (the tables' key: equal communication
@@ -842,6 +881,8 @@ class Simulator:
             md_in = self._build_model_data(Inputs(speed=speed, pressure=float(self.params.shell_pressure)), None)
             resp = InputResponse(orb, ref.compiled_spec(), md_in, self.integrator.atol, h, self._vol, self._clear,
                                  len(OUTPUT_NAMES), OUT["crank.angle"])
+            if not np.all(np.isfinite(resp.data)):  # (never seen; advance_pressure's outputs are finite by it)
+                resp = None
         if len(self._responses) >= 4:
             self._responses.pop(next(iter(self._responses)))
         self._responses[key] = resp

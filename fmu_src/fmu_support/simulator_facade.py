@@ -28,7 +28,7 @@ import operator
 from abc import abstractmethod
 from typing import Any, NamedTuple, Sequence
 
-from .facade import INITIALIZING, Facade, FmuError, values_getter
+from .facade import INITIALIZING, STEPPING, Facade, FmuError, values_getter
 
 
 class _Published(NamedTuple):
@@ -56,6 +56,10 @@ class SimulatorFacade(Facade):
     max_communication_step, time_tolerance : float
         A longer doStep is discarded [s]; tolerance of currentCommunicationPoint
         against the FMU's time [s], relative to max(1, |t|).
+    lane_inputs : tuple of str
+        Inputs the library can take as plain values in its steady step
+        (:meth:`advance_lane`): a step after which only these were set skips the
+        inputs object and the rollback snapshot.
     """
 
     input_names: Sequence[str] = ()
@@ -65,6 +69,7 @@ class SimulatorFacade(Facade):
     max_communication_step = 1.0
     time_tolerance = 1e-9
     copy_state_on_step = False  # the simulator's advance returns a new state; step() only rebinds
+    lane_inputs: Sequence[str] = ()
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -97,6 +102,14 @@ class SimulatorFacade(Facade):
 
     def check_inputs(self, inputs: Any) -> Any:
         return self.sim.check_inputs(inputs)
+
+    def advance_lane(self, state: Any, t_end: float, values: tuple) -> Any:
+        """The library's steady step, in place: ``state`` advanced to ``t_end`` with the inputs
+        of the step that led to it but the ``lane_inputs``, whose values are ``values`` (that
+        order); returns the outputs array (finite: the library guarantees it, the lane does not
+        check), or None with ``state`` untouched where :meth:`advance` must take the step.
+        Default: None."""
+        return None
 
     def initialized(self) -> None:
         """After the initial state: set calculated parameters (``self.sim`` and ``self.state`` are set)."""
@@ -169,8 +182,9 @@ class SimulatorFacade(Facade):
         super()._check_values(causalities)
 
     def _output_getter(self, vrs):
-        """For fmi2GetReal of ``vrs``: a reader of the published list, or None if one of them
-        is not a published output (the last list of references kept: importers repeat it)."""
+        """For fmi2GetReal of ``vrs``: a reader of the published list (returning a new list), or
+        None if one of them is not a published output (the last list of references kept:
+        importers repeat it)."""
         last = self.__dict__.get("_out_getter")
         if last is None or last[0] != vrs:
             index = self.__dict__.get("_out_index")
@@ -179,8 +193,12 @@ class SimulatorFacade(Facade):
                 index = self._out_index = {vr: pos[n] for vr, n in self._real_names.items() if n in pos}
             idx = [index.get(vr) for vr in vrs]
             reader = None
-            if idx and None not in idx:
-                reader = operator.itemgetter(*idx) if len(idx) > 1 else (lambda out, i=idx[0]: (out[i],))
+            if idx == list(range(len(self.output_names))):  # all of them, in order (an importer's usual call)
+                reader = list.copy
+            elif len(idx) > 1 and None not in idx:
+                reader = (lambda out, get=operator.itemgetter(*idx): list(get(out)))
+            elif idx and idx[0] is not None:
+                reader = (lambda out, i=idx[0]: [out[i]])
             last = self._out_getter = (list(vrs), reader)
         return last[1]
 
@@ -236,6 +254,43 @@ class SimulatorFacade(Facade):
             raise FmuError(str(exc)) from None
         self.state = state  # the base class rolls back values and state if a check fails later
         self._publish(out, key)
+        if self.lane_inputs and "_lane_names" not in self.__dict__:
+            self._lane_names = frozenset(self.lane_inputs)
+            self._lane_reader = values_getter(self.lane_inputs)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if "_lane_names" in self.__dict__ and self._lane_step(current_time, step_size):
+            return True
+        return super().do_step(current_time, step_size)
+
+    def _lane_step(self, t: float, dt: float) -> bool:
+        """do_step's steady case, all of it: since the last step only ``lane_inputs`` were set
+        (through fmi2SetReal, which rejected non-finite values; none of them bounded), the step
+        size and time are valid, and the library's :meth:`advance_lane` takes the step. It
+        changes the state only when it takes it, so there is no rollback snapshot. False,
+        nothing changed: the general path takes the step (and reports what is wrong)."""
+        dirty = self.__dict__.get("_dirty")
+        if (dirty is None or self.phase != STEPPING or not dirty <= self._lane_names or dirty & self._step_bounded
+                or not self.__dict__.get("_outputs_plain")):
+            return False
+        state = self.state
+        if not (0.0 < dt <= self.max_communication_step
+                and abs(t - state.t) <= self.time_tolerance * max(1.0, abs(t))):  # (NaN fails)
+            return False
+        try:
+            self.validate()
+            out = self.advance_lane(state, t + dt, self._lane_reader(self.values))
+        except Exception:  # the general path takes the step and reports it
+            return False
+        if out is None:
+            return False
+        vals = out.tolist()
+        dirty.clear()  # (what _check_step_values does once the values passed)
+        self._step_checked_version = self._version
+        self._out, self._out_pending = vals, True
+        self._outputs_key = self._input_key()
+        self.time = t + dt
+        return True
 
     # ------------------------------------------------------------------ FMI overrides
     def _refresh_outputs(self) -> None:
@@ -282,7 +337,7 @@ class SimulatorFacade(Facade):
         if out is not None:
             reader = self._output_getter(vrs)
             if reader is not None:
-                return list(reader(out))
+                return reader(out)
         self._flush_outputs()
         return super().get_real(vrs)
 
