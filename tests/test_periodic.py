@@ -569,3 +569,39 @@ def test_linear_response_state_copies_continue_identically():
 def test_input_response_setting_is_validated():
     with pytest.raises(ValueError, match="input_response must be 'linear' or 'exact', got 'fast'"):
         Simulator(P, "flexible", "speed", None, solver="periodic", input_response="fast")
+
+
+def test_tables_built_in_threads_are_those_of_one_call(monkeypatch):
+    """The batch kernels of the orbit, the step table and the input response run on row chunks
+    in threads (periodic._rows, each with its own copy of the model data): the tables are bit
+    for bit those of one call (here three uneven chunks; _THREADS = 1: no threads)."""
+    h = 1e-4
+    started = []
+
+    class Thread(periodic.threading.Thread):
+        def start(self):
+            started.append(self)
+            super().start()
+
+    monkeypatch.setattr(periodic.threading, "Thread", Thread)
+
+    def build(threads):
+        monkeypatch.setattr(periodic, "_THREADS", threads)
+        sim = Simulator(P, "flexible", "speed", None, solver="periodic")
+        resp = sim._input_response(W, h, 10 ** 6)
+        return resp.orbit, sim._step_table(W, h), resp
+
+    orb1, tab1, resp1 = build(1)
+    assert not started
+    orb3, tab3, resp3 = build(3)
+    assert len(started) >= 2 * 8  # (two worker threads per batch)
+    for name in ("Minv", "S", "Y", "Z"):
+        assert np.array_equal(getattr(orb3, name), getattr(orb1, name)), name
+    assert np.array_equal(tab3.Minv, tab1.Minv)
+    for name in ("S", "T", "C", "D", "ON", "data"):
+        assert np.array_equal(getattr(resp3, name), getattr(resp1, name)), name
+    # the reference pressures by one compiled call, as by one call per angle
+    phi = np.linspace(-1.0, 8.0, 301)
+    nowhere = np.zeros(1)
+    one = [_compiled.source_pressure(x, 0.0, _compiled.SRC_CYCLE, resp1.cons, nowhere, nowhere) for x in phi]
+    assert np.array_equal(resp1._pbar(phi), one)

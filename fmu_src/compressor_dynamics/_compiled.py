@@ -1262,7 +1262,7 @@ if numba is not None:
         y[NQ + I_PHI] = omega
         return 0
 
-    @njit(cache=True)
+    @njit(cache=True, nogil=True)
     def newton_inverses(J, h, a, Minv):
         """periodic._newton_inverse compiled: Minv[k] = (I - h_k (A ⊗ I) diag(J_k1, J_k2, J_k3))⁻¹
         through the Schur complement Σ = I - h P Dv - h² P Dq P of the velocity blocks
@@ -1365,7 +1365,7 @@ if numba is not None:
                         err = x if x == x else np.inf
         return err
 
-    @njit(cache=True)
+    @njit(cache=True, nogil=True)
     def rigid_jacobians(Ys, T, md, atol, fidx, J):
         """Free-state Jacobian blocks J[i] at the states Ys[i] (times T[i]): the periodic solver's tables."""
         n = Ys.shape[1]
@@ -1748,7 +1748,7 @@ if numba is not None:
         lin[LN_SINCE] = 0
         return linear_input_advance(n_sub, hs, phi0, p0, rate, data, meta, lin, lok, e, y, out, True)
 
-    @njit(cache=True)
+    @njit(cache=True, nogil=True)
     def outputs_at(Ys, P, md, vol, clear, O):
         """flex_outputs at the states Ys (K, n) with the input pressures P (K,) held (md: the
         pressure input's model data, its constants overwritten): the tables of periodic.InputResponse."""
@@ -1757,7 +1757,7 @@ if numba is not None:
             consts[0], consts[1] = P[s], 0.0
             flex_outputs(Ys[s, I_PHI] / Ys[s, NQ + I_PHI], Ys[s], md, vol, clear, O[s])
 
-    @njit(cache=True)
+    @njit(cache=True, nogil=True)
     def fd_jacobians(Ys, md, steps, fidx, J):
         """Free-state Jacobians at the states Ys (K, n) by forward differences of flex_rhs
         (steps per free state): the linear response's tables (periodic.InputResponse), where
@@ -1780,13 +1780,20 @@ if numba is not None:
                 for a in range(nf):
                     J[p, a, c] = (fp[fidx[a]] - fm[fidx[a]]) / steps[c]
 
-    @njit(cache=True)
+    @njit(cache=True, nogil=True)
     def rhs_at(Ys, P, md, F):
         """flex_rhs at the states Ys (K, n) with the input pressures P (K,) held (as outputs_at)."""
         consts = md[4]
         for s in range(Ys.shape[0]):
             consts[0], consts[1] = P[s], 0.0
             flex_rhs(Ys[s, I_PHI] / Ys[s, NQ + I_PHI], Ys[s], md, F[s])
+
+    @njit(cache=True)
+    def source_pressures(phis, kind, consts, xa, xp, out):
+        """source_pressure at the angles phis (K,) at t = 0 into out (K,): one call for a table's
+        reference pressures (periodic.InputResponse) instead of one per angle."""
+        for s in range(phis.shape[0]):
+            out[s] = source_pressure(phis[s], 0.0, kind, consts, xa, xp)
 
 
 # ------------------------------------------------------------------------------------------

@@ -35,6 +35,8 @@ leaves that case, and rebuilds the orbit when the speed changes to another const
 from __future__ import annotations
 
 import math
+import os
+import threading
 
 import numpy as np
 
@@ -52,6 +54,68 @@ LAG = np.linalg.inv(np.vander(_NODES, 4, increasing=True)).T
 
 
 TWO_PI = 2 * math.pi
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return os.cpu_count() or 1
+
+
+# Threads for the tables' batch kernels (_rows; 1: called directly, no threads). Each row of a
+# batch is computed alone (its numbers do not depend on the split: tests/test_periodic.py);
+# numba's parallel=True is not used: its default threading layer aborts when it is entered
+# from several host threads at once, as a co-simulation master may do.
+_THREADS = min(2, _cores())
+_MIN_ROWS = 16  # smaller batches are called directly
+
+
+def _private(md):
+    """A copy of the model data ``md`` for another thread: every array copied (the kernels write
+    its constants, the block motion's scratch rows and the workspace ``ws``)."""
+    return tuple(x.copy() if isinstance(x, np.ndarray) else tuple(a.copy() for a in x) if isinstance(x, tuple) else x
+                 for x in md)
+
+
+def _rows(kernel, args, rows, md=None):
+    """``kernel(*args)`` over its rows in contiguous chunks, one per thread (_THREADS), joined
+    before returning: the arguments at the positions ``rows`` are indexed by row (sliced), the
+    one at ``md`` (the model data) is private to each thread (:func:`_private`; the calling
+    thread takes the last chunk with ``md`` itself, so that it is left as by one call)."""
+    n = args[rows[0]].shape[0]
+    nt = min(_THREADS, n // _MIN_ROWS)
+    if nt <= 1:
+        kernel(*args)
+        return
+    edges = [n * i // nt for i in range(nt + 1)]
+
+    def chunk(i, private):
+        a = list(args)
+        for r in rows:
+            a[r] = args[r][edges[i]:edges[i + 1]]
+        if private and md is not None:
+            a[md] = _private(args[md])
+        return a
+
+    errors = []
+
+    def run(a):
+        try:
+            kernel(*a)
+        except BaseException as exc:  # pragma: no cover - re-raised below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=run, args=(chunk(i, True),), daemon=True) for i in range(nt - 1)]
+    for t in threads:
+        t.start()
+    try:
+        kernel(*chunk(nt - 1, False))
+    finally:
+        for t in threads:
+            t.join()
+    if errors:
+        raise errors[0]
 
 
 class OrbitDidNotConverge(RuntimeError):
@@ -107,20 +171,30 @@ def _stage_jacobians(params, md, omega, atol, phi, stage_phi):
     One Jacobian per grid point instead of per stage: Newton's contraction stays ~1e-2, at a
     third of the cost (the deflections are µm: J at the rigid state is what Newton needs)."""
     Jg = np.empty((phi.size, NF, NF))
-    _compiled.rigid_jacobians(_rigid(params, phi, omega), phi / omega, md, np.asarray(atol, dtype=float),
-                              FIDX.astype(np.int64), Jg)
+    _rows(_compiled.rigid_jacobians, (_rigid(params, phi, omega), phi / omega, md, np.asarray(atol, dtype=float),
+                                      FIDX.astype(np.int64), Jg), (0, 1, 5), md=2)
     n = phi.size - 1
     x = np.mod(stage_phi - phi[0], TWO_PI) + phi[0]
     k = np.clip(np.searchsorted(phi, x, side="right") - 1, 0, n - 1)
     w = ((x - phi[k]) / (phi[k + 1] - phi[k]))[..., None, None]
-    return (1 - w) * Jg[k] + w * Jg[k + 1]
+    return _lerp(Jg, k, w)
+
+
+def _lerp(Jg, k, w):
+    """(1 - w) Jg[k] + w Jg[k + 1], the same roundings, in place in the gathered copies."""
+    J = Jg[k]
+    J *= 1 - w
+    J1 = Jg[k + 1]
+    J1 *= w
+    J += J1
+    return J
 
 
 def _newton_inverse(J, h):
     """M_k⁻¹ for M_k = I - h_k (A ⊗ I) diag(J_k1, J_k2, J_k3), all k, (N, 3NF, 3NF): compiled
     (_compiled.newton_inverses, 2x faster); :func:`_newton_inverse_reference` is the formula."""
     Minv = np.empty((J.shape[0], 3 * NF, 3 * NF))
-    _compiled.newton_inverses(np.ascontiguousarray(J), np.ascontiguousarray(h, dtype=float), A_RADAU, Minv)
+    _rows(_compiled.newton_inverses, (np.ascontiguousarray(J), np.ascontiguousarray(h, dtype=float), A_RADAU, Minv), (0, 1, 3))
     return Minv
 
 
@@ -414,20 +488,24 @@ class InputResponse:
         Ys = orbit.states(stage_phi)
         grid = self.dphi * np.arange(N + 1)
         Jg = np.empty((N + 1, NF, NF))
-        _compiled.fd_jacobians(orbit.states(grid), orbit.md, atol[fidx], fidx, Jg)
+        _rows(_compiled.fd_jacobians, (orbit.states(grid), orbit.md, atol[fidx], fidx, Jg), (0, 4), md=1)
         x = np.mod(stage_phi, TWO_PI)
         kk = np.minimum((x / self.dphi).astype(np.int64), N - 1)
         w = ((x - grid[kk]) / self.dphi)[:, None, None]
-        J = (1 - w) * Jg[kk] + w * Jg[kk + 1]
+        J = _lerp(Jg, kk, w)
         Minv = _newton_inverse(J.reshape(N, 3, NF, NF), np.full(N, self.h))
         pbar = self._pbar(stage_phi)
         dp = 1e4  # f is linear in p: the difference is exact up to rounding
         F1, F0 = np.empty((3 * N, 2 * NQ)), np.empty((3 * N, 2 * NQ))
-        _compiled.rhs_at(Ys, pbar + dp, md_in, F1)
-        _compiled.rhs_at(Ys, pbar, md_in, F0)
+        _rows(_compiled.rhs_at, (Ys, pbar + dp, md_in, F1), (0, 1, 3), md=2)
+        _rows(_compiled.rhs_at, (Ys, pbar, md_in, F0), (0, 1, 3), md=2)
         b = ((F1 - F0)[:, fidx] / dp).reshape(N, 3, NF)
         # S = M⁻¹ (1 ⊗ I): the sum of M⁻¹'s three column blocks (the product, without its flops)
-        self.S = np.ascontiguousarray(Minv.reshape(N, 3 * NF, 3, NF).sum(axis=2).reshape(N, 3, NF, NF))
+        # (as the blocks' sum in order, (M0 + M1) + M2, without numpy's strided reduction)
+        M4 = Minv.reshape(N, 3 * NF, 3, NF)
+        S = M4[:, :, 0] + M4[:, :, 1]
+        S += M4[:, :, 2]
+        self.S = S.reshape(N, 3, NF, NF)
         hb = np.zeros((N, 3 * NF, 3))  # h (A ⊗ I) diag(b_i): column i the stage-i pressure
         for r in range(3):
             for i in range(3):
@@ -445,9 +523,12 @@ class InputResponse:
         Pp = np.repeat(pe[:, None], NF + 2, axis=1)
         Pp[:, NF + 1] += dp
         O = np.empty((N * (NF + 2), n_out))
-        _compiled.outputs_at(np.ascontiguousarray(Yp.reshape(-1, 2 * NQ)), Pp.ravel(), md_in, vol, clear, O)
+        _rows(_compiled.outputs_at, (np.ascontiguousarray(Yp.reshape(-1, 2 * NQ)), Pp.ravel(), md_in, vol, clear, O),
+              (0, 1, 5), md=2)
         O = O.reshape(N, NF + 2, n_out)
-        self.C = np.ascontiguousarray(((O[:, 1:NF + 1] - O[:, :1]) / d[None, :, None]).transpose(0, 2, 1))
+        dO = O[:, 1:NF + 1] - O[:, :1]
+        dO /= d[None, :, None]
+        self.C = np.ascontiguousarray(dO.transpose(0, 2, 1))
         self.D = np.ascontiguousarray((O[:, NF + 1] - O[:, 0]) / dp)
         # the orbit's outputs at its collocation nodes (grid point, three stages)
         Ng = orbit.n
@@ -456,8 +537,8 @@ class InputResponse:
         node_phi = orbit.phi[:Ng, None] + orbit.dphi[:, None] * _NODES[None, :]
         nodes[:, :, I_PHI] = node_phi
         ON = np.empty((Ng * 4, n_out))
-        _compiled.outputs_at(np.ascontiguousarray(nodes.reshape(-1, 2 * NQ)), self._pbar(node_phi.ravel()), md_in, vol,
-                             clear, ON)
+        _rows(_compiled.outputs_at, (np.ascontiguousarray(nodes.reshape(-1, 2 * NQ)), self._pbar(node_phi.ravel()), md_in,
+                                     vol, clear, ON), (0, 1, 5), md=2)
         self.ON = ON.reshape(Ng, 4, n_out)
         self.orbit = orbit
         self.n_out = n_out
@@ -465,9 +546,12 @@ class InputResponse:
         self._pack(check_every, i_angle)
 
     def _pbar(self, phi):
+        """The reference cycle's pressure at the angles ``phi`` (flattened): one compiled call."""
+        phi = np.ascontiguousarray(np.ravel(phi), dtype=float)
         nowhere = np.zeros(1)
-        return np.array([_compiled.source_pressure(float(x), 0.0, _compiled.SRC_CYCLE, self.cons, nowhere, nowhere)
-                         for x in np.ravel(phi)])
+        out = np.empty(phi.size)
+        _compiled.source_pressures(phi, _compiled.SRC_CYCLE, self.cons, nowhere, nowhere, out)
+        return out
 
     def _pack(self, check_every, i_angle):
         orb = self.orbit
