@@ -314,8 +314,8 @@ def test_pressure_input_table_steps_match_the_exact_model():
     _, ref = _fed(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"), n)
     st, rows = _fed(Simulator(P, "flexible", "speed", None, solver="periodic", input_response="exact"), n)
     rev = int(round(T_REV / 1e-4))
-    waited = math.ceil(2 * math.pi / 3 / (W * 1e-4)) - 1  # the adaptive Radau until the speed held 1/3 rev
-    assert st.stepper.radau is None and st.stepper.counters["newton_steps"] == n - waited
+    # every step a table step: the speed the state started at gets its table at once
+    assert st.stepper.radau is None and st.stepper.counters["newton_steps"] == n
     assert max_err(rows, ref) < 1e-3  # measured 3.1e-4 (fixed 2° steps across the input's kinks)
     assert summary_err(rows[-rev:], ref[-rev:]) < 1e-3  # measured 4.9e-4
     with pytest.raises(ValueError, match="start 'periodic' needs an internal pressure source"):
@@ -326,19 +326,25 @@ def test_a_speed_that_changes_at_every_step_builds_no_tables():
     """A motor's speed held over each step, a new value at every step (a master without the
     speed_rate input): the adaptive Radau's steps, no step table built (it cost ~8 ms per
     step, 12 ms per step in all against 0.5 ms); then a speed that holds gets its table
-    after a third of a revolution."""
+    after a third of a revolution, and the speed the state started at at its first held step."""
     h = 1e-4
     sim = Simulator(P, "flexible", "speed", None, solver="periodic")
     ref = Simulator(P, "flexible", "speed", None)
     a = sim.initial_state(Inputs(speed=W, pressure=CYCLE.pressure(0.0)))
     b = ref.initial_state(Inputs(speed=W, pressure=CYCLE.pressure(0.0)))
     for k in range(80):
-        inp = Inputs(speed=W * (1 + 1e-4 * math.sin(k / 10)), pressure=CYCLE.pressure(a.y[4]))
+        inp = Inputs(speed=W * (1 + 1e-4 * math.sin((k + 1) / 10)), pressure=CYCLE.pressure(a.y[4]))
         a, b = sim.advance(a, (k + 1) * h, inp), ref.advance(b, (k + 1) * h, inp)
     assert not sim._tables and np.array_equal(sim.outputs(a, inp), ref.outputs(b, inp))
-    for k in range(80, 200):
-        a = sim.advance(a, (k + 1) * h, Inputs(speed=W, pressure=CYCLE.pressure(a.y[4])))
-    assert list(sim._tables) == [(W, h)] and a.stepper.radau is None
+    w2 = 1.01 * W
+    third = math.ceil(2 * math.pi / 3 / (w2 * h))  # steps in a third of a revolution
+    for k in range(80, 80 + third):
+        assert not sim._tables and a.stepper.radau is not None
+        a = sim.advance(a, (k + 1) * h, Inputs(speed=w2, pressure=CYCLE.pressure(a.y[4])))
+    assert list(sim._tables) == [(w2, h)] and a.stepper.radau is None
+    k = 80 + third
+    a = sim.advance(a, (k + 1) * h, Inputs(speed=W, pressure=CYCLE.pressure(a.y[4])))
+    assert list(sim._tables) == [(w2, h), (W, h)] and a.stepper.radau is None
 
 
 def test_table_newton_stops_on_the_estimated_error_left():
@@ -416,17 +422,21 @@ def fed_exact_scaled():
 
 
 def test_pressure_input_linear_response_matches_the_exact_model():
-    """The default with the pressure input: after one revolution of exact table steps (the
-    tables are built then) every step is linear around the ideal cycle's orbit, checked
-    every 32 steps against the exact model, and the numbers are the exact model's."""
+    """The default with the pressure input: the tables are built at the first step (the speed
+    the state started at), the checks hand the start transient to the exact table steps
+    (measured: two failed checks, the last at step 17; linear from step 50), then every step
+    is linear around the ideal cycle's orbit, checked every 32 steps against the exact model,
+    and the numbers are the exact model's."""
     n = 1500
     _, ref = _fed(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"), n)
-    st, rows = _fed(Simulator(P, "flexible", "speed", None, solver="periodic"), n)
+    sim = Simulator(P, "flexible", "speed", None, solver="periodic")
+    st, _ = _fed(sim, 100)
+    c100 = st.stepper.counters
+    st, rows = _fed(sim, n)
     c = st.stepper.counters
     rev = int(round(T_REV / 1e-4))
-    assert c["input_failed_checks"] == 0 and c["input_checks"] >= (n - rev) / 32
-    waited = math.ceil(2 * math.pi / 3 / (W * 1e-4)) - 1  # the adaptive Radau until the speed held 1/3 rev
-    assert c["input_linear_steps"] > n - rev - 5 and c["newton_steps"] == n - c["input_linear_steps"] - waited
+    assert c["input_failed_checks"] == c100["input_failed_checks"] <= 3 and c["input_checks"] >= (n - 100) / 32
+    assert c["input_linear_steps"] > n - 100 and c["newton_steps"] == n - c["input_linear_steps"]
     # measured 1.0e-3, right after the discharge kink in every revolution (the orbit's dense
     # output and the interpolated output tables there); the exact table steps 3.1e-4
     assert max_err(rows, ref) < 1.5e-3

@@ -370,6 +370,9 @@ class PeriodicStepperState:
         self._t = float(t)
         self.yg = np.array(y, dtype=float)  # the state at t while on the grid
         self.omega = float(omega)
+        # the speed it started at: with the pressure input its tables are built at its first
+        # held step, other speeds' once they have held a while (Simulator._advance_table)
+        self.omega_start = self.omega
         self.radau = radau
         self.ist = np.zeros(7, dtype=np.int64)  # see _compiled.periodic_advance
         self.e = np.zeros(NF)

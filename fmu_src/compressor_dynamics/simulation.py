@@ -725,8 +725,9 @@ class Simulator:
             lin[_compiled.LN_HELD] += m
             # a speed that changes at every step (a motor's, held over each step) must not build
             # a table per step (~8 ms each): the adaptive Radau until it has held for a third of
-            # a revolution (counted in the state: a restored state makes the same choice)
-            table_case = lin[_compiled.LN_HELD] * hkey * speed >= 2 * math.pi / 3
+            # a revolution (counted in the state: a restored state makes the same choice) --
+            # but for the speed the state started at, the one a run most likely holds
+            table_case = lin[_compiled.LN_HELD] * hkey * speed >= 2 * math.pi / 3 or speed == st.omega_start
         if table_case:
             if st.radau is not None:  # back from the adaptive Radau
                 st.yg, st._t, st.radau = st.radau.y.copy(), st.radau.t, None
@@ -843,7 +844,7 @@ class Simulator:
         if lin[LN.LN_MODE] == 0 and lin[LN.LN_BACKOFF] > 0:
             lin[LN.LN_BACKOFF] -= 1
             return False
-        resp = self._input_response(speed, h, int(lin[LN.LN_HELD]))
+        resp = self._input_response(speed, h, int(lin[LN.LN_HELD]), st.omega_start)
         if resp is None:
             return False
         phi0, p0, rate = float(st.yg[I_PHI]), float(inputs.pressure), float(inputs.pressure_rate)
@@ -860,11 +861,12 @@ class Simulator:
         st.ist[2] = 0  # (the exact steps' predictor is not kept up in the linear mode)
         return True
 
-    def _input_response(self, speed: float, h: float, held_steps: int):
+    def _input_response(self, speed: float, h: float, held_steps: int, start_speed: float | None = None):
         # used once the speed and the step size have held for a revolution (counted in the
         # state, and asked before the cache, so that a restored or deserialized state makes the
-        # same choice): a speed that changes at every step must not build one per step
-        if held_steps * h * speed < 2 * math.pi:
+        # same choice): a speed that changes at every step must not build one per step. The
+        # speed the state started at (``start_speed``) gets it at once.
+        if held_steps * h * speed < 2 * math.pi and speed != start_speed:
             return None
         key = (speed, h)
         if key in self._responses:
