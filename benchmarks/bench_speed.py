@@ -103,12 +103,14 @@ def fmu_run(fmu, seconds, h, port, io="arrays", pressure_scale=1.0, **start):
     ``pressure_scale`` multiplies them (an input off the linear response's reference cycle)."""
     from harness.run import RealIO
 
-    inst, vr, t_init = fmu_instance(fmu, pressure_source="input" if port else "cycle", speed=OMEGA, **start)
-    out_vrs = [vr[n] for n in OUTPUT_NAMES]
-    in_vrs = [vr["pressure"], vr["pressure_rate"]]
     n = int(round(seconds / h))
     phi = OMEGA * h * np.arange(n + 1)  # (constant speed)
     pr = pressure_scale * CYCLE.pressure(phi)
+    if port:  # the input's value at the start time, as a master sets it before exitInitializationMode
+        start = {"pressure": float(pr[0]), **start}
+    inst, vr, t_init = fmu_instance(fmu, pressure_source="input" if port else "cycle", speed=OMEGA, **start)
+    out_vrs = [vr[n] for n in OUTPUT_NAMES]
+    in_vrs = [vr["pressure"], vr["pressure_rate"]]
     feed = np.stack([pr[:-1], np.diff(pr) / h], axis=1).tolist()
     if io == "arrays":
         out_io, in_io = RealIO(inst, out_vrs), RealIO(inst, in_vrs)

@@ -344,7 +344,8 @@ def test_a_speed_that_changes_at_every_step_builds_no_tables():
     assert list(sim._tables) == [(w2, h)] and a.stepper.radau is None
     k = 80 + third
     a = sim.advance(a, (k + 1) * h, Inputs(speed=W, pressure=CYCLE.pressure(a.y[4])))
-    assert list(sim._tables) == [(w2, h), (W, h)] and a.stepper.radau is None
+    # (its Newton matrices the linear response's, built at once: no step table of its own)
+    assert list(sim._tables) == [(w2, h)] and sim._responses[(W, h)] is not None and a.stepper.radau is None
 
 
 def test_table_newton_stops_on_the_estimated_error_left():
@@ -376,7 +377,9 @@ def test_pressure_input_speed_ramp_takes_radau_and_returns():
     _, ref = _fed(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"), 400, schedule=schedule)
     sim = Simulator(P, "flexible", "speed", None, solver="periodic")
     st, rows = _fed(sim, 400, schedule=schedule)
-    assert st.stepper.radau is None and set(k[0] for k in sim._tables) == {W, w2}
+    # the start speed's Newton matrices are its linear response's (built at once), w2's a step
+    # table's (after a third of a revolution; its response would come after a revolution)
+    assert st.stepper.radau is None and set(k[0] for k in sim._tables) == {w2} and sim._responses[(W, h)] is not None
     assert max_err(rows, ref) < 1e-3
 
 
@@ -424,19 +427,19 @@ def fed_exact_scaled():
 def test_pressure_input_linear_response_matches_the_exact_model():
     """The default with the pressure input: the tables are built at the first step (the speed
     the state started at), the checks hand the start transient to the exact table steps
-    (measured: two failed checks, the last at step 17; linear from step 50), then every step
-    is linear around the ideal cycle's orbit, checked every 32 steps against the exact model,
-    and the numbers are the exact model's."""
+    (measured: three failed checks, the last at step 50; linear from step 115), then every
+    step is linear around the ideal cycle's orbit, checked every 32 steps against the exact
+    model, and the numbers are the exact model's."""
     n = 1500
     _, ref = _fed(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"), n)
     sim = Simulator(P, "flexible", "speed", None, solver="periodic")
-    st, _ = _fed(sim, 100)
-    c100 = st.stepper.counters
+    st, _ = _fed(sim, 200)
+    c200 = st.stepper.counters
     st, rows = _fed(sim, n)
     c = st.stepper.counters
     rev = int(round(T_REV / 1e-4))
-    assert c["input_failed_checks"] == c100["input_failed_checks"] <= 3 and c["input_checks"] >= (n - 100) / 32
-    assert c["input_linear_steps"] > n - 100 and c["newton_steps"] == n - c["input_linear_steps"]
+    assert c["input_failed_checks"] == c200["input_failed_checks"] <= 4 and c["input_checks"] >= (n - 200) / 32
+    assert c["input_linear_steps"] > n - 200 and c["newton_steps"] == n - c["input_linear_steps"]
     # measured 1.0e-3, right after the discharge kink in every revolution (the orbit's dense
     # output and the interpolated output tables there); the exact table steps 3.1e-4
     assert max_err(rows, ref) < 1.5e-3
@@ -478,12 +481,13 @@ def test_linear_response_is_the_derivative_of_the_exact_step():
         yp[fidx] += v
         ym[fidx] -= v
         fd = (step(yp, p) - step(ym, p)) / 2
-        # measured 7.6e-6 (4.7e-6 on a table angle: the rest is the interpolation); with the
-        # hybrid Jacobian of the Newton matrices instead of differences 8.2e-4
+        # measured 4.1e-6 to 2.0e-5 with the tables a step apart (7.6e-6 half a step apart,
+        # 4.7e-6 on a table angle: the rest is the interpolation); with the hybrid Jacobian of
+        # the Newton matrices instead of differences 8.2e-4
         assert np.max(np.abs(fd - R @ v) / scale) < 3e-5 * np.max(np.abs(fd) / scale)
     dp = 1e3
     fd = (step(y0, p + dp) - step(y0, p - dp)) / (2 * dp)
-    assert np.max(np.abs(fd - Q) / scale) < 1e-4 * np.max(np.abs(fd) / scale)  # measured 2.9e-5
+    assert np.max(np.abs(fd - Q) / scale) < 1e-4 * np.max(np.abs(fd) / scale)  # measured 4.6e-5 (2.9e-5 half a step apart)
 
 
 @pytest.mark.parametrize("shape, linear", [("x1.2", True), ("x0.5", False)])

@@ -462,11 +462,15 @@ class InputResponse:
     that linear equation from e_k gives the stage values S e_k + T δp_s (δp at the three
     stages) with S = M⁻¹ (1 ⊗ I), T = M⁻¹ h (A ⊗ I) diag(b_i), M = I - h (A ⊗ I) diag(J_i), the
     Jacobians and b = ∂f/∂p at the orbit's stage states with its own pressure. S and T are
-    tabulated at N start angles and interpolated linearly (spacing at most half a step); the
+    tabulated at N start angles and interpolated linearly (spacing at most one step: at half
+    a step the outputs move by 3e-8 of the force scale, at two steps by 1.3e-5); the
     outputs likewise: the orbit's own at the grid's collocation nodes (its dense output's
     polynomial), C = ∂g/∂y and D = ∂g/∂p at the step's end. A step then costs two small
     matrix-vector products, no evaluation of the model; the exact model checks it
     (_compiled.linear_input_check) at regular intervals and whenever the deviation grows.
+    Its M⁻¹ are the Newton matrices of the exact steps at this speed and step size
+    (``table``, as :class:`StepTable`'s, at the same start angles; from the orbit's
+    Jacobians instead of the rigid state's).
     """
 
     def __init__(self, orbit: PeriodicOrbit, ref_spec, md_in, atol, h: float, vol, clear, n_out: int, i_angle: int,
@@ -474,7 +478,7 @@ class InputResponse:
         omega = orbit.omega
         self.omega, self.h = omega, float(h)
         step = omega * self.h
-        self.n = N = max(144, 2 * int(math.ceil(TWO_PI / step)))
+        self.n = N = max(72, int(math.ceil(TWO_PI / step)))  # (StepTable's angles)
         self.dphi = TWO_PI / N
         phi = self.dphi * np.arange(N)
         kind, consts, _, _ = ref_spec
@@ -496,7 +500,8 @@ class InputResponse:
         kk = np.minimum((x / self.dphi).astype(np.int64), N - 1)
         w = ((x - grid[kk]) / self.dphi)[:, None, None]
         J = _lerp(Jg, kk, w)
-        Minv = _newton_inverse(J.reshape(N, 3, NF, NF), np.full(N, self.h))
+        self.Minv = Minv = _newton_inverse(J.reshape(N, 3, NF, NF), np.full(N, self.h))
+        self.table = (Minv, self.dphi, self.omega, fidx, A_RADAU, np.ascontiguousarray(LAG))
         pbar = self._pbar(stage_phi)
         dp = 1e4  # f is linear in p: the difference is exact up to rounding
         F1, F0 = np.empty((3 * N, 2 * NQ)), np.empty((3 * N, 2 * NQ))

@@ -741,7 +741,7 @@ class Simulator:
                 st.ist[2] = 0  # the predictor extrapolates the last step of the same size
                 lin[_compiled.LN_MODE] = 0
             st.hsub = hkey
-            tab = self._step_table(speed, hkey)
+            tab = self._newton_table(speed, hkey, int(lin[_compiled.LN_HELD]), st.omega_start)
             out = np.empty(len(OUTPUT_NAMES))
             if self.input_response == "linear" and self._advance_linear(st, speed, hkey, tab, m, span / m, inputs, out):
                 st._t = t_end
@@ -889,6 +889,16 @@ class Simulator:
             self._responses.pop(next(iter(self._responses)))
         self._responses[key] = resp
         return resp
+
+    def _newton_table(self, speed: float, h: float, held_steps: int, start_speed: float):
+        """The exact steps' Newton matrices: the linear response's where it is built (its M⁻¹,
+        from the orbit's Jacobians), else a :class:`~.periodic.StepTable` (a ninth of the cost,
+        built sooner: after a third of a revolution at the speed instead of one)."""
+        if self.input_response == "linear":
+            resp = self._input_response(speed, h, held_steps, start_speed)
+            if resp is not None:
+                return resp
+        return self._step_table(speed, h)
 
     def _step_table(self, speed: float, h: float):
         tab = self._tables.get((speed, h))
