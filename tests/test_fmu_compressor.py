@@ -663,7 +663,7 @@ def test_periodic_method_with_the_pressure_input_equals_the_library(fmu, respons
     if response == "linear":  # the linear mode is reached
         assert c["input_linear_steps"] > 80 and c["input_checks"] >= 3
     else:
-        assert c["input_linear_steps"] == 0 and 0.7 * n < c["newton_steps"] < n  # (Radau until the speed held 1/3 rev)
+        assert c["input_linear_steps"] == 0 and c["newton_steps"] == n  # (the start speed's table at once)
 
     def drive(inst, count):
         rows = []

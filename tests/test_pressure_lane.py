@@ -53,21 +53,21 @@ def test_advance_pressure_is_advance_bit_for_bit_and_takes_the_steady_steps():
     b = a.copy()
     checks0 = a.stepper.counters["input_checks"]
     taken = 0
-    for k in range(200):  # across several checks
+    for k in range(200):  # across several checks (the lane takes them too)
         p, r = _feed(a.y[4])
         t_end = a.t + H
         inp = Inputs(speed=W, pressure=p, pressure_rate=r)
         out = sim.advance_pressure(a, t_end, p, r)
-        if out is None:  # a check is due: the general path
+        if out is None:  # (a failed check: the general path)
             a = sim.advance(a, t_end, inp)
             out = sim.outputs(a, inp)
         else:
             taken += 1
         b = sim.advance(b, t_end, inp)
         assert np.array_equal(out, sim.outputs(b, inp)) and np.array_equal(a.y, b.y) and a.t == b.t
-        assert a.held == b.held and a.t_in == b.t_in
-    assert a.stepper.counters["input_checks"] >= checks0 + 5  # the checks happened, through advance
-    assert taken >= 180
+        assert a.held == b.held and a.t_in == b.t_in and _same(_arrays(a), _arrays(b))
+    assert a.stepper.counters["input_checks"] >= checks0 + 5  # the checks happened
+    assert taken == 200  # (none failed)
 
 
 def test_advance_pressure_declines_and_leaves_the_state_untouched():
@@ -81,11 +81,20 @@ def test_advance_pressure_declines_and_leaves_the_state_untouched():
     for t_bad in (st.t, st.t - H, math.nan, math.inf):
         assert sim.advance_pressure(st, t_bad, p, r) is None
     assert sim.advance_pressure(st, st.t + 2.7 * H, p, r) is None  # a new step size: its own tables first
-    # a check due: declined, nothing written (the kernel decides before it writes)
+    # a check due and failing (a tolerance nothing meets): declined, nothing written -- the
+    # kernel decides before it writes, the failed check's counters are put back
     st.stepper.lin[_compiled.LN_SINCE] = 10 ** 6
     before = _arrays(st)
+    sim._linear_tol = -1.0
     assert sim.advance_pressure(st, t_end, p, r) is None
     assert _same(_arrays(st), before)
+    # ... and where it passes, the check and the step are taken in place, as advance takes them
+    sim._linear_tol = Simulator._linear_tol
+    other = st.copy()
+    out = sim.advance_pressure(st, t_end, p, r)
+    ref = sim.advance(other, t_end, Inputs(speed=W, pressure=p, pressure_rate=r))
+    assert st.stepper.counters["input_checks"] == before[2][_compiled.LN_CHECKS] + 1
+    assert np.array_equal(out, ref.out) and _same(_arrays(st), _arrays(ref))
     # out of the linear mode (a fresh start), another solver, a pressure source
     fresh = sim.initial_state(Inputs(speed=W, pressure=p))
     assert sim.advance_pressure(fresh, H, p, r) is None

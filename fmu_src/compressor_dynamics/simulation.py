@@ -708,7 +708,7 @@ class Simulator:
             out = self._linear_into(st, t_end, float(inputs.pressure), float(inputs.pressure_rate))
             if out is not None:
                 return SimState(st, inputs.key(), st0._t, inputs, out)
-            # (a check is due: the path below, from the untouched state)
+            # (a failed check, a new step size: the path below, from the untouched state)
         new = state.copy()
         new.out = new.outputs_for = None
         new.t_in, new.held = state.t, inputs.key()
@@ -803,9 +803,11 @@ class Simulator:
 
     def _linear_into(self, st, t_end: float, pressure: float, pressure_rate: float):
         """The linear mode's step of the stepper state ``st`` (in that mode: the speed of its last
-        step held, a fixed housing), in place, and its outputs; None, ``st`` untouched, if a
-        check is due or the step size is new (_compiled.linear_input_advance writes nothing
-        before it decides to take the step)."""
+        step held, a fixed housing), in place, and its outputs, with the check of the linear
+        response where one is due; None, ``st`` untouched, if the check fails (the general path
+        repeats it and takes the exact steps) or the step size is new
+        (_compiled.linear_input_advance writes nothing before it decides to take the step, the
+        check only the counters restored here)."""
         if st.radau is not None:
             return None
         span = t_end - st._t
@@ -816,9 +818,18 @@ class Simulator:
         if resp is None:
             return None
         out = np.empty(resp.n_out)
-        if _compiled.linear_input_advance(m, span / m, st.yg[I_PHI], pressure, pressure_rate, resp.data, resp.meta,
+        hs, phi0 = span / m, st.yg[I_PHI]
+        if _compiled.linear_input_advance(m, hs, phi0, pressure, pressure_rate, resp.data, resp.meta,
                                           st.lin, st.lok, st.e, st.yg, out, False) != 0:
-            return None
+            # a check is due (as _advance_linear's, with the response's Newton matrices, which
+            # _newton_table gives it there too; st.ist[2] is 0 already in the linear mode)
+            counters = st.lin.copy()
+            if _compiled.linear_input_check(m, hs, phi0, pressure, pressure_rate, resp.data, resp.meta, st.lin, st.lok,
+                                            st.e, st.yg, out, self._check_md, resp.Minv, resp.dphi,
+                                            self._linear_tol) != 0:
+                st.lin[:] = counters
+                return None
+            st.lin[_compiled.LN_WAIT] = 0
         st._t = t_end
         return out
 
