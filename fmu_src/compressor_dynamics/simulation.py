@@ -837,12 +837,16 @@ class Simulator:
         """(m, h): a step of ``span`` is cut into m equal steps of at most 1/(2 n_grid)
         revolution; h their size rounded to 9 digits (the tables' key: equal communication
         steps give one key despite rounding)."""
-        last = self.__dict__.get("_last_substeps")
-        if last is not None and last[0] == span and last[1] == speed:
-            return last[2]
-        m = max(1, math.ceil(span * speed * 2 * self.n_grid / (2 * math.pi) - 1e-9))
-        self._last_substeps = (span, speed, (m, float(f"{span / m:.9g}")))
-        return self._last_substeps[2]
+        # memoised: a master's steps t_k = k h differ from each other in their last bits (15
+        # different spans at 1e-4 s), and the rounding costs more than the rest of a linear step
+        memo = self.__dict__.setdefault("_substeps_memo", {})
+        got = memo.get((span, speed))
+        if got is None:
+            if len(memo) >= 256:
+                memo.clear()
+            m = max(1, math.ceil(span * speed * 2 * self.n_grid / (2 * math.pi) - 1e-9))
+            got = memo[(span, speed)] = (m, float(f"{span / m:.9g}"))
+        return got
 
     def _advance_linear(self, st, speed, h, tab, m, hs, inputs, out) -> bool:
         """The pressure input's linear response around the reference cycle's orbit
