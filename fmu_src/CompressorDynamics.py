@@ -200,6 +200,9 @@ class CompressorDynamics(SimulatorFacade):
         return simulation.Inputs(speed=speed, torque=torque, pressure=pressure, frame=frame, speed_rate=speed_rate,
                                  pressure_rate=pressure_rate, torque_rate=torque_rate, frame_rate=frame_rate)
 
+    def lane_possible(self) -> bool:
+        return self.sim.source is None and self.sim.solver == "periodic"
+
     def advance_lane(self, state, t_end, values):
         return self.sim.advance_pressure(state, t_end, *values)
 

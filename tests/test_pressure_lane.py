@@ -172,3 +172,19 @@ def test_lane_declines_what_only_the_general_path_may_take(facades):
     assert not f.do_step(k * H, 2.0)  # above max_communication_step
     assert f.time == t and f.state.t == state_t
     assert f.do_step(k * H, H)
+
+
+def test_no_lane_where_the_library_can_never_take_it():
+    """An internal pressure source (or the adaptive Radau): the facade does not try the lane at
+    every step (lane_possible), and asks again when the simulator is rebuilt."""
+    from CompressorDynamics import CompressorDynamics
+
+    f = CompressorDynamics(instance_name="cycle", resources=None)
+    vr = {v.name: v.value_reference for v in f.vars.values()}
+    f.setup_experiment(0.0)
+    f.enter_initialization_mode()
+    f.set_string([vr["pressure_source"], vr["solver.method"]], ["cycle", "periodic"])
+    f.exit_initialization_mode()
+    for k in range(5):
+        assert f.do_step(k * H, H)
+    assert "_lane_names" not in f.__dict__ and not f.lane_possible()

@@ -103,6 +103,11 @@ class SimulatorFacade(Facade):
     def check_inputs(self, inputs: Any) -> Any:
         return self.sim.check_inputs(inputs)
 
+    def lane_possible(self) -> bool:
+        """Whether :meth:`advance_lane` can ever take a step with this simulator (asked again
+        when the simulator is rebuilt). Default: True."""
+        return True
+
     def advance_lane(self, state: Any, t_end: float, values: tuple) -> Any:
         """The library's steady step, in place: ``state`` advanced to ``t_end`` with the inputs
         of the step that led to it but the ``lane_inputs``, whose values are ``values`` (that
@@ -128,6 +133,7 @@ class SimulatorFacade(Facade):
                 raise FmuError(str(exc)) from None
             self._sim_key = key
             self._inputs_key = None  # the inputs object may depend on the simulator's configuration
+            self.__dict__.pop("_lane_names", None)  # (so may the lane: lane_possible asked again)
 
     def _input_key(self) -> tuple:
         # the values change only through fmi2Set* and a state restore, which bump _version
@@ -254,7 +260,7 @@ class SimulatorFacade(Facade):
             raise FmuError(str(exc)) from None
         self.state = state  # the base class rolls back values and state if a check fails later
         self._publish(out, key)
-        if self.lane_inputs and "_lane_names" not in self.__dict__:
+        if self.lane_inputs and "_lane_names" not in self.__dict__ and self.lane_possible():
             self._lane_names = frozenset(self.lane_inputs)
             self._lane_reader = values_getter(self.lane_inputs)
 
