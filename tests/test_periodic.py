@@ -501,12 +501,12 @@ def test_linear_response_check_hands_a_large_deviation_to_the_exact_steps(fed_ex
     st, rows = _fed_scaled(Simulator(P, "flexible", "speed", None, solver="periodic"), n, shapes[shape])
     c = st.stepper.counters
     rev = int(round(T_REV / 1e-4))
-    if linear:  # measured: 885 of the 1316 steps after the first revolution, 16 of 45 checks failed
+    if linear:  # measured: 1056 of the 1500 steps, 19 of 52 checks failed
         assert c["input_linear_steps"] > 0.5 * (n - rev)
-    else:  # measured: 32 linear steps, 11 of 12 checks failed
+    else:  # measured: no linear steps, 7 of 7 checks failed
         assert c["input_failed_checks"] > 0 and c["input_linear_steps"] < 0.1 * (n - rev)
-    assert summary_err(rows[-rev:], refs[shape][-rev:]) < 1e-3  # measured 4.6e-4 (x1.2), 6.2e-4 (x0.5)
-    assert max_err(rows, refs[shape]) < 1e-3  # measured 7.2e-4, 8.2e-4
+    assert summary_err(rows[-rev:], refs[shape][-rev:]) < 1e-3  # measured 5.2e-4 (x1.2), 6.2e-4 (x0.5)
+    assert max_err(rows, refs[shape]) < 1e-3  # measured 7.2e-4, 3.7e-4
 
 
 @pytest.fixture(scope="module")
@@ -538,8 +538,8 @@ def valve_pressure():
 
 def test_linear_response_with_the_valve_models_pressure(valve_pressure):
     """The pressure a gas model with valve dynamics gives (up to 26 % of the discharge pressure
-    off the ideal cycle at the valve events, 3.4 % rms): linear throughout after the first
-    revolution, within the target of the adaptive Radau fed the same input."""
+    off the ideal cycle at the valve events, 3.4 % rms): linear once the start transient has
+    decayed, within the target of the adaptive Radau fed the same input."""
     n = 2500
     dev = max(abs(valve_pressure(x) - CYCLE.pressure(x)) for x in np.linspace(0, 2 * math.pi, 721))
     assert 0.2 * CYCLE.p_d < dev < 0.3 * CYCLE.p_d  # the input is far from the reference at the valve events
@@ -560,7 +560,8 @@ def test_linear_response_with_the_valve_models_pressure(valve_pressure):
     st, rows = fed(Simulator(P, "flexible", "speed", None, solver="periodic"))
     c = st.stepper.counters
     rev = int(round(T_REV / 1e-4))
-    assert c["input_linear_steps"] > 0.9 * (n - rev)  # measured: all 2317, 0 of 74 checks failed
+    # measured: 2450 of 2500 (the start transient's 2 of 79 checks failed, none after)
+    assert c["input_linear_steps"] > 0.9 * (n - rev)
     # measured 3.3e-4 and 6.5e-4 at 0.25 s (at 0.35 s: 3.5e-4 and 7.5e-4, the exact steps 3.5e-4 and 3.0e-4)
     assert summary_err(rows[-rev:], ref[-rev:]) < 1e-3
     assert max_err(rows[-rev:], ref[-rev:]) < 1.5e-3
