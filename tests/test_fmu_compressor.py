@@ -387,6 +387,26 @@ def test_with_the_toy_fmu_in_one_process(fmu, toy_fmu):
     assert xs == xs_ref and xs[0] != xs[-1]
 
 
+def test_get_real_of_any_list_of_references(fmu):
+    """fmi2GetReal of outputs, parameters and inputs mixed, in any order, one or all (libcosim
+    reads every variable; a reader of outputs only once answered a mixed list starting with
+    an output with one value, and pythonfmu passed -1 for the rest), in initialization and in
+    step mode: each value its own, the outputs those of the all-outputs call."""
+    inst = Instance(fmu).enter(speed=OMEGA, pressure=2e5)
+    names = ["bearing.primary.force.x", "nominal_speed", "speed", "shaft.torque", "pressure"]
+    for phase in ("initialization", "step"):
+        if phase == "step":
+            inst.fmu.exitInitializationMode()
+            inst.step()
+        every = dict(zip(simulation.OUTPUT_NAMES, inst.outputs()))
+        expected = [every[names[0]], P0.speed, OMEGA, every[names[3]], 2e5]
+        assert inst.get(*names) == expected
+        assert inst.get(*names[::-1]) == expected[::-1]
+        assert inst.get(names[0]) == [every[names[0]]] and inst.get(names[1]) == [P0.speed]
+        assert inst.get(*simulation.OUTPUT_NAMES[::-1]) == list(every.values())[::-1]
+    inst.close()
+
+
 # ---------------------------------------------------------------------- FMU state
 def test_get_step_set_step_is_bit_for_bit(fmu):
     inst = Instance(fmu).init()

@@ -203,7 +203,7 @@ class SimulatorFacade(Facade):
                 reader = list.copy
             elif len(idx) > 1 and None not in idx:
                 reader = (lambda out, get=operator.itemgetter(*idx): list(get(out)))
-            elif idx and idx[0] is not None:
+            elif len(idx) == 1 and idx[0] is not None:
                 reader = (lambda out, i=idx[0]: [out[i]])
             last = self._out_getter = (list(vrs), reader)
         return last[1]

@@ -1,0 +1,107 @@
+"""The facades' lane (``SimulatorFacade._lane_step``) checked on CompressorDynamics facade
+objects in this process, without pythonfmu. Run by tests/test_pressure_lane.py in a
+subprocess: a test process must not import fmu_support or a facade script, which the FMUs it
+loads would then share (tests/test_fmu_compressor.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from compressor_dynamics import gas, parameters
+from compressor_dynamics.simulation import OUTPUT_NAMES
+
+P = parameters.preset()
+W = P.speed
+CYCLE = gas.IdealCycle(P)
+H = 1e-4
+
+
+def _feed(phi):
+    p0, p1 = float(CYCLE.pressure(phi)), float(CYCLE.pressure(phi + W * H))
+    return p0, (p1 - p0) / H
+
+
+@pytest.fixture()
+def facades(monkeypatch):
+    """Two CompressorDynamics facades in this process (no pythonfmu wrapper), the pressure
+    input, the periodic solver; the second never takes the lane."""
+    from CompressorDynamics import CompressorDynamics
+
+    def make(lane):
+        f = CompressorDynamics(instance_name="lane" if lane else "general", resources=None)
+        vr = {v.name: v.value_reference for v in f.vars.values()}
+        f.setup_experiment(0.0)
+        f.enter_initialization_mode()
+        f.set_string([vr["pressure_source"], vr["solver.method"]], ["input", "periodic"])
+        f.set_real([vr["speed"], vr["pressure"]], [W, float(CYCLE.pressure(0.0))])
+        f.exit_initialization_mode()
+        if not lane:
+            f._lane_step = lambda t, dt: False
+        calls = []
+        inner = f.advance_lane
+        f.advance_lane = lambda *a: calls.append(inner(*a)) or calls[-1]
+        return f, vr, calls
+    return make(True), make(False)
+
+
+def _drive(f, vr, k0, n):
+    out_vrs = [vr[n] for n in OUTPUT_NAMES]
+    rows = []
+    for k in range(k0, k0 + n):
+        p, r = _feed(f.get_real([vr["crank.angle"]])[0])
+        f.set_real([vr["pressure"], vr["pressure_rate"]], [p, r])
+        assert f.do_step(k * H, H)
+        rows.append(f.get_real(out_vrs))
+    return rows
+
+
+def test_lane_gives_the_general_paths_numbers_and_takes_the_steady_steps(facades):
+    (lane, vr, calls), (general, vr2, _) = facades
+    assert np.array_equal(_drive(lane, vr, 0, 500), _drive(general, vr2, 0, 500))
+    taken = sum(c is not None for c in calls)
+    assert taken >= 250  # the linear mode starts after a revolution (184 steps); checks every 32
+    assert lane.time == general.time
+
+
+def test_lane_declines_what_only_the_general_path_may_take(facades):
+    """Another input set, a bad pressure, a wrong time or step: the general path takes or
+    rejects the step (its messages), nothing is half-written."""
+    (f, vr, calls), _ = facades
+    _drive(f, vr, 0, 300)
+    k = 300
+    n_calls = len(calls)
+    f.set_real([vr["torque"]], [0.0])  # another input set (the same value): the general path
+    p, r = _feed(f.get_real([vr["crank.angle"]])[0])
+    f.set_real([vr["pressure"], vr["pressure_rate"]], [p, r])
+    assert f.do_step(k * H, H) and len(calls) == n_calls
+    k += 1
+    _drive(f, vr, k, 3)
+    k += 3
+    t, state_t = f.time, f.state.t
+    outs = f.get_real([vr["bearing.primary.force.x"]])
+    f.set_real([vr["pressure"]], [-5.0])  # out of bounds: the library's message, the step discarded
+    assert not f.do_step(k * H, H)
+    assert f.time == t and f.state.t == state_t and f.get_real([vr["bearing.primary.force.x"]]) == outs
+    p, r = _feed(f.get_real([vr["crank.angle"]])[0])
+    f.set_real([vr["pressure"], vr["pressure_rate"]], [p, r])
+    assert not f.do_step((k + 1) * H, H)  # the wrong communication point
+    assert not f.do_step(k * H, 2.0)  # above max_communication_step
+    assert f.time == t and f.state.t == state_t
+    assert f.do_step(k * H, H)
+
+
+def test_no_lane_where_the_library_can_never_take_it():
+    """An internal pressure source (or the adaptive Radau): the facade does not try the lane at
+    every step (lane_possible), and asks again when the simulator is rebuilt."""
+    from CompressorDynamics import CompressorDynamics
+
+    f = CompressorDynamics(instance_name="cycle", resources=None)
+    vr = {v.name: v.value_reference for v in f.vars.values()}
+    f.setup_experiment(0.0)
+    f.enter_initialization_mode()
+    f.set_string([vr["pressure_source"], vr["solver.method"]], ["cycle", "periodic"])
+    f.exit_initialization_mode()
+    for k in range(5):
+        assert f.do_step(k * H, H)
+    assert "_lane_names" not in f.__dict__ and not f.lane_possible()
