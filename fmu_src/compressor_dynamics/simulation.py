@@ -273,6 +273,7 @@ class Simulator:
             self._orbits = {}
             self._tables = {}
             self._responses = {}  # (speed, h) -> periodic.InputResponse, or None (no orbit)
+            self._lane_memo = {}  # span -> (speed, h, m, substep, response): _linear_into
         return solver
 
     def orbit(self, speed: float):
@@ -811,14 +812,22 @@ class Simulator:
         if st.radau is not None:
             return None
         span = t_end - st._t
-        if not 0.0 < span < math.inf:  # (advance reports it)
-            return None
-        m, hkey = self._substeps(span, st.omega)
-        resp = self._responses.get((st.omega, hkey)) if hkey == st.hsub else None
-        if resp is None:
-            return None
+        # (m, substep, response) of this span at this speed and substep (the 15 or so spans of a
+        # master's steps; dropped with the responses)
+        lane = self._lane_memo.get(span)
+        if lane is None or lane[0] != st.omega or lane[1] != st.hsub:
+            if not 0.0 < span < math.inf:  # (advance reports it)
+                return None
+            m, hkey = self._substeps(span, st.omega)
+            resp = self._responses.get((st.omega, hkey)) if hkey == st.hsub else None
+            if resp is None:
+                return None
+            if len(self._lane_memo) >= 256:
+                self._lane_memo.clear()
+            lane = self._lane_memo[span] = (st.omega, st.hsub, m, span / m, resp)
+        _, _, m, hs, resp = lane
         out = np.empty(resp.n_out)
-        hs, phi0 = span / m, st.yg[I_PHI]
+        phi0 = st.yg[I_PHI]
         if _compiled.linear_input_advance(m, hs, phi0, pressure, pressure_rate, resp.data, resp.meta,
                                           st.lin, st.lok, st.e, st.yg, out, False) != 0:
             # a check is due (as _advance_linear's, with the response's Newton matrices, which
@@ -902,6 +911,7 @@ class Simulator:
                 resp = None
         if len(self._responses) >= 4:
             self._responses.pop(next(iter(self._responses)))
+            self._lane_memo.clear()  # (it may hold the one dropped)
         self._responses[key] = resp
         return resp
 

@@ -107,6 +107,9 @@ class Facade(Fmi2Slave):
         self.state: Any = None
         self.time = 0.0
         self.phase = INSTANTIATED
+        self._version = 0  # bumped whenever values may have changed (fmi2Set*, a restore)
+        self._dirty = None  # names set since the last step's check (None: check them all)
+        self._last_real_set = None  # (phase, value references, names) of the last fmi2SetReal plan
         if self.resources:
             self._check_requirements(Path(self.resources))
             self._warn_shared_code(Path(self.resources))
@@ -202,7 +205,7 @@ class Facade(Fmi2Slave):
         return reader
 
     def _restore(self, snap: dict) -> None:
-        self._version = self.__dict__.get("_version", 0) + 1  # values may change: caches keyed by it drop
+        self._version += 1  # values may change: caches keyed by it drop
         self._dirty = None  # (every input is checked at the next step)
         self._restore_values(snap["values"], snap.get("partial"))
         self.state = copy.deepcopy(snap["state"])
@@ -230,10 +233,10 @@ class Facade(Fmi2Slave):
         # Fixed parameters cannot change after initialization (checked there):
         # per step only inputs and tunable parameters need checking, and only when
         # their values differ from the last ones that passed.
-        version = self.__dict__.get("_version", 0)
+        version = self._version
         if version == self.__dict__.get("_step_checked_version"):
             return  # nothing was set since the last check
-        dirty = self.__dict__.get("_dirty")
+        dirty = self._dirty
         if dirty is not None:  # the names set through fmi2Set* since the last check
             # (fmi2Set* rejected non-finite values already: only declared bounds are left)
             bounded = self._step_bounded
@@ -336,11 +339,8 @@ class Facade(Fmi2Slave):
             # costs the full path): straight into the values
             plan = self.__dict__.setdefault("_set_plans", {}).get((self.phase, kind, tuple(vrs)))
             if plan is not None and math.isfinite(sum(values)):
-                self.values.update(zip(plan, values))
-                self._version = self.__dict__.get("_version", 0) + 1
-                dirty = self.__dict__.get("_dirty")
-                if dirty is not None:
-                    dirty.update(plan)
+                self._last_real_set = (self.phase, list(vrs), plan)
+                self._apply_plan(plan, values)
                 return
             problems = []
             # per phase, per value reference: (spec, is Real, why it cannot be set or None)
@@ -362,17 +362,29 @@ class Facade(Fmi2Slave):
             if problems:
                 raise FmuError("; ".join(problems))
             getattr(super(), f"set_{kind}")(vrs, values)
-            self._version = self.__dict__.get("_version", 0) + 1  # the values changed
+            self._version += 1  # the values changed
             names = tuple(by_phase[vr][0].name for vr in vrs)
-            dirty = self.__dict__.get("_dirty")
-            if dirty is not None:
-                dirty.update(names)
+            if self._dirty is not None:
+                self._dirty.update(names)
             if kind == "real" and all(by_phase[vr][1] for vr in vrs):
                 self._set_plans[(self.phase, kind, tuple(vrs))] = names
         except Exception as exc:
             self._fail(f"fmi2Set{kind.capitalize()}", exc)
 
+    def _apply_plan(self, names, values) -> None:
+        self.values.update(zip(names, values))
+        self._version += 1
+        if self._dirty is not None:
+            self._dirty.update(names)
+
     def set_real(self, vrs, values):
+        # the per-step call first: the references of the last call that took a plan (_set), in
+        # the same phase, every value finite (a sum of finite values is finite unless it
+        # overflows, which only costs the full path)
+        last = self._last_real_set
+        if last is not None and last[1] == vrs and last[0] == self.phase and math.isfinite(sum(values)):
+            self._apply_plan(last[2], values)
+            return
         self._set("real", vrs, values)
 
     def set_integer(self, vrs, values):

@@ -138,7 +138,7 @@ class SimulatorFacade(Facade):
     def _input_key(self) -> tuple:
         # the values change only through fmi2Set* and a state restore, which bump _version
         cache = self.__dict__.get("_key_cache")
-        version = self.__dict__.get("_version", 0)
+        version = self._version
         if cache is not None and cache[0] == version:
             return cache[1]
         reader = self.__dict__.get("_input_reader")
@@ -161,7 +161,7 @@ class SimulatorFacade(Facade):
     def _publish(self, out, key: tuple) -> None:
         vals = out.tolist()
         self._out, self._out_pending = vals, True
-        self._outputs_key = key
+        self._outputs_key, self._outputs_version = key, self._version
         self._published_finite = math.isfinite(sum(vals))  # (see _check_outputs)
 
     def _flush_outputs(self) -> None:
@@ -179,6 +179,7 @@ class SimulatorFacade(Facade):
     def _restore_values(self, values, partial: bool) -> None:
         if isinstance(values, _Published):
             self._out, self._outputs_key, self._out_pending = values.out, values.key, True
+            self._outputs_version = None  # (compared by their key from now)
             return
         super()._restore_values(values, partial)
         self._out, self._out_pending = None, False  # the values hold the outputs
@@ -260,7 +261,9 @@ class SimulatorFacade(Facade):
             raise FmuError(str(exc)) from None
         self.state = state  # the base class rolls back values and state if a check fails later
         self._publish(out, key)
-        if self.lane_inputs and "_lane_names" not in self.__dict__ and self.lane_possible():
+        if (self.lane_inputs and "_lane_names" not in self.__dict__ and self.__dict__.get("_outputs_plain")
+                and not any(self.specs[n].bounded for n in self.lane_inputs) and self.lane_possible()):
+            # (outputs without bounds and lane inputs without bounds: the lane checks neither)
             self._lane_names = frozenset(self.lane_inputs)
             self._lane_reader = values_getter(self.lane_inputs)
 
@@ -275,32 +278,32 @@ class SimulatorFacade(Facade):
         size and time are valid, and the library's :meth:`advance_lane` takes the step. It
         changes the state only when it takes it, so there is no rollback snapshot. False,
         nothing changed: the general path takes the step (and reports what is wrong)."""
-        dirty = self.__dict__.get("_dirty")
-        if (dirty is None or self.phase != STEPPING or not dirty <= self._lane_names or dirty & self._step_bounded
-                or not self.__dict__.get("_outputs_plain")):
+        dirty = self._dirty
+        if dirty is None or self.phase != STEPPING or not dirty <= self._lane_names:
             return False
-        state = self.state
+        # (self.time is the state's time: both are set together, by every step and restore)
         if not (0.0 < dt <= self.max_communication_step
-                and abs(t - state.t) <= self.time_tolerance * max(1.0, abs(t))):  # (NaN fails)
+                and abs(t - self.time) <= self.time_tolerance * max(1.0, abs(t))):  # (NaN fails)
             return False
         try:
             self.validate()
-            out = self.advance_lane(state, t + dt, self._lane_reader(self.values))
+            out = self.advance_lane(self.state, t + dt, self._lane_reader(self.values))
         except Exception:  # the general path takes the step and reports it
             return False
         if out is None:
             return False
-        vals = out.tolist()
         dirty.clear()  # (what _check_step_values does once the values passed)
-        self._step_checked_version = self._version
-        self._out, self._out_pending = vals, True
-        self._outputs_key = self._input_key()
+        self._step_checked_version = version = self._version
+        self._out, self._out_pending = out.tolist(), True
+        self._outputs_key, self._outputs_version = self._input_key(), version
         self.time = t + dt
         return True
 
     # ------------------------------------------------------------------ FMI overrides
     def _refresh_outputs(self) -> None:
         """Direct feedthrough: after fmi2SetReal of an input, outputs reflect it (no step)."""
+        if self.__dict__.get("_outputs_version") == self._version:
+            return  # nothing was set since they were published
         if self._outputs_key is not None and self.state is not None and self.direct_feedthrough:
             key = self._input_key()
             if key != self._outputs_key:
