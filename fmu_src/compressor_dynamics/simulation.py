@@ -197,10 +197,10 @@ class Simulator:
     n_grid : the periodic solver's grid steps per revolution (before the refinement at the
         pressure source's kinks).
     input_response : the periodic solver with the pressure input: "linear" (the response
-        linearised around the orbit of the ideal cycle, derivation §6.7, once the speed and
-        step size have held for a revolution; checked against the exact model every 32
-        steps and where the deviation grows, exact steps where a check fails) or "exact"
-        (the fixed-size Radau steps on every step).
+        linearised around the orbit of the ideal cycle, derivation §6.7: at the start speed
+        from the first step, at another once it has held for a revolution; checked against
+        the exact model every 32 steps and where the deviation grows, exact steps where a
+        check fails) or "exact" (the fixed-size Radau steps on every step).
     """
 
     def __init__(
