@@ -71,7 +71,7 @@ def test_lane_declines_what_only_the_general_path_may_take(facades):
     _drive(f, vr, 0, 300)
     k = 300
     n_calls = len(calls)
-    f.set_real([vr["torque"]], [0.0])  # another input set (the same value): the general path
+    f.set_real([vr["torque"]], [1.0])  # another input's new value (ignored in speed drive): the general path
     p, r = _feed(f.get_real([vr["crank.angle"]])[0])
     f.set_real([vr["pressure"], vr["pressure_rate"]], [p, r])
     assert f.do_step(k * H, H) and len(calls) == n_calls
@@ -105,3 +105,36 @@ def test_no_lane_where_the_library_can_never_take_it():
     for k in range(5):
         assert f.do_step(k * H, H)
     assert "_lane_names" not in f.__dict__ and not f.lane_possible()
+
+
+def test_a_master_that_sets_every_input_keeps_the_lane(facades):
+    """Other inputs set at every step to the values the last step was taken with keep the lane
+    (fmpy's simulate_fmu sets every input of its table at every step); one that differs, even
+    after it was set back and forth between steps, does not."""
+    (f, vr, calls), (general, vr2, _) = facades
+    _drive(f, vr, 0, 300)
+    _drive(general, vr2, 0, 300)
+    out_vrs = [vr[n] for n in OUTPUT_NAMES]
+
+    def step(inst, k, speed, between=None):
+        p, r = _feed(inst.get_real([vr["crank.angle"]])[0])
+        if between is not None:  # set, read (the feedthrough refreshes the outputs), set back
+            inst.set_real([vr["speed"]], [between])
+            inst.get_real(out_vrs)
+        inst.set_real([vr["speed"], vr["pressure"], vr["pressure_rate"], vr["torque"]], [speed, p, r, 0.0])
+        assert inst.do_step(k * H, H)
+        return inst.get_real(out_vrs)
+
+    n0 = len(calls)
+    rows = [step(f, k, W) for k in range(300, 340)]
+    assert np.array_equal(rows, [step(general, k, W) for k in range(300, 340)])
+    assert sum(c is not None for c in calls[n0:]) >= 35  # the lane, but for a check
+    n0 = len(calls)
+    assert np.array_equal(step(f, 340, W, between=1.01 * W), step(general, 340, W, between=1.01 * W))
+    assert len(calls) == n0 + 1  # speed back at the step's value: the lane was tried
+    f.set_real([vr["speed"]], [1.01 * W])
+    f.get_real(out_vrs)
+    n0 = len(calls)
+    p, r = _feed(f.get_real([vr["crank.angle"]])[0])
+    f.set_real([vr["pressure"], vr["pressure_rate"]], [p, r])
+    assert f.do_step(341 * H, H) and len(calls) == n0  # another speed: the general path

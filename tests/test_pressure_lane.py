@@ -107,7 +107,8 @@ def test_advance_pressure_declines_and_leaves_the_state_untouched():
 
 def test_the_facades_lane_in_a_process_of_its_own():
     """tests/_lane_facade_checks.py: the lane gives the general path's numbers bit for bit and
-    takes the steady steps; it declines other inputs, bad values, wrong times and steps
+    takes the steady steps, also when a master sets every input at every step; it declines
+    other inputs' new values, bad values, wrong times and steps
     (which the general path rejects, nothing half-written); it is not tried where the
     library can never take it."""
     import subprocess
@@ -120,4 +121,4 @@ def test_the_facades_lane_in_a_process_of_its_own():
                          cwd=root, env={**__import__("os").environ, "PYTHONPATH": f"{root / 'fmu_src'}:{root}"},
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
-    assert "3 passed" in run.stdout and "failed" not in run.stdout
+    assert "4 passed" in run.stdout and "failed" not in run.stdout

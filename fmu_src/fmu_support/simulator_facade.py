@@ -261,11 +261,13 @@ class SimulatorFacade(Facade):
             raise FmuError(str(exc)) from None
         self.state = state  # the base class rolls back values and state if a check fails later
         self._publish(out, key)
+        self._step_key = key  # the inputs of the step that led to the state (the lane's premise)
         if (self.lane_inputs and "_lane_names" not in self.__dict__ and self.__dict__.get("_outputs_plain")
                 and not any(self.specs[n].bounded for n in self.lane_inputs) and self.lane_possible()):
             # (outputs without bounds and lane inputs without bounds: the lane checks neither)
             self._lane_names = frozenset(self.lane_inputs)
             self._lane_reader = values_getter(self.lane_inputs)
+            self._input_pos = {n: i for i, n in enumerate(self.input_names)}
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if "_lane_names" in self.__dict__ and self._lane_step(current_time, step_size):
@@ -274,12 +276,15 @@ class SimulatorFacade(Facade):
 
     def _lane_step(self, t: float, dt: float) -> bool:
         """do_step's steady case, all of it: since the last step only ``lane_inputs`` were set
-        (through fmi2SetReal, which rejected non-finite values; none of them bounded), the step
-        size and time are valid, and the library's :meth:`advance_lane` takes the step. It
+        (through fmi2SetReal, which rejected non-finite values; none of them bounded), or other
+        inputs to the values the last step was taken with, the step size and time are valid,
+        and the library's :meth:`advance_lane` takes the step. It
         changes the state only when it takes it, so there is no rollback snapshot. False,
         nothing changed: the general path takes the step (and reports what is wrong)."""
         dirty = self._dirty
-        if dirty is None or self.phase != STEPPING or not dirty <= self._lane_names:
+        if dirty is None or self.phase != STEPPING:
+            return False
+        if not dirty <= self._lane_names and not self._set_to_same_values(dirty - self._lane_names):
             return False
         # (self.time is the state's time: both are set together, by every step and restore)
         if not (0.0 < dt <= self.max_communication_step
@@ -295,9 +300,16 @@ class SimulatorFacade(Facade):
         dirty.clear()  # (what _check_step_values does once the values passed)
         self._step_checked_version = version = self._version
         self._out, self._out_pending = out.tolist(), True
-        self._outputs_key, self._outputs_version = self._input_key(), version
+        self._step_key = self._outputs_key = self._input_key()
+        self._outputs_version = version
         self.time = t + dt
         return True
+
+    def _set_to_same_values(self, names) -> bool:
+        """Whether the inputs ``names`` hold the values the last step was taken with (a master
+        that sets every input at every step, most of them unchanged, keeps the lane)."""
+        pos, key, values = self._input_pos, self._step_key, self.values
+        return all(n in pos and values[n] == key[pos[n]] for n in names)
 
     # ------------------------------------------------------------------ FMI overrides
     def _refresh_outputs(self) -> None:
