@@ -137,6 +137,29 @@ def fmu_run(fmu, seconds, h, port, io="arrays", pressure_scale=1.0, **start):
     return t1 - t0, rows, t_init
 
 
+def simulate_fmu_run(fmu, seconds, h):
+    """Wall time of fmpy.simulate_fmu over ``seconds`` with the pressure input from a signal
+    table (every input of the table set at every step, fmpy's way) at output_interval ``h``
+    (its communication step), the periodic solver."""
+    from fmpy import simulate_fmu
+
+    n = int(round(seconds / h))
+    t = h * np.arange(n + 1)
+    pr = CYCLE.pressure(OMEGA * t)
+    sig = np.zeros(n + 1, dtype=[("time", float), ("speed", float), ("pressure", float), ("pressure_rate", float)])
+    sig["time"], sig["speed"], sig["pressure"] = t, OMEGA, pr
+    sig["pressure_rate"][:-1] = np.diff(pr) / h
+    import contextlib
+    import io
+
+    t0 = time.perf_counter()
+    with contextlib.redirect_stdout(io.StringIO()):  # (fmpy prints a warning per input not in the table)
+        simulate_fmu(str(fmu), start_time=0.0, stop_time=seconds, output_interval=h, input=sig,
+                     start_values={"pressure_source": "input", "solver.method": "periodic"},
+                     output=["bearing.primary.force.x", "shaft.torque"])
+    return time.perf_counter() - t0
+
+
 def scipy_baseline(method, seconds):
     """The compiled right-hand side, integrated by scipy.integrate.solve_ivp."""
     from scipy.integrate import solve_ivp
@@ -284,6 +307,9 @@ def main(argv=None) -> int:
     err_12 = max_rel(last_cycle_summary(rows_12, 1e-4), last_cycle_summary(rl12, 1e-4))
     print(f"FMU, pressure input 1.2 x the ideal cycle, 1e-4 s, periodic solver: {wall_12:7.3f} s per simulated s; "
           f"summaries vs the adaptive Radau fed the same input {err_12 * 100:.4f} %")
+    wall_s = min(simulate_fmu_run(fmu, 1.0, 1e-4) for _ in range(3))
+    print(f"the same through fmpy's simulate_fmu (an input signal table: speed, pressure, rate; two outputs "
+          f"recorded; instantiation included): {wall_s:7.3f} s per simulated s")
     print(f"FMU instantiation + initialisation: {t_init:.3f} s (target <= 0.5); per-step overhead: "
           f"benchmarks/bench_fmu_overhead.py")
 
