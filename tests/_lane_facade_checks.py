@@ -8,22 +8,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compressor_dynamics import gas, parameters
 from compressor_dynamics.simulation import OUTPUT_NAMES
-
-P = parameters.preset()
-W = P.speed
-CYCLE = gas.IdealCycle(P)
-H = 1e-4
-
-
-def _feed(phi):
-    p0, p1 = float(CYCLE.pressure(phi)), float(CYCLE.pressure(phi + W * H))
-    return p0, (p1 - p0) / H
+X
 
 
 @pytest.fixture()
-def facades(monkeypatch):
+def facades():
     """Two CompressorDynamics facades in this process (no pythonfmu wrapper), the pressure
     input, the periodic solver; the second never takes the lane."""
     from CompressorDynamics import CompressorDynamics
