@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from compressor_dynamics.simulation import OUTPUT_NAMES
-X
+from test_pressure_lane import CYCLE, H, W, _feed  # (the library checks: their input and constants)
 
 
 @pytest.fixture()
