@@ -31,7 +31,7 @@ def run_with_libcosim(fmu_path: Path, step: float, stop: float, start_values: di
     step, stop : float
         Communication step and stop time [s].
     start_values : dict
-        Real parameter/input start values by variable name.
+        Parameter/input start values by variable name: Real, or String (str values).
     inputs : dict, optional
         Real inputs by name: a constant, or a function of time applied at the
         start of each communication step (held over the step).
@@ -49,15 +49,19 @@ def run_with_libcosim(fmu_path: Path, step: float, stop: float, start_values: di
         raise RuntimeError(f"libcosim could not load {fmu_path}")
     variables = {v.name.decode(): v for v in execution.slave_variables(index)}
 
-    def ref(name: str) -> int:
+    def ref(name: str, kind=CosimVariableType.REAL) -> int:
         v = variables[name]
-        if CosimVariableType(v.type) != CosimVariableType.REAL:
-            raise TypeError(f"{name} is not a Real variable")
+        if CosimVariableType(v.type) != kind:
+            raise TypeError(f"{name} is not a {kind.name.capitalize()} variable")
         return v.reference
 
     for name, value in start_values.items():
-        if not execution.real_initial_value(index, ref(name), float(value)):
-            raise RuntimeError(f"libcosim rejected the initial value {name}={value}")
+        if isinstance(value, str):
+            ok = execution.string_initial_value(index, ref(name, CosimVariableType.STRING), value)
+        else:
+            ok = execution.real_initial_value(index, ref(name), float(value))
+        if not ok:
+            raise RuntimeError(f"libcosim rejected the initial value {name}={value!r}")
 
     inputs = dict(inputs or {})
     for name, value in list(inputs.items()):

@@ -347,6 +347,27 @@ def test_libcosim_gives_the_same_outputs_as_fmpy(fmu):
     assert_close(np.column_stack([lib[name] for name in NAMES]), rows, rtol=1e-7)
 
 
+def test_libcosim_with_the_periodic_solver_and_the_pressure_input(fmu):
+    """The periodic solver with the pressure input in libcosim (a C++ host, its own threads):
+    the tables built on two threads at the first step, the lane, the checks -- the outputs
+    of fmpy's run to libcosim's ulps of time."""
+    from harness.cosim_libcosim import run_with_libcosim
+
+    def pressure(t):
+        return CYCLE.pressure(OMEGA * t)
+
+    n, solver = 400, {"pressure_source": "input", "solver.method": "periodic"}
+    lib = run_with_libcosim(fmu, H, n * H, {"speed": OMEGA, "pressure": pressure(0.0), **solver}, {"pressure": pressure})
+    inst = Instance(fmu).init(speed=OMEGA, pressure=pressure(0.0), **solver)
+    rows = []
+    for k in range(n):
+        inst.set(pressure=pressure(k * H))
+        inst.step()
+        rows.append(inst.outputs())
+    inst.close()
+    assert_close(np.column_stack([lib[name] for name in NAMES]), np.array(rows), rtol=1e-7)
+
+
 def test_two_instances_with_different_parameters_are_independent(fmu):
     def solo(name, **values):
         inst = Instance(fmu, name).init(**values)

@@ -783,10 +783,12 @@ class Simulator:
         solver's linear mode, at the speed of that step, a fixed housing) in one kernel call,
         without an :class:`Inputs` or a copy of the state -- and its outputs returned (the numbers
         :meth:`advance` + :meth:`outputs` give). None, ``state`` untouched, wherever
-        :meth:`advance` must take the step: another mode or solver, a check of the linear
-        response due, a new step size, a pressure out of bounds (advance reports it). The
-        outputs are finite: the orbit's and the tables' are (:meth:`_input_response`), the
-        deviation is checked finite and bounded, the pressure bounded."""
+        :meth:`advance` must take the step: another mode or solver, a failed check of the
+        linear response (a due one is taken here), a new step size, a pressure out of bounds
+        (advance reports it). The outputs are finite: the orbit's and the tables' are
+        (:meth:`_input_response`), the deviation is checked finite and bounded, the pressure
+        bounded. (A later :meth:`outputs` of the state evaluates the model there, equal to them
+        to the linearisation's error.)"""
         if not (0.0 < pressure < MAX_PRESSURE and -1e12 <= pressure_rate <= 1e12 and self.source is None
                 and self.solver == "periodic"):  # (NaN fails the bounds)
             return None
@@ -917,7 +919,7 @@ class Simulator:
 
     def _newton_table(self, speed: float, h: float, held_steps: int, start_speed: float):
         """The exact steps' Newton matrices: the linear response's where it is built (its M⁻¹,
-        from the orbit's Jacobians), else a :class:`~.periodic.StepTable` (a ninth of the cost,
+        from the orbit's Jacobians), else a :class:`~.periodic.StepTable` (a fifth of the cost,
         built sooner: after a third of a revolution at the speed instead of one)."""
         if self.input_response == "linear":
             resp = self._input_response(speed, h, held_steps, start_speed)

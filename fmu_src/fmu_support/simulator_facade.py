@@ -58,8 +58,8 @@ class SimulatorFacade(Facade):
         against the FMU's time [s], relative to max(1, |t|).
     lane_inputs : tuple of str
         Inputs the library can take as plain values in its steady step
-        (:meth:`advance_lane`): a step after which only these were set skips the
-        inputs object and the rollback snapshot.
+        (:meth:`advance_lane`): a step after which only these were set (or others to
+        the values of the last step) skips the inputs object and the rollback snapshot.
     """
 
     input_names: Sequence[str] = ()
@@ -278,9 +278,9 @@ class SimulatorFacade(Facade):
         """do_step's steady case, all of it: since the last step only ``lane_inputs`` were set
         (through fmi2SetReal, which rejected non-finite values; none of them bounded), or other
         inputs to the values the last step was taken with, the step size and time are valid,
-        and the library's :meth:`advance_lane` takes the step. It
-        changes the state only when it takes it, so there is no rollback snapshot. False,
-        nothing changed: the general path takes the step (and reports what is wrong)."""
+        and the library's :meth:`advance_lane` takes the step. It changes the state only when
+        it takes it, so there is no rollback snapshot. False, nothing changed: the general path
+        takes the step (and reports what is wrong)."""
         dirty = self._dirty
         if dirty is None or self.phase != STEPPING:
             return False
