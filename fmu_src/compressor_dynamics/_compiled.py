@@ -687,6 +687,12 @@ if numba is not None:
 
         vol = (x_TDC, V_clearance); clear = radial clearances of the five bearings.
         """
+        flex_outputs_rhs(t, y, md, vol, clear, out, np.empty(y.shape[0]))
+
+    @njit(cache=True)
+    def flex_outputs_rhs(t, y, md, vol, clear, out, f):
+        """flex_outputs, and dy/dt at the state into ``f`` (flex_rhs's numbers: the same
+        evaluation and solve) -- both from one evaluation of the model."""
         drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
         q = y[:NQ]
         v = y[NQ:]
@@ -700,6 +706,9 @@ if numba is not None:
         bodies_J, bodies_Jw, bodies_I = ws[9][0], ws[9][1], ws[10]
         tau = _accelerations(drive_speed, drive, t, M, h, s, ws[11])
         qdd = h
+        for k in range(NQ):
+            f[k] = v[k]
+            f[NQ + k] = h[k]
         diss = 0.0
         for b in range(5):
             o = 6 * b
@@ -1611,7 +1620,8 @@ if numba is not None:
     def linear_input_advance(n_sub, hs, phi0, p0, rate, data, meta, lin, lok, e, y, out, force):
         """n_sub steps of size hs of the deviation e from the orbit (free states), linear:
         e_(k+1) = R e_k + Q δp (R, Q the last stage rows of the tabulated S, T, interpolated in the
-        start angle); then y = orbit + e and the outputs, linearised (orbit's outputs + C e + D δp).
+        start angle); then y = orbit + e and the outputs, linearised (orbit's outputs + C e + D δp,
+        C and D interpolated at the end angle).
         Returns 3 (nothing changed) when a check of the linearisation is due: not in the linear
         mode, check_every steps since the last, or |e| above twice the largest checked (unless
         ``force``); else 0."""
@@ -1649,6 +1659,7 @@ if numba is not None:
         for a in range(nf):
             e[a] = ec[a]
             y[fidx[a]] += ec[a]
+        j, j1, w = _li_index(phi1, dphi, N)  # C and D are tabulated at the table's angles
         for o in range(out.shape[0]):
             acc = L[0] * ON[k, 0, o] + L[1] * ON[k, 1, o] + L[2] * ON[k, 2, o] + L[3] * ON[k, 3, o]
             for b in range(nf):
@@ -1758,27 +1769,43 @@ if numba is not None:
             flex_outputs(Ys[s, I_PHI] / Ys[s, NQ + I_PHI], Ys[s], md, vol, clear, O[s])
 
     @njit(cache=True, nogil=True)
-    def fd_jacobians(Ys, md, steps, fidx, J):
-        """Free-state Jacobians at the states Ys (K, n) by forward differences of flex_rhs
-        (steps per free state): the linear response's tables (periodic.InputResponse), where
-        the hybrid Jacobian's neglected terms (fine for Newton) cost 8e-4 in the step's
-        derivative (forward differences of one tolerance unit: 5e-6, as central ones)."""
+    def fd_jacobians_outputs(Ys, P, md, vol, clear, steps, fidx, dp, J, C, D):
+        """At the states Ys (K, n) with the input pressures P (K,) held: the free-state Jacobians
+        J of flex_rhs by forward differences (``steps`` per free state) and, from the same
+        evaluations, the outputs' C = ∂g/∂y (K, n_out, nf) and D = ∂g/∂p (a difference of dp):
+        the linear response's tables (periodic.InputResponse), one evaluation per column. By
+        differences, not the hybrid Jacobian: its neglected terms (fine for Newton) cost 8e-4
+        in the step's derivative (forward differences of one tolerance unit: 5e-6, as central ones)."""
         n = Ys.shape[1]
         nf = fidx.shape[0]
-        fp = np.empty(n)
-        fm = np.empty(n)
+        no = C.shape[1]
+        consts = md[4]
+        f0 = np.empty(n)
+        f1 = np.empty(n)
+        g0 = np.empty(no)
+        g1 = np.empty(no)
         y = np.empty(n)
         for p in range(Ys.shape[0]):
             t = Ys[p, I_PHI] / Ys[p, NQ + I_PHI]
+            consts[0], consts[1] = P[p], 0.0
+            for k in range(n):
+                y[k] = Ys[p, k]
+            flex_outputs_rhs(t, y, md, vol, clear, g0, f0)
             for c in range(nf):
                 for k in range(n):
                     y[k] = Ys[p, k]
-                if c == 0:
-                    flex_rhs(t, y, md, fm)
                 y[fidx[c]] += steps[c]
-                flex_rhs(t, y, md, fp)
+                flex_outputs_rhs(t, y, md, vol, clear, g1, f1)
                 for a in range(nf):
-                    J[p, a, c] = (fp[fidx[a]] - fm[fidx[a]]) / steps[c]
+                    J[p, a, c] = (f1[fidx[a]] - f0[fidx[a]]) / steps[c]
+                for o in range(no):
+                    C[p, o, c] = (g1[o] - g0[o]) / steps[c]
+            for k in range(n):
+                y[k] = Ys[p, k]
+            consts[0] = P[p] + dp
+            flex_outputs_rhs(t, y, md, vol, clear, g1, f1)
+            for o in range(no):
+                D[p, o] = (g1[o] - g0[o]) / dp
 
     @njit(cache=True, nogil=True)
     def rhs_at(Ys, P, md, F):

@@ -465,7 +465,8 @@ class InputResponse:
     tabulated at N start angles and interpolated linearly (spacing at most one step: at half
     a step the outputs move by 3e-8 of the force scale, at two steps by 1.3e-5); the
     outputs likewise: the orbit's own at the grid's collocation nodes (its dense output's
-    polynomial), C = ∂g/∂y and D = ∂g/∂p at the step's end. A step then costs two small
+    polynomial), C = ∂g/∂y and D = ∂g/∂p (on the table's angles, from the Jacobians' model
+    evaluations; interpolated at the step's end). A step then costs two small
     matrix-vector products, no evaluation of the model; the exact model checks it
     (_compiled.linear_input_check) at regular intervals and whenever the deviation grows.
     Its M⁻¹ are the Newton matrices of the exact steps at this speed and step size
@@ -494,8 +495,15 @@ class InputResponse:
         stage_phi = (phi[:, None] + step * C_RADAU[None, :]).ravel()
         Ys = orbit.states(stage_phi)
         grid = self.dphi * np.arange(N + 1)
+        dp = 1e4  # f and g are linear in p: the difference is exact up to rounding
+        # J and, from the same evaluations, the outputs' C = ∂g/∂y and D = ∂g/∂p on the table's
+        # angles (the outputs are near-linear in the µm deflections; the kernel interpolates C
+        # and D at a step's end angle)
         Jg = np.empty((N + 1, NF, NF))
-        _rows(_compiled.fd_jacobians, (orbit.states(grid), orbit.md, atol[fidx], fidx, Jg), (0, 4), md=1)
+        Cg, Dg = np.empty((N + 1, n_out, NF)), np.empty((N + 1, n_out))
+        _rows(_compiled.fd_jacobians_outputs, (orbit.states(grid), self._pbar(grid), md_in, vol, clear, atol[fidx],
+                                              fidx, dp, Jg, Cg, Dg), (0, 1, 8, 9, 10), md=2)
+        self.C, self.D = Cg[:N], Dg[:N]
         x = np.mod(stage_phi, TWO_PI)
         kk = np.minimum((x / self.dphi).astype(np.int64), N - 1)
         w = ((x - grid[kk]) / self.dphi)[:, None, None]
@@ -503,7 +511,6 @@ class InputResponse:
         self.Minv = Minv = _newton_inverse(J.reshape(N, 3, NF, NF), np.full(N, self.h))
         self.table = (Minv, self.dphi, self.omega, fidx, A_RADAU, np.ascontiguousarray(LAG))
         pbar = self._pbar(stage_phi)
-        dp = 1e4  # f is linear in p: the difference is exact up to rounding
         F1, F0 = np.empty((3 * N, 2 * NQ)), np.empty((3 * N, 2 * NQ))
         _rows(_compiled.rhs_at, (Ys, pbar + dp, md_in, F1), (0, 1, 3), md=2)
         _rows(_compiled.rhs_at, (Ys, pbar, md_in, F0), (0, 1, 3), md=2)
@@ -519,25 +526,6 @@ class InputResponse:
             for i in range(3):
                 hb[:, r * NF:(r + 1) * NF, i] = self.h * A_RADAU[r, i] * b[:, i]
         self.T = np.ascontiguousarray((Minv @ hb).reshape(N, 3, NF, 3))
-        # outputs at the steps' ends: C by forward differences (the outputs are near-linear in
-        # the µm deflections), D by a pressure difference
-        end = phi + step
-        Ye = orbit.states(end)
-        pe = self._pbar(end)
-        d = atol[fidx] * 0.1
-        Yp = np.repeat(Ye[:, None, :], NF + 2, axis=1)
-        for k in range(NF):
-            Yp[:, k + 1, fidx[k]] += d[k]
-        Pp = np.repeat(pe[:, None], NF + 2, axis=1)
-        Pp[:, NF + 1] += dp
-        O = np.empty((N * (NF + 2), n_out))
-        _rows(_compiled.outputs_at, (np.ascontiguousarray(Yp.reshape(-1, 2 * NQ)), Pp.ravel(), md_in, vol, clear, O),
-              (0, 1, 5), md=2)
-        O = O.reshape(N, NF + 2, n_out)
-        dO = O[:, 1:NF + 1] - O[:, :1]
-        dO /= d[None, :, None]
-        self.C = np.ascontiguousarray(dO.transpose(0, 2, 1))
-        self.D = np.ascontiguousarray((O[:, NF + 1] - O[:, 0]) / dp)
         # the orbit's outputs at its collocation nodes (grid point, three stages)
         Ng = orbit.n
         nodes = orbit.Y[:Ng, None, :].repeat(4, axis=1).copy()
