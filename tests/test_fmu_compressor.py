@@ -326,15 +326,21 @@ def test_table_source_and_initial_crank_angle(fmu):
     assert_close(rows, np.array(ref), rtol=1e-12)
 
 
-def test_libcosim_gives_the_same_outputs_as_fmpy(fmu):
+@pytest.mark.parametrize("n, settings", [
+    (30, {}),
+    # the periodic solver with the pressure input: the tables built on two threads inside the
+    # C++ host's call at the first step, the lane, the checks
+    (400, {"pressure_source": "input", "solver.method": "periodic"}),
+], ids=["radau", "periodic-input"])
+def test_libcosim_gives_the_same_outputs_as_fmpy(fmu, n, settings):
     from harness.cosim_libcosim import run_with_libcosim
 
     def pressure(t):
         return CYCLE.pressure(OMEGA * t)
 
-    n = 30
-    lib = run_with_libcosim(fmu, H, n * H, {"speed": OMEGA, "pressure": pressure(0.0)}, {"pressure": pressure})
-    inst = Instance(fmu).init(speed=OMEGA, pressure=pressure(0.0))
+    lib = run_with_libcosim(fmu, H, n * H, {"speed": OMEGA, "pressure": pressure(0.0), **settings},
+                            {"pressure": pressure})
+    inst = Instance(fmu).init(speed=OMEGA, pressure=pressure(0.0), **settings)
     rows = []
     for k in range(n):
         inst.set(pressure=pressure(k * H))
@@ -345,27 +351,6 @@ def test_libcosim_gives_the_same_outputs_as_fmpy(fmu):
     assert np.allclose(lib["time"], H * np.arange(1, n + 1), rtol=0, atol=1e-12)
     # libcosim's communication points are integer nanoseconds: times differ by ulps
     assert_close(np.column_stack([lib[name] for name in NAMES]), rows, rtol=1e-7)
-
-
-def test_libcosim_with_the_periodic_solver_and_the_pressure_input(fmu):
-    """The periodic solver with the pressure input in libcosim (a C++ host, its own threads):
-    the tables built on two threads at the first step, the lane, the checks -- the outputs
-    of fmpy's run to libcosim's ulps of time."""
-    from harness.cosim_libcosim import run_with_libcosim
-
-    def pressure(t):
-        return CYCLE.pressure(OMEGA * t)
-
-    n, solver = 400, {"pressure_source": "input", "solver.method": "periodic"}
-    lib = run_with_libcosim(fmu, H, n * H, {"speed": OMEGA, "pressure": pressure(0.0), **solver}, {"pressure": pressure})
-    inst = Instance(fmu).init(speed=OMEGA, pressure=pressure(0.0), **solver)
-    rows = []
-    for k in range(n):
-        inst.set(pressure=pressure(k * H))
-        inst.step()
-        rows.append(inst.outputs())
-    inst.close()
-    assert_close(np.column_stack([lib[name] for name in NAMES]), np.array(rows), rtol=1e-7)
 
 
 def test_two_instances_with_different_parameters_are_independent(fmu):
