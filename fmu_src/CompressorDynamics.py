@@ -201,7 +201,7 @@ class CompressorDynamics(SimulatorFacade):
                                  pressure_rate=pressure_rate, torque_rate=torque_rate, frame_rate=frame_rate)
 
     def lane_possible(self) -> bool:
-        return self.sim.source is None and self.sim.solver == "periodic"
+        return self.sim.steps_pressure_in_place
 
     def advance_lane(self, state, t_end, values):
         return self.sim.advance_pressure(state, t_end, *values)

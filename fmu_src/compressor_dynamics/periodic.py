@@ -430,6 +430,12 @@ class PeriodicStepperState:
             self.radau.forget_history()
 
 
+def _newton_tab(Minv, dphi, omega):
+    """The exact table steps' argument (_compiled.table_advance_out): the Newton matrices of
+    the start angles 2π j / N (spacing dphi) at the speed omega."""
+    return (Minv, dphi, omega, FIDX.astype(np.int64), A_RADAU, np.ascontiguousarray(LAG))
+
+
 class StepTable:
     """Newton matrices for Radau IIA steps of one size ``h`` starting anywhere on the crank
     circle at a constant speed: the periodic solver's form for the pressure *input*, whose
@@ -450,7 +456,7 @@ class StepTable:
         J = _stage_jacobians(params, md, omega, atol, phi, phi[:N, None] + step * C_RADAU[None, :])
         self.Minv = np.ascontiguousarray(_newton_inverse(J, np.full(N, self.h)))
         self._scale = np.asarray(atol, dtype=float)[FIDX]
-        self.table = (self.Minv, self.dphi, self.omega, FIDX.astype(np.int64), A_RADAU, np.ascontiguousarray(LAG))
+        self.table = _newton_tab(self.Minv, self.dphi, self.omega)
 
 
 class InputResponse:
@@ -509,7 +515,7 @@ class InputResponse:
         w = ((x - grid[kk]) / self.dphi)[:, None, None]
         J = _lerp(Jg, kk, w)
         self.Minv = Minv = _newton_inverse(J.reshape(N, 3, NF, NF), np.full(N, self.h))
-        self.table = (Minv, self.dphi, self.omega, fidx, A_RADAU, np.ascontiguousarray(LAG))
+        self.table = _newton_tab(Minv, self.dphi, self.omega)
         pbar = self._pbar(stage_phi)
         F1, F0 = np.empty((3 * N, 2 * NQ)), np.empty((3 * N, 2 * NQ))
         _rows(_compiled.rhs_at, (Ys, pbar + dp, md_in, F1), (0, 1, 3), md=2)
@@ -555,7 +561,7 @@ class InputResponse:
                  np.array([self.dphi, self.h, self.omega])]
         offsets = np.cumsum([0] + [p.size for p in parts])
         self.data = np.concatenate([np.ravel(p) for p in parts])
-        # the tables become views of the packed array (one copy of the ~7 MB)
+        # the tables become views of the packed array (one copy of the ~3.6 MB)
         for name, o in zip(("S", "T", "C", "D", "ON"), offsets):
             a = getattr(self, name)
             setattr(self, name, self.data[o:o + a.size].reshape(a.shape))

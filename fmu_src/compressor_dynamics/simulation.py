@@ -251,6 +251,8 @@ class Simulator:
         if input_response not in ("linear", "exact"):
             raise ValueError(f"input_response must be 'linear' or 'exact', got {input_response!r}")
         self.input_response = input_response
+        # whether advance_pressure can take a step at all: the periodic solver, the pressure input
+        self.steps_pressure_in_place = self.source is None and self.solver == "periodic"
 
     def _choose_solver(self, solver, n_grid):
         if solver not in ("radau", "periodic"):
@@ -274,6 +276,7 @@ class Simulator:
             self._tables = {}
             self._responses = {}  # (speed, h) -> periodic.InputResponse, or None (no orbit)
             self._lane_memo = {}  # span -> (speed, h, m, substep, response): _linear_into
+            self._substeps_memo = {}  # (span, speed) -> (m, h): _substeps
         return solver
 
     def orbit(self, speed: float):
@@ -744,7 +747,7 @@ class Simulator:
             st.hsub = hkey
             tab = self._newton_table(speed, hkey, int(lin[_compiled.LN_HELD]), st.omega_start)
             out = np.empty(len(OUTPUT_NAMES))
-            if self.input_response == "linear" and self._advance_linear(st, speed, hkey, tab, m, span / m, inputs, out):
+            if self.input_response == "linear" and self._advance_linear(st, speed, hkey, m, span / m, inputs, out):
                 st._t = t_end
                 new.out, new.outputs_for = out, inputs
                 return new
@@ -789,8 +792,8 @@ class Simulator:
         (:meth:`_input_response`), the deviation is checked finite and bounded, the pressure
         bounded. (A later :meth:`outputs` of the state evaluates the model there, equal to them
         to the linearisation's error.)"""
-        if not (0.0 < pressure < MAX_PRESSURE and -1e12 <= pressure_rate <= 1e12 and self.source is None
-                and self.solver == "periodic"):  # (NaN fails the bounds)
+        if not (self.steps_pressure_in_place and 0.0 < pressure < MAX_PRESSURE
+                and -1e12 <= pressure_rate <= 1e12):  # (NaN fails the bounds)
             return None
         st = state.stepper
         if st.lin[0] != 1:  # (_compiled.LN_MODE: entered only at a held speed with a fixed housing)
@@ -808,9 +811,7 @@ class Simulator:
         """The linear mode's step of the stepper state ``st`` (in that mode: the speed of its last
         step held, a fixed housing), in place, and its outputs, with the check of the linear
         response where one is due; None, ``st`` untouched, if the check fails (the general path
-        repeats it and takes the exact steps) or the step size is new
-        (_compiled.linear_input_advance writes nothing before it decides to take the step, the
-        check only the counters restored here)."""
+        repeats it and takes the exact steps) or the step size is new (:meth:`_linear_kernels`)."""
         if st.radau is not None:
             return None
         span = t_end - st._t
@@ -829,20 +830,30 @@ class Simulator:
             lane = self._lane_memo[span] = (st.omega, st.hsub, m, span / m, resp)
         _, _, m, hs, resp = lane
         out = np.empty(resp.n_out)
-        phi0 = st.yg[I_PHI]
-        if _compiled.linear_input_advance(m, hs, phi0, pressure, pressure_rate, resp.data, resp.meta,
-                                          st.lin, st.lok, st.e, st.yg, out, False) != 0:
-            # a check is due (as _advance_linear's, with the response's Newton matrices, which
-            # _newton_table gives it there too; st.ist[2] is 0 already in the linear mode)
-            counters = st.lin.copy()
-            if _compiled.linear_input_check(m, hs, phi0, pressure, pressure_rate, resp.data, resp.meta, st.lin, st.lok,
-                                            st.e, st.yg, out, self._check_md, resp.Minv, resp.dphi,
-                                            self._linear_tol) != 0:
-                st.lin[:] = counters
-                return None
-            st.lin[_compiled.LN_WAIT] = 0
+        if not self._linear_kernels(st, m, hs, pressure, pressure_rate, resp, out, count_failure=False):
+            return None
         st._t = t_end
         return out
+
+    def _linear_kernels(self, st, m, hs, pressure, pressure_rate, resp, out, count_failure: bool) -> bool:
+        """m linear steps of size hs of ``st`` (in place, outputs into ``out``) with the check of
+        the linear response where one is due (the response's own Newton matrices): True if taken.
+        False if the check failed: its counters recorded (``count_failure``: the general path,
+        which then waits) or put back (the lane: ``st`` untouched; the general path repeats the
+        check). _compiled.linear_input_advance writes nothing before it decides to take the
+        step, the check only the counters."""
+        phi0 = st.yg[I_PHI]
+        if _compiled.linear_input_advance(m, hs, phi0, pressure, pressure_rate, resp.data, resp.meta,
+                                          st.lin, st.lok, st.e, st.yg, out, False) == 0:
+            return True
+        counters = None if count_failure else st.lin.copy()
+        if _compiled.linear_input_check(m, hs, phi0, pressure, pressure_rate, resp.data, resp.meta, st.lin, st.lok,
+                                        st.e, st.yg, out, self._check_md, resp.Minv, resp.dphi, self._linear_tol) != 0:
+            if counters is not None:
+                st.lin[:] = counters
+            return False
+        st.lin[_compiled.LN_WAIT] = 0
+        return True
 
     def _substeps(self, span: float, speed: float):
         """(m, h): a step of ``span`` is cut into m equal steps of at most 1/(2 n_grid)
@@ -850,7 +861,7 @@ class Simulator:
         steps give one key despite rounding)."""
         # memoised: a master's steps t_k = k h differ from each other in their last bits (15
         # different spans at 1e-4 s), and the rounding costs more than the rest of a linear step
-        memo = self.__dict__.setdefault("_substeps_memo", {})
+        memo = self._substeps_memo
         got = memo.get((span, speed))
         if got is None:
             if len(memo) >= 256:
@@ -859,7 +870,7 @@ class Simulator:
             got = memo[(span, speed)] = (m, float(f"{span / m:.9g}"))
         return got
 
-    def _advance_linear(self, st, speed, h, tab, m, hs, inputs, out) -> bool:
+    def _advance_linear(self, st, speed, h, m, hs, inputs, out) -> bool:
         """The pressure input's linear response around the reference cycle's orbit
         (periodic.InputResponse, derivation §6.7) over m steps of size hs, with the outputs into
         ``out``: True if it took them. False: the exact table steps must -- no response yet
@@ -873,17 +884,11 @@ class Simulator:
         resp = self._input_response(speed, h, int(lin[LN.LN_HELD]), st.omega_start)
         if resp is None:
             return False
-        phi0, p0, rate = float(st.yg[I_PHI]), float(inputs.pressure), float(inputs.pressure_rate)
-        code = _compiled.linear_input_advance(m, hs, phi0, p0, rate, resp.data, resp.meta, lin, st.lok, st.e, st.yg, out,
-                                              False)
-        if code == 3:  # a check is due
-            code = _compiled.linear_input_check(m, hs, phi0, p0, rate, resp.data, resp.meta, lin, st.lok, st.e, st.yg,
-                                                out, self._check_md, tab.Minv, tab.dphi, self._linear_tol)
-            if code != 0:
-                lin[LN.LN_WAIT] = min(2 * lin[LN.LN_WAIT], 4096) if lin[LN.LN_WAIT] else 16
-                lin[LN.LN_BACKOFF] = lin[LN.LN_WAIT]
-                return False
-            lin[LN.LN_WAIT] = 0
+        if not self._linear_kernels(st, m, hs, float(inputs.pressure), float(inputs.pressure_rate), resp, out,
+                                    count_failure=True):
+            lin[LN.LN_WAIT] = min(2 * lin[LN.LN_WAIT], 4096) if lin[LN.LN_WAIT] else 16
+            lin[LN.LN_BACKOFF] = lin[LN.LN_WAIT]
+            return False
         st.ist[2] = 0  # (the exact steps' predictor is not kept up in the linear mode)
         return True
 
@@ -904,10 +909,13 @@ class Simulator:
         orb = self._orbit_or_none(speed, ref)
         resp = None
         if orb is not None:
-            if self.__dict__.get("_check_md") is None:
-                self._check_md = self._build_model_data(Inputs(speed=speed, pressure=float(self.params.shell_pressure)), None)
-            md_in = self._build_model_data(Inputs(speed=speed, pressure=float(self.params.shell_pressure)), None)
-            resp = InputResponse(orb, ref.compiled_spec(), md_in, self.integrator.atol, h, self._vol, self._clear,
+            # the pressure input's model data, scratch for the tables' build and for the checks
+            # (both set its pressure before every evaluation; the speed is in the states)
+            md = self.__dict__.get("_check_md")
+            if md is None:
+                md = self._check_md = self._build_model_data(
+                    Inputs(speed=speed, pressure=float(self.params.shell_pressure)), None)
+            resp = InputResponse(orb, ref.compiled_spec(), md, self.integrator.atol, h, self._vol, self._clear,
                                  len(OUTPUT_NAMES), OUT["crank.angle"])
             if not np.all(np.isfinite(resp.data)):  # (never seen; advance_pressure's outputs are finite by it)
                 resp = None

@@ -24,7 +24,6 @@ returning the validated inputs.
 from __future__ import annotations
 
 import math
-import operator
 from abc import abstractmethod
 from typing import Any, NamedTuple, Sequence
 
@@ -159,10 +158,14 @@ class SimulatorFacade(Facade):
     # ``values`` only when something reads them there (_flush_outputs): fmi2GetReal of outputs
     # reads the list, do_step's rollback keeps a reference to it (48 dict writes per step saved).
     def _publish(self, out, key: tuple) -> None:
+        vals = self._set_published(out, key)
+        self._published_finite = math.isfinite(sum(vals))  # (see _check_outputs)
+
+    def _set_published(self, out, key: tuple) -> list:
         vals = out.tolist()
         self._out, self._out_pending = vals, True
         self._outputs_key, self._outputs_version = key, self._version
-        self._published_finite = math.isfinite(sum(vals))  # (see _check_outputs)
+        return vals
 
     def _flush_outputs(self) -> None:
         if self.__dict__.get("_out_pending"):
@@ -202,10 +205,8 @@ class SimulatorFacade(Facade):
             reader = None
             if idx == list(range(len(self.output_names))):  # all of them, in order (an importer's usual call)
                 reader = list.copy
-            elif len(idx) > 1 and None not in idx:
-                reader = (lambda out, get=operator.itemgetter(*idx): list(get(out)))
-            elif len(idx) == 1 and idx[0] is not None:
-                reader = (lambda out, i=idx[0]: [out[i]])
+            elif idx and None not in idx:
+                reader = (lambda out, idx=tuple(idx): [out[i] for i in idx])
             last = self._out_getter = (list(vrs), reader)
         return last[1]
 
@@ -298,10 +299,9 @@ class SimulatorFacade(Facade):
         if out is None:
             return False
         dirty.clear()  # (what _check_step_values does once the values passed)
-        self._step_checked_version = version = self._version
-        self._out, self._out_pending = out.tolist(), True
-        self._step_key = self._outputs_key = self._input_key()
-        self._outputs_version = version
+        self._step_checked_version = self._version
+        self._step_key = key = self._input_key()
+        self._set_published(out, key)  # (finite: advance_lane's contract)
         self.time = t + dt
         return True
 
