@@ -94,6 +94,9 @@ SRC_CONSTANT, SRC_CYCLE, SRC_TABLE = 0, 1, 2
 # periodic.InputResponse's packed form: meta entries (counts, offsets into data, then fidx)
 (LI_N, LI_NG, LI_NO, LI_NF, LI_NSTATE, LI_IANG, LI_EVERY, LI_OS, LI_OT, LI_OC, LI_OD, LI_OON, LI_OPHI, LI_OY, LI_OZ,
  LI_OLAG, LI_OCONS, LI_OSCALE, LI_OSC, LI_FIDX) = range(20)
+# fast-math flags of the linear response's sums: reassociation (the reductions vectorise) and
+# fused multiply-adds; not 'nnan'/'ninf', so the kernels' finiteness tests keep their meaning
+_SUMS = {"reassoc", "contract"}
 LI_FLOOR = 100.0  # tolerance units: deviations below it are checked at the regular interval only
 # its stepper state (periodic.PeriodicStepperState.lin): mode (1 linear), steps since the last
 # check, exact steps left before the next try, the length of that wait, linear steps, checks,
@@ -1536,50 +1539,30 @@ if numba is not None:
     # derivation §6.7): one flat float array ``data`` and one int array ``meta`` (LI_* below)
     # so that a step unboxes few arrays; the check of the linearisation with the exact model.
 
-    @njit(cache=True)
-    def _li_views(data, meta):
-        N, Ng, NO, nf, n = meta[LI_N], meta[LI_NG], meta[LI_NO], meta[LI_NF], meta[LI_NSTATE]
-        o = meta[LI_OS]
-        S = data[o:o + N * 3 * nf * nf].reshape((N, 3, nf, nf))
-        o = meta[LI_OT]
-        T = data[o:o + N * 3 * nf * 3].reshape((N, 3, nf, 3))
-        o = meta[LI_OC]
-        C = data[o:o + N * NO * nf].reshape((N, NO, nf))
-        o = meta[LI_OD]
-        D = data[o:o + N * NO].reshape((N, NO))
-        o = meta[LI_OON]
-        ON = data[o:o + Ng * 4 * NO].reshape((Ng, 4, NO))
-        o = meta[LI_OPHI]
-        PHI = data[o:o + Ng + 1]
-        o = meta[LI_OY]
-        Y = data[o:o + (Ng + 1) * n].reshape((Ng + 1, n))
-        o = meta[LI_OZ]
-        Z = data[o:o + Ng * 3 * nf].reshape((Ng, 3, nf))
-        o = meta[LI_OLAG]
-        LAG = data[o:o + 16].reshape((4, 4))
-        o = meta[LI_OCONS]
-        CONS = data[o:o + 12]
-        o = meta[LI_OSCALE]
-        SCALE = data[o:o + nf]
-        o = meta[LI_OSC]
-        return S, T, C, D, ON, PHI, Y, Z, LAG, CONS, SCALE, data[o], data[o + 1], data[o + 2]
-
-    @njit(cache=True)
-    def _li_dense(phi_abs, PHI, Y, Z, LAG, fidx, omega, y, L):
+    # The tables are read by flat index (a reshaped view costs ~25 ns each, ~0.5 us per call
+    # for all of them); the sums are allowed to reassociate (_SUMS: the matrix-vector
+    # products then vectorise; NaN and infinity keep their meaning, so the finiteness tests
+    # below stand).
+    @njit(cache=True, fastmath=_SUMS)
+    def _li_dense(phi_abs, data, meta, fidx, omega, y, L):
         """The orbit's full state at crank angle phi_abs into y (its collocation polynomial) and
         the Lagrange weights L (4) there; returns the grid step."""
-        Ng = Z.shape[0]
+        Ng, n, nf = meta[LI_NG], meta[LI_NSTATE], meta[LI_NF]
+        PHI = data[meta[LI_OPHI]:meta[LI_OPHI] + Ng + 1]
+        LAG = data[meta[LI_OLAG]:meta[LI_OLAG] + 16]
         two_pi = 2.0 * math.pi
         x = phi_abs - PHI[0]
         x = PHI[0] + x - math.floor(x / two_pi) * two_pi
         lo = _bisect(PHI, x, 0, Ng)
         tau = (x - PHI[lo]) / (PHI[lo + 1] - PHI[lo])
         for j in range(4):
-            L[j] = LAG[j, 0] + tau * (LAG[j, 1] + tau * (LAG[j, 2] + tau * LAG[j, 3]))
-        for j in range(y.shape[0]):
-            y[j] = Y[lo, j]
-        for m in range(fidx.shape[0]):
-            y[fidx[m]] += L[1] * Z[lo, 0, m] + L[2] * Z[lo, 1, m] + L[3] * Z[lo, 2, m]
+            L[j] = LAG[4 * j] + tau * (LAG[4 * j + 1] + tau * (LAG[4 * j + 2] + tau * LAG[4 * j + 3]))
+        oy, oz = meta[LI_OY] + lo * n, meta[LI_OZ] + lo * 3 * nf
+        Y, Z = data[oy:oy + n], data[oz:oz + 3 * nf]  # (the grid step's rows)
+        for j in range(n):
+            y[j] = Y[j]
+        for m in range(nf):
+            y[fidx[m]] += L[1] * Z[m] + L[2] * Z[nf + m] + L[3] * Z[2 * nf + m]
         y[I_PHI] = phi_abs
         y[NQ + I_PHI] = omega
         return lo
@@ -1606,41 +1589,85 @@ if numba is not None:
             dps[i] = p - source_pressure(phi + c * hs * omega, 0.0, SRC_CYCLE, CONS, nowhere, nowhere)
 
     @njit(cache=True)
-    def _li_stage(S, T, j, j1, w, i, a, e, dps):
-        """Component a of stage i's deviation in the linear step from e: (S e + T δp)_ia with S
-        and T interpolated between start angles j and j1 (weight w)."""
-        acc = 0.0
+    def _li_weights(w, e, dps, ew, dw):
+        """The interpolation weights folded into the vectors: ew = ((1-w) e, w e), dw likewise."""
         for b in range(e.shape[0]):
-            acc += ((1.0 - w) * S[j, i, a, b] + w * S[j1, i, a, b]) * e[b]
+            ew[0, b] = (1.0 - w) * e[b]
+            ew[1, b] = w * e[b]
         for q in range(3):
-            acc += ((1.0 - w) * T[j, i, a, q] + w * T[j1, i, a, q]) * dps[q]
+            dw[0, q] = (1.0 - w) * dps[q]
+            dw[1, q] = w * dps[q]
+
+    @njit(cache=True, fastmath=_SUMS)
+    def _li_stage(data, meta, j, j1, i, a, ew, dw):
+        """Component a of stage i's deviation in the linear step: (S e + T δp)_ia with S and T
+        interpolated between start angles j and j1 (the weights folded into ew, dw:
+        :func:`_li_weights`)."""
+        nf = meta[LI_NF]
+        s0 = meta[LI_OS] + ((j * 3 + i) * nf + a) * nf
+        s1 = meta[LI_OS] + ((j1 * 3 + i) * nf + a) * nf
+        S0, S1 = data[s0:s0 + nf], data[s1:s1 + nf]  # (rows as slices: their index is known >= 0)
+        acc = 0.0
+        for b in range(nf):
+            acc += S0[b] * ew[0, b] + S1[b] * ew[1, b]
+        t0 = meta[LI_OT] + ((j * 3 + i) * nf + a) * 3
+        t1 = meta[LI_OT] + ((j1 * 3 + i) * nf + a) * 3
+        for q in range(3):
+            acc += data[t0 + q] * dw[0, q] + data[t1 + q] * dw[1, q]
         return acc
 
+    @njit(cache=True, fastmath=_SUMS)
+    def _li_outputs(data, meta, k, L, j, j1, ew, dw, out):
+        """The outputs at the end of the step: the orbit's (its nodes' values of grid step k,
+        Lagrange weights L) + C e + D δp (C, D interpolated between the table's angles j and j1;
+        the weights folded into ew, dw)."""
+        NO, nf = meta[LI_NO], meta[LI_NF]
+        on = meta[LI_OON] + k * 4 * NO
+        c0, c1 = meta[LI_OC] + j * NO * nf, meta[LI_OC] + j1 * NO * nf
+        d0, d1 = meta[LI_OD] + j * NO, meta[LI_OD] + j1 * NO
+        ON, C0, C1 = data[on:on + 4 * NO], data[c0:c0 + NO * nf], data[c1:c1 + NO * nf]
+        D0, D1 = data[d0:d0 + NO], data[d1:d1 + NO]
+        for o in range(NO):
+            acc = L[0] * ON[o] + L[1] * ON[NO + o] + L[2] * ON[2 * NO + o] + L[3] * ON[3 * NO + o]
+            for b in range(nf):
+                acc += C0[o * nf + b] * ew[0, b] + C1[o * nf + b] * ew[1, b]
+            out[o] = acc + (D0[o] * dw[0, 2] + D1[o] * dw[1, 2])
+
     @njit(cache=True)
-    def linear_input_advance(n_sub, hs, phi0, p0, rate, data, meta, lin, lok, e, y, out, force):
+    def _li_scalars(data, meta):
+        """(Δφ of the table's angles, its step size, the speed)."""
+        o = meta[LI_OSC]
+        return data[o], data[o + 1], data[o + 2]
+
+    @njit(cache=True)
+    def linear_input_advance(n_sub, hs, p0, rate, data, meta, lin, lok, e, y, out, force):
         """n_sub steps of size hs of the deviation e from the orbit (free states), linear:
         e_(k+1) = R e_k + Q δp (R, Q the last stage rows of the tabulated S, T, interpolated in the
         start angle); then y = orbit + e and the outputs, linearised (orbit's outputs + C e + D δp,
-        C and D interpolated at the end angle).
+        C and D interpolated at the end angle). The step starts at y's crank angle.
         Returns 3 (nothing changed) when a check of the linearisation is due: not in the linear
         mode, check_every steps since the last, or |e| above twice the largest checked (unless
         ``force``); else 0."""
         if not force and (lin[LN_MODE] == 0 or lin[LN_SINCE] + n_sub > meta[LI_EVERY]):
             return 3
-        S, T, C, D, ON, PHI, Y, Z, LAG, CONS, SCALE, dphi, h_tab, omega = _li_views(data, meta)
-        N = S.shape[0]
-        nf = S.shape[2]
+        dphi, h_tab, omega = _li_scalars(data, meta)
+        N, nf = meta[LI_N], meta[LI_NF]
+        CONS = data[meta[LI_OCONS]:meta[LI_OCONS] + 12]
+        SCALE = data[meta[LI_OSCALE]:meta[LI_OSCALE] + nf]
         fidx = meta[LI_FIDX:LI_FIDX + nf]
+        phi0 = y[I_PHI]
         ec = e.copy()
         en = np.empty(nf)
         dps = np.empty(3)
-        j, j1, w = 0, 0, 0.0
+        ew = np.empty((2, nf))
+        dw = np.empty((2, 3))
         for s in range(n_sub):
             ph = phi0 + s * hs * omega
             _li_dp(ph, s * hs, hs, p0, rate, CONS, omega, dps)
             j, j1, w = _li_index(ph, dphi, N)
+            _li_weights(w, ec, dps, ew, dw)
             for a in range(nf):
-                acc = _li_stage(S, T, j, j1, w, 2, a, ec, dps)
+                acc = _li_stage(data, meta, j, j1, 2, a, ew, dw)
                 # a decayed deviation is zero (subnormal numbers are ~100x slower)
                 en[a] = acc if abs(acc) > 1e-12 * SCALE[a] else 0.0
             for a in range(nf):
@@ -1655,23 +1682,20 @@ if numba is not None:
                 return 3
         phi1 = phi0 + n_sub * hs * omega
         L = np.empty(4)
-        k = _li_dense(phi1, PHI, Y, Z, LAG, fidx, omega, y, L)
+        k = _li_dense(phi1, data, meta, fidx, omega, y, L)
         for a in range(nf):
             e[a] = ec[a]
             y[fidx[a]] += ec[a]
         j, j1, w = _li_index(phi1, dphi, N)  # C and D are tabulated at the table's angles
-        for o in range(out.shape[0]):
-            acc = L[0] * ON[k, 0, o] + L[1] * ON[k, 1, o] + L[2] * ON[k, 2, o] + L[3] * ON[k, 3, o]
-            for b in range(nf):
-                acc += ((1.0 - w) * C[j, o, b] + w * C[j1, o, b]) * ec[b]
-            out[o] = acc + ((1.0 - w) * D[j, o] + w * D[j1, o]) * dps[2]
+        _li_weights(w, ec, dps, ew, dw)
+        _li_outputs(data, meta, k, L, j, j1, ew, dw, out)
         out[meta[LI_IANG]] = phi1
         lin[LN_SINCE] += n_sub
         lin[LN_STEPS] += n_sub
         return 0
 
-    @njit(cache=True)
-    def linear_input_check(n_sub, hs, phi0, p0, rate, data, meta, lin, lok, e, y, out, md, Minv, dphi_n, tol):
+    @njit(cache=True, fastmath=_SUMS)
+    def linear_input_check(n_sub, hs, p0, rate, data, meta, lin, lok, e, y, out, md, Minv, dphi_n, tol):
         """Check the linearisation on the first of the coming steps, then take them linearly.
 
         The stage values of the linear step (orbit + deviation) put into the exact collocation
@@ -1679,23 +1703,29 @@ if numba is not None:
         (which the orbit's grid leaves), is the linearisation's residual; the Newton matrix of
         the nearest start angle (Minv, periodic.StepTable) turns it into the correction a Newton
         iteration would make: its largest entry in tolerance units is the error measured. Out
-        of the linear mode the deviation is taken from y first. Returns 0 (checked, stepped),
-        1 (the error is above tol: nothing changed; the caller takes exact steps), 2 (not finite)."""
-        S, T, C, D, ON, PHI, Y, Z, LAG, CONS, SCALE, dphi, h_tab, omega = _li_views(data, meta)
-        N = S.shape[0]
-        nf = S.shape[2]
+        of the linear mode the deviation is taken from y first. The step starts at y's crank
+        angle. Returns 0 (checked, stepped), 1 (the error is above tol: nothing changed; the
+        caller takes exact steps), 2 (not finite)."""
+        dphi, h_tab, omega = _li_scalars(data, meta)
+        N, nf = meta[LI_N], meta[LI_NF]
+        CONS = data[meta[LI_OCONS]:meta[LI_OCONS] + 12]
+        SCALE = data[meta[LI_OSCALE]:meta[LI_OSCALE] + nf]
         n = y.shape[0]
         fidx = meta[LI_FIDX:LI_FIDX + nf]
+        phi0 = y[I_PHI]
         a_r, c = _A, _C
         L = np.empty(4)
         yb0 = np.empty(n)
-        _li_dense(phi0, PHI, Y, Z, LAG, fidx, omega, yb0, L)
+        _li_dense(phi0, data, meta, fidx, omega, yb0, L)
         e0 = np.empty(nf)
         for a in range(nf):
             e0[a] = e[a] if lin[LN_MODE] == 1 else y[fidx[a]] - yb0[fidx[a]]
         dps = np.empty(3)
         _li_dp(phi0, 0.0, hs, p0, rate, CONS, omega, dps)
         j, j1, w = _li_index(phi0, dphi, N)
+        ew = np.empty((2, nf))
+        dw = np.empty((2, 3))
+        _li_weights(w, e0, dps, ew, dw)
         consts = md[4]
         ys = np.empty(n)
         yb = np.empty(n)
@@ -1706,11 +1736,11 @@ if numba is not None:
         Zb = np.empty((3, nf))
         for i in range(3):
             ph = phi0 + c[i] * hs * omega
-            _li_dense(ph, PHI, Y, Z, LAG, fidx, omega, yb, L)
+            _li_dense(ph, data, meta, fidx, omega, yb, L)
             for k in range(n):
                 ys[k] = yb[k]
             for a in range(nf):
-                acc = _li_stage(S, T, j, j1, w, i, a, e0, dps)
+                acc = _li_stage(data, meta, j, j1, i, a, ew, dw)
                 ys[fidx[a]] += acc
                 Zb[i, a] = yb[fidx[a]] - yb0[fidx[a]]
                 Zl[i, a] = Zb[i, a] + acc - e0[a]
@@ -1757,7 +1787,7 @@ if numba is not None:
             e[a] = e0[a]
         lin[LN_MODE] = 1
         lin[LN_SINCE] = 0
-        return linear_input_advance(n_sub, hs, phi0, p0, rate, data, meta, lin, lok, e, y, out, True)
+        return linear_input_advance(n_sub, hs, p0, rate, data, meta, lin, lok, e, y, out, True)
 
     @njit(cache=True, nogil=True)
     def outputs_at(Ys, P, md, vol, clear, O):

@@ -842,12 +842,11 @@ class Simulator:
         which then waits) or put back (the lane: ``st`` untouched; the general path repeats the
         check). _compiled.linear_input_advance writes nothing before it decides to take the
         step, the check only the counters."""
-        phi0 = st.yg[I_PHI]
-        if _compiled.linear_input_advance(m, hs, phi0, pressure, pressure_rate, resp.data, resp.meta,
+        if _compiled.linear_input_advance(m, hs, pressure, pressure_rate, resp.data, resp.meta,
                                           st.lin, st.lok, st.e, st.yg, out, False) == 0:
             return True
         counters = None if count_failure else st.lin.copy()
-        if _compiled.linear_input_check(m, hs, phi0, pressure, pressure_rate, resp.data, resp.meta, st.lin, st.lok,
+        if _compiled.linear_input_check(m, hs, pressure, pressure_rate, resp.data, resp.meta, st.lin, st.lok,
                                         st.e, st.yg, out, self._check_md, resp.Minv, resp.dphi, self._linear_tol) != 0:
             if counters is not None:
                 st.lin[:] = counters
