@@ -128,3 +128,32 @@ def test_a_master_that_sets_every_input_keeps_the_lane(facades):
     p, r = _feed(f.get_real([vr["crank.angle"]])[0])
     f.set_real([vr["pressure"], vr["pressure_rate"]], [p, r])
     assert f.do_step(341 * H, H) and len(calls) == n0  # another speed: the general path
+
+
+def test_the_lane_leaves_no_objects_behind(facades):
+    """A run's steady steps (set the pressure, step, read every output) leave no object for the
+    garbage collector: its collections would otherwise walk the importer's whole heap during a
+    run (a full one is ~50 ms in a process with fmpy and numba loaded). The importer keeps
+    what it reads; here the rows are dropped."""
+    import gc
+
+    (f, vr, calls), _ = facades
+    _drive(f, vr, 0, 300)  # into the linear mode, the tables built
+    out_vrs = [vr[n] for n in OUTPUT_NAMES]
+    feeds = [_feed(W * H * k) for k in range(300, 1300)]  # (the ideal cycle's own angles)
+    gc.collect()
+    gc.disable()
+    try:
+        before = len(gc.get_objects())
+        n0 = len(calls)
+        for k, (p, r) in enumerate(feeds, start=300):
+            f.set_real([vr["pressure"], vr["pressure_rate"]], [p, r])
+            assert f.do_step(k * H, H)
+            f.get_real(out_vrs)
+        after = len(gc.get_objects())
+    finally:
+        gc.enable()
+    assert sum(c is not None for c in calls[n0:]) >= 900  # the lane took them, but for the checks
+    # (calls keeps each step's outputs: arrays, which the collector does not track; a few
+    # objects are the bounded memos' entries, one per new span of the master's steps)
+    assert after - before < 50, f"{after - before} objects left by 1000 steps"

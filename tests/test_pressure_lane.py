@@ -121,4 +121,4 @@ def test_the_facades_lane_in_a_process_of_its_own():
                          cwd=root, env={**__import__("os").environ, "PYTHONPATH": f"{root / 'fmu_src'}:{root}"},
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
-    assert "4 passed" in run.stdout and "failed" not in run.stdout
+    assert "5 passed" in run.stdout and "failed" not in run.stdout
