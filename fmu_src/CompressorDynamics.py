@@ -114,7 +114,7 @@ class CompressorDynamics(SimulatorFacade):
     input_names = INPUT_NAMES
     output_names = simulation.OUTPUT_NAMES
     library_errors = (ValueError, StepFailure)
-    lane_inputs = ("pressure", "pressure_rate")  # the steady step of the pressure input (advance_lane)
+    lane_inputs = ("pressure", "pressure_rate")  # the steady step of the pressure input (lane_advance)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -200,11 +200,8 @@ class CompressorDynamics(SimulatorFacade):
         return simulation.Inputs(speed=speed, torque=torque, pressure=pressure, frame=frame, speed_rate=speed_rate,
                                  pressure_rate=pressure_rate, torque_rate=torque_rate, frame_rate=frame_rate)
 
-    def lane_possible(self) -> bool:
-        return self.sim.steps_pressure_in_place
-
-    def advance_lane(self, state, t_end, values):
-        return self.sim.advance_pressure(state, t_end, *values)
+    def lane_advance(self):
+        return self.sim.advance_pressure if self.sim.steps_pressure_in_place else None
 
     def initial_state(self, inputs: simulation.Inputs) -> simulation.SimState:
         try:

@@ -28,9 +28,15 @@ def facades():
         f.exit_initialization_mode()
         if not lane:
             f._lane_step = lambda t, dt: False
-        calls = []
-        inner = f.advance_lane
-        f.advance_lane = lambda *a: calls.append(inner(*a)) or calls[-1]
+        calls = []  # what each try of the lane returned
+        inner = f.lane_advance
+
+        def counted():
+            step = inner()
+            if step is None:
+                return None
+            return lambda *a: calls.append(step(*a)) or calls[-1]
+        f.lane_advance = counted
         return f, vr, calls
     return make(True), make(False)
 
@@ -83,7 +89,7 @@ def test_lane_declines_what_only_the_general_path_may_take(facades):
 
 def test_no_lane_where_the_library_can_never_take_it():
     """An internal pressure source (or the adaptive Radau): the facade does not try the lane at
-    every step (lane_possible), and asks again when the simulator is rebuilt."""
+    every step (lane_advance), and asks again when the simulator is rebuilt."""
     from CompressorDynamics import CompressorDynamics
 
     f = CompressorDynamics(instance_name="cycle", resources=None)
@@ -94,7 +100,7 @@ def test_no_lane_where_the_library_can_never_take_it():
     f.exit_initialization_mode()
     for k in range(5):
         assert f.do_step(k * H, H)
-    assert "_lane_names" not in f.__dict__ and not f.lane_possible()
+    assert "_lane_names" not in f.__dict__ and f.lane_advance() is None
 
 
 def test_a_master_that_sets_every_input_keeps_the_lane(facades):

@@ -795,10 +795,8 @@ class Simulator:
         if not (self.steps_pressure_in_place and 0.0 < pressure < MAX_PRESSURE
                 and -1e12 <= pressure_rate <= 1e12):  # (NaN fails the bounds)
             return None
-        st = state.stepper
-        if st.lin[0] != 1:  # (_compiled.LN_MODE: entered only at a held speed with a fixed housing)
-            return None
-        t0 = st._t
+        st = state.stepper  # (the linear mode, entered only at a held speed with a fixed housing:
+        t0 = st._t  # _linear_kernels declines out of it)
         out = self._linear_into(st, t_end, pressure, pressure_rate)
         if out is None:
             return None
@@ -845,6 +843,8 @@ class Simulator:
         if _compiled.linear_input_advance(m, hs, pressure, pressure_rate, resp.data, resp.meta,
                                           st.lin, st.lok, st.e, st.yg, out, False) == 0:
             return True
+        if not count_failure and st.lin[_compiled.LN_MODE] != 1:
+            return False  # (the lane: out of the linear mode the general path waits or checks)
         counters = None if count_failure else st.lin.copy()
         if _compiled.linear_input_check(m, hs, pressure, pressure_rate, resp.data, resp.meta, st.lin, st.lok,
                                         st.e, st.yg, out, self._check_md, resp.Minv, resp.dphi, self._linear_tol) != 0:

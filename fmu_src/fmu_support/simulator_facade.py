@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from abc import abstractmethod
-from typing import Any, NamedTuple, Sequence
+from typing import Any, Callable, NamedTuple, Sequence
 
 from .facade import INITIALIZING, STEPPING, Facade, FmuError, values_getter
 
@@ -57,7 +57,7 @@ class SimulatorFacade(Facade):
         against the FMU's time [s], relative to max(1, |t|).
     lane_inputs : tuple of str
         Inputs the library can take as plain values in its steady step
-        (:meth:`advance_lane`): a step after which only these were set (or others to
+        (:meth:`lane_advance`): a step after which only these were set (or others to
         the values of the last step) skips the inputs object and the rollback snapshot.
     """
 
@@ -102,17 +102,13 @@ class SimulatorFacade(Facade):
     def check_inputs(self, inputs: Any) -> Any:
         return self.sim.check_inputs(inputs)
 
-    def lane_possible(self) -> bool:
-        """Whether :meth:`advance_lane` can ever take a step with this simulator (asked again
-        when the simulator is rebuilt). Default: True."""
-        return True
-
-    def advance_lane(self, state: Any, t_end: float, values: tuple) -> Any:
-        """The library's steady step, in place: ``state`` advanced to ``t_end`` with the inputs
-        of the step that led to it but the ``lane_inputs``, whose values are ``values`` (that
-        order); returns the outputs array (finite: the library guarantees it, the lane does not
-        check), or None with ``state`` untouched where :meth:`advance` must take the step.
-        Default: None."""
+    def lane_advance(self) -> Callable[..., Any] | None:
+        """The library's steady step with this simulator, or None where it can never take one
+        (asked again when the simulator is rebuilt): a callable ``(state, t_end, *values)``
+        that advances ``state`` in place to ``t_end`` with the inputs of the step that led to it
+        but the ``lane_inputs``, whose values are ``values`` (that order), and returns the
+        outputs array (finite: the library guarantees it, the lane does not check), or None
+        with ``state`` untouched where :meth:`advance` must take the step. Default: None."""
         return None
 
     def initialized(self) -> None:
@@ -132,7 +128,7 @@ class SimulatorFacade(Facade):
                 raise FmuError(str(exc)) from None
             self._sim_key = key
             self._inputs_key = None  # the inputs object may depend on the simulator's configuration
-            self.__dict__.pop("_lane_names", None)  # (so may the lane: lane_possible asked again)
+            self.__dict__.pop("_lane_names", None)  # (so may the lane: lane_advance asked again)
 
     def _input_key(self) -> tuple:
         # the values change only through fmi2Set* and a state restore, which bump _version
@@ -264,11 +260,14 @@ class SimulatorFacade(Facade):
         self._publish(out, key)
         self._step_key = key  # the inputs of the step that led to the state (the lane's premise)
         if (self.lane_inputs and "_lane_names" not in self.__dict__ and self.__dict__.get("_outputs_plain")
-                and not any(self.specs[n].bounded for n in self.lane_inputs) and self.lane_possible()):
+                and not any(self.specs[n].bounded for n in self.lane_inputs)):
             # (outputs without bounds and lane inputs without bounds: the lane checks neither)
-            self._lane_names = frozenset(self.lane_inputs)
-            self._lane_reader = values_getter(self.lane_inputs)
-            self._input_pos = {n: i for i, n in enumerate(self.input_names)}
+            lane = self.lane_advance()
+            if lane is not None:
+                self._lane_names = frozenset(self.lane_inputs)
+                self._lane_advance, self._lane_reader = lane, values_getter(self.lane_inputs)
+                self._lane_validates = type(self).validate is not Facade.validate  # (else a no-op)
+                self._input_pos = {n: i for i, n in enumerate(self.input_names)}
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if "_lane_names" in self.__dict__ and self._lane_step(current_time, step_size):
@@ -279,7 +278,7 @@ class SimulatorFacade(Facade):
         """do_step's steady case, all of it: since the last step only ``lane_inputs`` were set
         (through fmi2SetReal, which rejected non-finite values; none of them bounded), or other
         inputs to the values the last step was taken with, the step size and time are valid,
-        and the library's :meth:`advance_lane` takes the step. It changes the state only when
+        and the library's step (:meth:`lane_advance`) takes it. It changes the state only when
         it takes it, so there is no rollback snapshot. False, nothing changed: the general path
         takes the step (and reports what is wrong)."""
         dirty = self._dirty
@@ -292,8 +291,9 @@ class SimulatorFacade(Facade):
                 and abs(t - self.time) <= self.time_tolerance * max(1.0, abs(t))):  # (NaN fails)
             return False
         try:
-            self.validate()
-            out = self.advance_lane(self.state, t + dt, self._lane_reader(self.values))
+            if self._lane_validates:
+                self.validate()
+            out = self._lane_advance(self.state, t + dt, *self._lane_reader(self.values))
         except Exception:  # the general path takes the step and reports it
             return False
         if out is None:
@@ -301,7 +301,7 @@ class SimulatorFacade(Facade):
         dirty.clear()  # (what _check_step_values does once the values passed)
         self._step_checked_version = self._version
         self._step_key = key = self._input_key()
-        self._set_published(out, key)  # (finite: advance_lane's contract)
+        self._set_published(out, key)  # (finite: lane_advance's contract)
         self.time = t + dt
         return True
 
