@@ -18,7 +18,6 @@ Prints, on this machine:
 from __future__ import annotations
 
 import argparse
-import array
 import gc
 import math
 import resource
@@ -123,12 +122,12 @@ def fmu_run(fmu, seconds, h, port, io="arrays", pressure_scale=1.0, **start):
 
         def put(values):
             inst.setReal(in_vrs, values)
-    # the outputs kept as raw doubles (array('d'): no Python object per row), and the heap
-    # collected before the timing: a list per row (and the input lists built above) made the
-    # garbage collector walk the whole process during the run (10-60 ms of it), work of this
-    # benchmark's own bookkeeping; the FMU's step leaves no objects behind (tests/test_pressure_lane.py)
-    store = array.array("d")
-    keep = store.extend
+    # the heap collected before the timing: the 10^4 input lists built above made the collector
+    # walk the whole process during the run (a full collection: 35-50 ms here), work of this
+    # benchmark's own preparation; the rows (10^4 lists) then trigger only young collections
+    # (~1 ms in all); the FMU's step leaves no objects behind (tests/_lane_facade_checks.py)
+    rows = []
+    keep = rows.append
     gc.collect()
     t0 = time.perf_counter()
     for k in range(n):
@@ -142,7 +141,7 @@ def fmu_run(fmu, seconds, h, port, io="arrays", pressure_scale=1.0, **start):
     inst.terminate()
     inst.freeInstance()
     fmu_run.second_half_per_step = (t1 - t_half) / (n - n // 2)  # the steady cost, once-only costs excluded
-    return t1 - t0, np.frombuffer(store).reshape(n, len(out_vrs)), t_init
+    return t1 - t0, rows, t_init
 
 
 def simulate_fmu_run(fmu, seconds, h):
