@@ -428,8 +428,9 @@ def test_pressure_input_linear_response_matches_the_exact_model():
     """The default with the pressure input: the tables are built at the first step (the speed
     the state started at), the checks hand the start transient to the exact table steps
     (measured: three failed checks, the last at step 50; linear from step 115), then every
-    step is linear around the ideal cycle's orbit, checked every 32 steps against the exact
-    model, and the numbers are the exact model's."""
+    step is linear around the ideal cycle's orbit, checked against the exact model every 32
+    steps (every 128 after a check well inside the tolerance: here all of them), and the
+    numbers are the exact model's."""
     n = 1500
     _, ref = _fed(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"), n)
     sim = Simulator(P, "flexible", "speed", None, solver="periodic")
@@ -438,7 +439,8 @@ def test_pressure_input_linear_response_matches_the_exact_model():
     st, rows = _fed(sim, n)
     c = st.stepper.counters
     rev = int(round(T_REV / 1e-4))
-    assert c["input_failed_checks"] == c200["input_failed_checks"] <= 4 and c["input_checks"] >= (n - 200) / 32
+    assert c["input_failed_checks"] == c200["input_failed_checks"] <= 4
+    assert (n - 200) / 128 <= c["input_checks"] - c200["input_checks"] < (n - 200) / 32
     assert c["input_linear_steps"] > n - 200 and c["newton_steps"] == n - c["input_linear_steps"]
     # measured 1.0e-3, right after the discharge kink in every revolution (the orbit's dense
     # output and the interpolated output tables there); the exact table steps 3.1e-4
@@ -560,7 +562,8 @@ def test_linear_response_with_the_valve_models_pressure(valve_pressure):
     st, rows = fed(Simulator(P, "flexible", "speed", None, solver="periodic"))
     c = st.stepper.counters
     rev = int(round(T_REV / 1e-4))
-    # measured: 2450 of 2500 (the start transient's 2 of 79 checks failed, none after)
+    # measured: 2450 of 2500 (the start transient's 2 of 42 checks failed, none after; 2 of 79 with
+    # every regular check 32 steps apart)
     assert c["input_linear_steps"] > 0.9 * (n - rev)
     # measured 3.3e-4 and 6.5e-4 at 0.25 s (at 0.35 s: 3.5e-4 and 7.5e-4, the exact steps 3.5e-4 and 3.0e-4)
     assert summary_err(rows[-rev:], ref[-rev:]) < 1e-3
@@ -572,7 +575,7 @@ def test_linear_response_state_copies_continue_identically():
     st, _ = _fed(sim, 260)
     assert st.stepper.lin[_compiled.LN_MODE] == 1
     a, b = st, st.copy()
-    for k in range(40):  # across a check
+    for k in range(140):  # across a check (at most 128 steps apart)
         phi = a.y[4]
         inp = Inputs(speed=W, pressure=float(CYCLE.pressure(phi)), pressure_rate=0.0)
         a = sim.advance(a, a.t + 1e-4, inp)

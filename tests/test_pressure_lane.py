@@ -54,7 +54,7 @@ def test_advance_pressure_is_advance_bit_for_bit_and_takes_the_steady_steps():
     b = a.copy()
     checks0 = a.stepper.counters["input_checks"]
     taken = 0
-    for k in range(200):  # across several checks (the lane takes them too)
+    for k in range(700):  # across several checks (the lane takes them too)
         p, r = _feed(a.y[4])
         t_end = a.t + H
         inp = Inputs(speed=W, pressure=p, pressure_rate=r)
@@ -68,7 +68,7 @@ def test_advance_pressure_is_advance_bit_for_bit_and_takes_the_steady_steps():
         assert np.array_equal(out, sim.outputs(b, inp)) and np.array_equal(a.y, b.y) and a.t == b.t
         assert a.held == b.held and a.t_in == b.t_in and _same(_arrays(a), _arrays(b))
     assert a.stepper.counters["input_checks"] >= checks0 + 5  # the checks happened
-    assert taken == 200  # (none failed)
+    assert taken == 700  # (none failed)
 
 
 def test_advance_pressure_declines_and_leaves_the_state_untouched():

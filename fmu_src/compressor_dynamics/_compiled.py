@@ -98,6 +98,10 @@ SRC_CONSTANT, SRC_CYCLE, SRC_TABLE = 0, 1, 2
 # fused multiply-adds; not 'nnan'/'ninf', so the kernels' finiteness tests keep their meaning
 _SUMS = {"reassoc", "contract"}
 LI_FLOOR = 100.0  # tolerance units: deviations below it are checked at the regular interval only
+# a check that measures at most LI_WIDE_BELOW of the tolerance puts the next regular one
+# LI_WIDEN intervals on: the neglected terms are second order, and the kernel calls a check as
+# soon as |e| exceeds twice the largest checked (four times the error measured: half the tolerance)
+LI_WIDEN, LI_WIDE_BELOW = 4, 0.125
 # its stepper state (periodic.PeriodicStepperState.lin): mode (1 linear), steps since the last
 # check, exact steps left before the next try, the length of that wait, linear steps, checks,
 # failed checks, the last check's error (milli tolerance units), the steps of the current size
@@ -1646,8 +1650,8 @@ if numba is not None:
         start angle); then y = orbit + e and the outputs, linearised (orbit's outputs + C e + D δp,
         C and D interpolated at the end angle). The step starts at y's crank angle.
         Returns 3 (nothing changed) when a check of the linearisation is due: not in the linear
-        mode, check_every steps since the last, or |e| above twice the largest checked (unless
-        ``force``); else 0."""
+        mode, check_every steps since the last (LI_WIDEN times as many after one well inside the
+        tolerance), or |e| above twice the largest checked (unless ``force``); else 0."""
         if not force and (lin[LN_MODE] == 0 or lin[LN_SINCE] + n_sub > meta[LI_EVERY]):
             return 3
         dphi, h_tab, omega = _li_scalars(data, meta)
@@ -1786,7 +1790,8 @@ if numba is not None:
         for a in range(nf):
             e[a] = e0[a]
         lin[LN_MODE] = 1
-        lin[LN_SINCE] = 0
+        # (well inside the tolerance: the next regular check LI_WIDEN intervals on)
+        lin[LN_SINCE] = -(LI_WIDEN - 1) * meta[LI_EVERY] if err <= tol * LI_WIDE_BELOW else 0
         return linear_input_advance(n_sub, hs, p0, rate, data, meta, lin, lok, e, y, out, True)
 
     @njit(cache=True, nogil=True)
