@@ -98,10 +98,12 @@ def fmu_instance(fmu, **start):
 def fmu_run(fmu, seconds, h, port, io="arrays", pressure_scale=1.0, **start):
     """Wall time of ``seconds`` through the FMU in fmpy: fmi2SetReal(pressure, rate) (``port``)
     + fmi2DoStep + fmi2GetReal(all outputs) per step of ``h``. ``io``: ``arrays`` through
-    preallocated ctypes arrays (harness.run.RealIO, what the harness does), ``fmpy``
-    through fmpy's setReal/getReal (which build the arrays on every call). The input
-    values are computed before the timing (the source's cost is not the FMU's);
-    ``pressure_scale`` multiplies them (an input off the linear response's reference cycle)."""
+    preallocated ctypes arrays (harness.run.RealIO), the outputs read into the rows of one
+    array (a lean master's storage: a list of 48 floats kept per step costs ~2 us, most of
+    it allocating them), ``fmpy`` through fmpy's setReal/getReal (which build the arrays on
+    every call; the lists kept). The input values are computed before the timing (the
+    source's cost is not the FMU's); ``pressure_scale`` multiplies them (an input off the
+    linear response's reference cycle)."""
     from harness.run import RealIO
 
     n = int(round(seconds / h))
@@ -113,21 +115,26 @@ def fmu_run(fmu, seconds, h, port, io="arrays", pressure_scale=1.0, **start):
     out_vrs = [vr[n] for n in OUTPUT_NAMES]
     in_vrs = [vr["pressure"], vr["pressure_rate"]]
     feed = np.stack([pr[:-1], np.diff(pr) / h], axis=1).tolist()
-    if io == "arrays":
+    if io == "arrays":  # a lean master: the outputs straight into its array (fmi2GetReal into a row)
         out_io, in_io = RealIO(inst, out_vrs), RealIO(inst, in_vrs)
-        get, put = out_io.get, in_io.set
-    else:
-        def get():
-            return inst.getReal(out_vrs)
+        put = in_io.set
+        store = np.empty((n, len(out_vrs)))
+        views = out_io.row_views(store)
+        rows = store
+
+        def get_row(k):
+            out_io.get_into(views[k])
+    else:  # fmpy's wrappers: a list of floats per step, kept
+        rows = []
+
+        def get_row(k):
+            rows.append(inst.getReal(out_vrs))
 
         def put(values):
             inst.setReal(in_vrs, values)
     # the heap collected before the timing: the 10^4 input lists built above made the collector
     # walk the whole process during the run (a full collection: 35-50 ms here), work of this
-    # benchmark's own preparation; the rows (10^4 lists) then trigger only young collections
-    # (~1 ms in all); the FMU's step leaves no objects behind (tests/_lane_facade_checks.py)
-    rows = []
-    keep = rows.append
+    # benchmark's own preparation; the FMU's step leaves no objects behind (tests/_lane_facade_checks.py)
     gc.collect()
     t0 = time.perf_counter()
     for k in range(n):
@@ -136,7 +143,7 @@ def fmu_run(fmu, seconds, h, port, io="arrays", pressure_scale=1.0, **start):
         if port:
             put(feed[k])
         inst.doStep(k * h, h)
-        keep(get())
+        get_row(k)
     t1 = time.perf_counter()
     inst.terminate()
     inst.freeInstance()

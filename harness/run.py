@@ -272,6 +272,24 @@ class RealIO:
             self._call(self._what_get, self._get, self._fmu.component, self._vr, self.n, self._val)
         return self._val[:]
 
+    def get_into(self, dest) -> None:
+        """fmi2GetReal into ``dest``, a ctypes array of n fmi2Real (a row of the caller's
+        array: :meth:`row_views`), without a Python float per value."""
+        if self._call is None:
+            self._get(self._fmu.component, self._vr, self.n, dest)
+        else:
+            self._call(self._what_get, self._get, self._fmu.component, self._vr, self.n, dest)
+
+    def row_views(self, array) -> list:
+        """Views of the rows of ``array`` (k, n), float64, C-contiguous, as :meth:`get_into`'s
+        destinations (the array must outlive them)."""
+        from fmpy.fmi2 import fmi2Real
+
+        if array.dtype != np.float64 or array.ndim != 2 or array.shape[1] != self.n or not array.flags.c_contiguous:
+            raise ValueError(f"row_views needs a C-contiguous float64 array of shape (k, {self.n})")
+        row = fmi2Real * self.n
+        return [row.from_buffer(array, i * 8 * self.n) for i in range(array.shape[0])]
+
     def set(self, values) -> None:
         self._val[:] = values  # (a sequence of exactly n numbers)
         if self._call is None:

@@ -413,6 +413,27 @@ def test_get_real_of_any_list_of_references(fmu):
     inst.close()
 
 
+def test_the_harness_reader_into_rows_gives_what_get_gives(fmu):
+    """harness.run.RealIO.get_into (fmi2GetReal into a row of the caller's array, a lean
+    master's storage: bench_speed) reads what get reads; row_views names what it needs."""
+    from harness.run import RealIO
+
+    inst = Instance(fmu).enter(speed=OMEGA, pressure=2e5)
+    inst.fmu.exitInitializationMode()
+    io = RealIO(inst.fmu, inst.out_vrs)
+    store = np.full((3, len(NAMES)), np.nan)
+    views = io.row_views(store)
+    for k in range(3):
+        inst.step()
+        io.get_into(views[k])
+        assert store[k].tolist() == io.get() == list(inst.outputs())
+    for bad in (np.zeros((2, len(NAMES) + 1)), np.zeros((2, len(NAMES)), dtype=np.float32),
+                np.zeros((len(NAMES), 2)).T):
+        with pytest.raises(ValueError, match=rf"C-contiguous float64 array of shape \(k, {len(NAMES)}\)"):
+            io.row_views(bad)
+    inst.close()
+
+
 # ---------------------------------------------------------------------- FMU state
 def test_get_step_set_step_is_bit_for_bit(fmu):
     inst = Instance(fmu).init()
