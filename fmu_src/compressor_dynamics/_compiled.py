@@ -281,7 +281,10 @@ if numba is not None:
             np.empty(NQ, dtype=np.int64),  # pivots
         )
 
-    @njit(cache=True)
+    # evaluate and evaluate_at are inlined into their callers (numba's IR inlining): a call with
+    # the model data's ~25 arrays as arguments cost ~0.3 us at each of the two levels, a sixth
+    # of a right-hand side (the numbers are the same)
+    @njit(cache=True, inline="always")
     def evaluate(q, v, pressure, frame, inert, pts, Kb, Cb, scal, ws):
         """M, h, s and the bearing quantities at one state (derivation §4, as flexible.evaluate).
 
@@ -594,7 +597,7 @@ if numba is not None:
                 frame[7 + i, j] = frame[i, j] + frame[3 + i, j] * tau
         return frame[7:10]
 
-    @njit(cache=True)
+    @njit(cache=True, inline="always")
     def evaluate_at(t, y, md):
         """evaluate() at state y and time t with md's pressure source and block motion (into
         md's workspace); returns the cylinder pressure."""
