@@ -182,14 +182,19 @@ def test_grid_puts_every_breakpoint_on_a_grid_point_and_refines_after_it():
 
 @pytest.mark.parametrize("inverse", ["_newton_inverse", "_newton_inverse_reference"])
 def test_newton_inverse_by_schur_complement_is_the_inverse(inverse):
-    """Both the compiled Schur-complement inverse and its numpy formula invert M_k."""
+    """Both the compiled Schur-complement inverse and its numpy formula invert M_k, the compiled
+    one with the stage Jacobians interpolated from grid Jacobians as it does it (periodic._lerp
+    is its reference)."""
     rng = np.random.default_rng(3)
     nf, m = periodic.NF, periodic.NF // 2
-    J = np.zeros((4, 3, nf, nf))
-    J[:, :, :m, m:] = np.eye(m)
-    J[:, :, m:, :] = rng.normal(size=(4, 3, m, nf)) * 1e4
+    Jg = np.zeros((6, nf, nf))  # grid Jacobians
+    Jg[:, :m, m:] = np.eye(m)
+    Jg[:, m:, :] = rng.normal(size=(6, m, nf)) * 1e4
+    k = rng.integers(0, 5, size=(4, 3))
+    w = rng.uniform(size=(4, 3))
+    J = periodic._lerp(Jg, k, w[..., None, None])  # (4, 3, nf, nf)
     h = np.array([1e-4, 3e-4, 5e-5, 2e-5])
-    Minv = getattr(periodic, inverse)(J, h)
+    Minv = periodic._newton_inverse((Jg, k, w), h) if inverse == "_newton_inverse" else periodic._newton_inverse_reference(J, h)
     for k in range(4):
         Mk = np.eye(3 * nf)
         for i in range(3):

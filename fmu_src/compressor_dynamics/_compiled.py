@@ -1282,28 +1282,36 @@ if numba is not None:
         return 0
 
     @njit(cache=True, nogil=True)
-    def newton_inverses(J, h, a, Minv):
+    def newton_inverses(Jg, kk, w, h, a, Minv):
         """periodic._newton_inverse compiled: Minv[k] = (I - h_k (A ⊗ I) diag(J_k1, J_k2, J_k3))⁻¹
         through the Schur complement Σ = I - h P Dv - h² P Dq P of the velocity blocks
-        (see there; the numpy version is the reference). J (N, 3, nf, nf), Minv (N, 3nf, 3nf)."""
-        N = J.shape[0]
-        nf = J.shape[2]
+        (see there; the numpy version is the reference), the stage Jacobians interpolated from
+        the grid's: J_kj = (1 - w_kj) Jg[kk_kj] + w_kj Jg[kk_kj + 1] (periodic._lerp's roundings).
+        Jg (K, nf, nf), kk and w (N, 3), Minv (N, 3nf, 3nf)."""
+        N = kk.shape[0]
+        nf = Jg.shape[1]
         m = nf // 2
         sig = np.empty((3 * m, 3 * m))
         pdq = np.empty((3 * m, 3 * m))
+        J = np.empty((1, 3, nf, nf))  # the stage Jacobians of the current k (k -> 0 below)
         for k in range(N):
+            for j in range(3):
+                g, wj = kk[k, j], w[k, j]
+                for r in range(m, nf):  # (the acceleration rows: the others are [0, I])
+                    for c in range(nf):
+                        J[0, j, r, c] = Jg[g, r, c] * (1 - wj) + Jg[g + 1, r, c] * wj
             hk = h[k]
             for i in range(3):
                 for j in range(3):
                     for r in range(m):
                         for c in range(m):
-                            v = -hk * a[i, j] * J[k, j, m + r, m + c]
+                            v = -hk * a[i, j] * J[0, j, m + r, m + c]
                             for l in range(3):  # (P Dq P)_ij = Σ_l a_il a_lj Aq_l
-                                v -= hk * hk * a[i, l] * a[l, j] * J[k, l, m + r, c]
+                                v -= hk * hk * a[i, l] * a[l, j] * J[0, l, m + r, c]
                             if i == j and r == c:
                                 v += 1.0
                             sig[i * m + r, j * m + c] = v
-                            pdq[i * m + r, j * m + c] = a[i, j] * J[k, j, m + r, c]
+                            pdq[i * m + r, j * m + c] = a[i, j] * J[0, j, m + r, c]
             si = np.linalg.inv(sig)
             vx = hk * (si @ pdq)
             # stage-major blocks: row (i, q/q', a), column (j, q/q', b)

@@ -166,7 +166,8 @@ def _rigid(params, phi, omega):
 
 def _stage_jacobians(params, md, omega, atol, phi, stage_phi):
     """Free-state Jacobians at the rigid states of the grid angles ``phi`` (one revolution,
-    phi[-1] = phi[0] + 2π), linearly interpolated in φ to ``stage_phi`` (N, 3) -> (N, 3, NF, NF).
+    phi[-1] = phi[0] + 2π), and their linear interpolation in φ to ``stage_phi`` (N, 3):
+    (Jg (N+1, NF, NF), k, w), J_kj = (1 - w_kj) Jg[k_kj] + w_kj Jg[k_kj + 1] (:func:`_lerp`).
 
     One Jacobian per grid point instead of per stage: Newton's contraction stays ~1e-2, at a
     third of the cost (the deflections are µm: J at the rigid state is what Newton needs)."""
@@ -176,12 +177,12 @@ def _stage_jacobians(params, md, omega, atol, phi, stage_phi):
     n = phi.size - 1
     x = np.mod(stage_phi - phi[0], TWO_PI) + phi[0]
     k = np.clip(np.searchsorted(phi, x, side="right") - 1, 0, n - 1)
-    w = ((x - phi[k]) / (phi[k + 1] - phi[k]))[..., None, None]
-    return _lerp(Jg, k, w)
+    return Jg, k, (x - phi[k]) / (phi[k + 1] - phi[k])
 
 
 def _lerp(Jg, k, w):
-    """(1 - w) Jg[k] + w Jg[k + 1], the same roundings, in place in the gathered copies."""
+    """(1 - w) Jg[k] + w Jg[k + 1] for w (..., 1, 1): the interpolation _compiled.newton_inverses
+    does in place (this is its reference; the same roundings), in the gathered copies."""
     J = Jg[k]
     J *= 1 - w
     J1 = Jg[k + 1]
@@ -190,11 +191,16 @@ def _lerp(Jg, k, w):
     return J
 
 
-def _newton_inverse(J, h):
-    """M_k⁻¹ for M_k = I - h_k (A ⊗ I) diag(J_k1, J_k2, J_k3), all k, (N, 3NF, 3NF): compiled
-    (_compiled.newton_inverses, 2x faster); :func:`_newton_inverse_reference` is the formula."""
-    Minv = np.empty((J.shape[0], 3 * NF, 3 * NF))
-    _rows(_compiled.newton_inverses, (np.ascontiguousarray(J), np.ascontiguousarray(h, dtype=float), A_RADAU, Minv), (0, 1, 3))
+def _newton_inverse(jac, h):
+    """M_k⁻¹ for M_k = I - h_k (A ⊗ I) diag(J_k1, J_k2, J_k3), all k, (N, 3NF, 3NF), with the
+    stage Jacobians ``jac`` = (Jg, k, w) interpolated from the grid's (:func:`_stage_jacobians`)
+    as they are used: compiled (_compiled.newton_inverses, 2x faster than the formula, with no
+    (N, 3, NF, NF) array of them); :func:`_newton_inverse_reference` is the formula."""
+    Jg, k, w = jac
+    Minv = np.empty((k.shape[0], 3 * NF, 3 * NF))
+    _rows(_compiled.newton_inverses, (np.ascontiguousarray(Jg), np.ascontiguousarray(k, dtype=np.int64),
+                                      np.ascontiguousarray(w, dtype=float), np.ascontiguousarray(h, dtype=float),
+                                      A_RADAU, Minv), (1, 2, 3, 5))
     return Minv
 
 
@@ -453,8 +459,8 @@ class StepTable:
         self.n = N = max(72, int(math.ceil(TWO_PI / step)))
         self.dphi = TWO_PI / N
         phi = self.dphi * np.arange(N + 1)
-        J = _stage_jacobians(params, md, omega, atol, phi, phi[:N, None] + step * C_RADAU[None, :])
-        self.Minv = np.ascontiguousarray(_newton_inverse(J, np.full(N, self.h)))
+        jac = _stage_jacobians(params, md, omega, atol, phi, phi[:N, None] + step * C_RADAU[None, :])
+        self.Minv = _newton_inverse(jac, np.full(N, self.h))
         self._scale = np.asarray(atol, dtype=float)[FIDX]
         self.table = _newton_tab(self.Minv, self.dphi, self.omega)
 
@@ -512,9 +518,8 @@ class InputResponse:
         self.C, self.D = Cg[:N], Dg[:N]
         x = np.mod(stage_phi, TWO_PI)
         kk = np.minimum((x / self.dphi).astype(np.int64), N - 1)
-        w = ((x - grid[kk]) / self.dphi)[:, None, None]
-        J = _lerp(Jg, kk, w)
-        self.Minv = Minv = _newton_inverse(J.reshape(N, 3, NF, NF), np.full(N, self.h))
+        w = (x - grid[kk]) / self.dphi
+        self.Minv = Minv = _newton_inverse((Jg, kk.reshape(N, 3), w.reshape(N, 3)), np.full(N, self.h))
         self.table = _newton_tab(Minv, self.dphi, self.omega)
         pbar = self._pbar(stage_phi)
         F1, F0 = np.empty((3 * N, 2 * NQ)), np.empty((3 * N, 2 * NQ))
