@@ -508,14 +508,19 @@ class InputResponse:
         Ys = orbit.states(stage_phi)
         grid = self.dphi * np.arange(N + 1)
         dp = 1e4  # f and g are linear in p: the difference is exact up to rounding
+        # the tables are written straight into the packed array the kernels take (views of it;
+        # a concatenation after the build cost a copy of ~3.6 MB, most of it first touches)
+        Ng = orbit.n
+        self._layout(N, Ng, n_out, orbit, atol[FIDX], check_every, i_angle)
         # J and, from the same evaluations, the outputs' C = ∂g/∂y and D = ∂g/∂p on the table's
         # angles (the outputs are near-linear in the µm deflections; the kernel interpolates C
-        # and D at a step's end angle)
+        # and D at a step's end angle); the grid's end (2π) for J's interpolation only
         Jg = np.empty((N + 1, NF, NF))
-        Cg, Dg = np.empty((N + 1, n_out, NF)), np.empty((N + 1, n_out))
-        _rows(_compiled.fd_jacobians_outputs, (orbit.states(grid), self._pbar(grid), md_in, vol, clear, atol[fidx],
-                                              fidx, dp, Jg, Cg, Dg), (0, 1, 8, 9, 10), md=2)
-        self.C, self.D = Cg[:N], Dg[:N]
+        Yg, Pg = orbit.states(grid), self._pbar(grid)
+        _rows(_compiled.fd_jacobians_outputs, (Yg[:N], Pg[:N], md_in, vol, clear, atol[fidx], fidx, dp, Jg[:N], self.C,
+                                              self.D), (0, 1, 8, 9, 10), md=2)
+        _compiled.fd_jacobians_outputs(Yg[N:], Pg[N:], md_in, vol, clear, atol[fidx], fidx, dp, Jg[N:],
+                                       np.empty((1, n_out, NF)), np.empty((1, n_out)))
         x = np.mod(stage_phi, TWO_PI)
         kk = np.minimum((x / self.dphi).astype(np.int64), N - 1)
         w = (x - grid[kk]) / self.dphi
@@ -529,28 +534,24 @@ class InputResponse:
         # S = M⁻¹ (1 ⊗ I): the sum of M⁻¹'s three column blocks (the product, without its flops)
         # (as the blocks' sum in order, (M0 + M1) + M2, without numpy's strided reduction)
         M4 = Minv.reshape(N, 3 * NF, 3, NF)
-        S = M4[:, :, 0] + M4[:, :, 1]
+        S = self.S.reshape(N, 3 * NF, NF)
+        np.add(M4[:, :, 0], M4[:, :, 1], out=S)
         S += M4[:, :, 2]
-        self.S = S.reshape(N, 3, NF, NF)
         hb = np.zeros((N, 3 * NF, 3))  # h (A ⊗ I) diag(b_i): column i the stage-i pressure
         for r in range(3):
             for i in range(3):
                 hb[:, r * NF:(r + 1) * NF, i] = self.h * A_RADAU[r, i] * b[:, i]
-        self.T = np.ascontiguousarray((Minv @ hb).reshape(N, 3, NF, 3))
+        np.matmul(Minv, hb, out=self.T.reshape(N, 3 * NF, 3))
         # the orbit's outputs at its collocation nodes (grid point, three stages)
-        Ng = orbit.n
         nodes = orbit.Y[:Ng, None, :].repeat(4, axis=1).copy()
         nodes[:, 1:, FIDX] += orbit.Z
         node_phi = orbit.phi[:Ng, None] + orbit.dphi[:, None] * _NODES[None, :]
         nodes[:, :, I_PHI] = node_phi
-        ON = np.empty((Ng * 4, n_out))
         _rows(_compiled.outputs_at, (np.ascontiguousarray(nodes.reshape(-1, 2 * NQ)), self._pbar(node_phi.ravel()), md_in,
-                                     vol, clear, ON), (0, 1, 5), md=2)
-        self.ON = ON.reshape(Ng, 4, n_out)
+                                     vol, clear, self.ON.reshape(Ng * 4, n_out)), (0, 1, 5), md=2)
         self.orbit = orbit
         self.n_out = n_out
         self._scale = atol[FIDX]
-        self._pack(check_every, i_angle)
 
     def _pbar(self, phi):
         """The reference cycle's pressure at the angles ``phi`` (flattened): one compiled call."""
@@ -560,16 +561,21 @@ class InputResponse:
         _compiled.source_pressures(phi, _compiled.SRC_CYCLE, self.cons, nowhere, nowhere, out)
         return out
 
-    def _pack(self, check_every, i_angle):
-        orb = self.orbit
-        parts = [self.S, self.T, self.C, self.D, self.ON, orb.phi, orb.Y, orb.Z, LAG, self.cons, self._scale,
-                 np.array([self.dphi, self.h, self.omega])]
-        offsets = np.cumsum([0] + [p.size for p in parts])
-        self.data = np.concatenate([np.ravel(p) for p in parts])
-        # the tables become views of the packed array (one copy of the ~3.6 MB)
-        for name, o in zip(("S", "T", "C", "D", "ON"), offsets):
-            a = getattr(self, name)
-            setattr(self, name, self.data[o:o + a.size].reshape(a.shape))
-        meta = [self.n, orb.n, self.C.shape[1], NF, 2 * NQ, i_angle, check_every, *offsets[:-1]]
+    def _layout(self, N, Ng, n_out, orbit, scale, check_every, i_angle):
+        """The packed array ``data`` the kernels take (one flat float array and the int array
+        ``meta`` of its counts and offsets, _compiled.LI_*, so that a step unboxes few arrays):
+        S, T, C, D, ON as views of it (written by the build), then the orbit's grid, states and
+        stage values, the Lagrange basis, the reference cycle's constants, the tolerance scale,
+        (Δφ, h, Ω)."""
+        shapes = [(N, 3, NF, NF), (N, 3, NF, 3), (N, n_out, NF), (N, n_out), (Ng, 4, n_out)]
+        small = [orbit.phi, orbit.Y, orbit.Z, LAG, self.cons, scale, np.array([self.dphi, self.h, self.omega])]
+        sizes = [math.prod(sh) for sh in shapes] + [a.size for a in small]
+        offsets = np.cumsum([0] + sizes)
+        self.data = np.empty(offsets[-1])
+        for name, sh, o in zip(("S", "T", "C", "D", "ON"), shapes, offsets):
+            setattr(self, name, self.data[o:o + math.prod(sh)].reshape(sh))
+        for a, o in zip(small, offsets[len(shapes):]):
+            self.data[o:o + a.size] = np.ravel(a)
+        meta = [N, Ng, n_out, NF, 2 * NQ, i_angle, check_every, *offsets[:-1]]
         self.meta = np.array(meta + list(FIDX), dtype=np.int64)
         assert self.meta.size == _compiled.LI_FIDX + NF
