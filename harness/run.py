@@ -266,10 +266,7 @@ class RealIO:
         self._what_get, self._what_set = f"fmi2GetReal({what})", f"fmi2SetReal({what})"
 
     def get(self) -> list:
-        if self._call is None:
-            self._get(self._fmu.component, self._vr, self.n, self._val)
-        else:
-            self._call(self._what_get, self._get, self._fmu.component, self._vr, self.n, self._val)
+        self.get_into(self._val)
         return self._val[:]
 
     def get_into(self, dest) -> None:

@@ -795,8 +795,9 @@ class Simulator:
         if not (self.steps_pressure_in_place and 0.0 < pressure < MAX_PRESSURE
                 and -1e12 <= pressure_rate <= 1e12):  # (NaN fails the bounds)
             return None
-        st = state.stepper  # (the linear mode, entered only at a held speed with a fixed housing:
-        t0 = st._t  # _linear_kernels declines out of it)
+        # (out of the linear mode, entered only at a held speed with a fixed housing, _linear_kernels declines)
+        st = state.stepper
+        t0 = st._t
         out = self._linear_into(st, t_end, pressure, pressure_rate)
         if out is None:
             return None
