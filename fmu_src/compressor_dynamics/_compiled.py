@@ -1554,10 +1554,11 @@ if numba is not None:
     # derivation §6.7): one flat float array ``data`` and one int array ``meta`` (LI_* below)
     # so that a step unboxes few arrays; the check of the linearisation with the exact model.
 
-    # The tables are read by flat index (a reshaped view costs ~25 ns each, ~0.5 us per call
-    # for all of them); the sums are allowed to reassociate (_SUMS: the matrix-vector
-    # products then vectorise; NaN and infinity keep their meaning, so the finiteness tests
-    # below stand).
+    # The tables are read through 1-D slices of their rows (a reshaped view costs ~25 ns, ~0.5
+    # us per call for all of them; flat indices kept numba's negative-index wrap-around in the
+    # inner loops, a slice's loop index does not need it); the sums are allowed to reassociate
+    # (_SUMS: the matrix-vector products then vectorise; NaN and infinity keep their meaning,
+    # so the finiteness tests below stand).
     @njit(cache=True, fastmath=_SUMS)
     def _li_dense(phi_abs, data, meta, fidx, omega, y, L):
         """The orbit's full state at crank angle phi_abs into y (its collocation polynomial) and
