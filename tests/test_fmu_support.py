@@ -322,6 +322,44 @@ def test_errors_do_not_crash_the_process(toy_fmu):
     assert "mass must be > 0, got -1" in run.stderr  # echoed to stderr as well
 
 
+def test_the_process_exits_cleanly_after_several_fmu_copies(toy_fmu):
+    """pythonfmu 0.7's wrapper frees its interpreter state at exit() and then writes into it
+    (from its library destructor) in the first copy of the FMU's binary loaded in a process,
+    which stays loaded: glibc aborted one run in ~12 ("corrupted double-linked list") after a
+    run's output, 0 in 100 with the facade's exit hook, which releases that state through the
+    wrapper's own finalizePythonInterpreter before exit() (valgrind: the invalid access is gone).
+    Here: each instance from an extraction of its own (as fmpy.simulate_fmu and the
+    benchmarks do), the hook registered once with every copy's binary, and a clean exit."""
+    code = textwrap.dedent(f"""
+        import atexit, sys
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+        fmu = {str(toy_fmu)!r}
+        md = read_model_description(fmu)
+        registered, register = [], atexit.register
+        atexit.register = lambda f, *a, **k: registered.append(f.__name__) or register(f, *a, **k)
+        for i in range(4):
+            inst = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu), modelIdentifier=md.coSimulation.modelIdentifier,
+                             instanceName=f"copy{{i}}")
+            inst.instantiate()
+            inst.setupExperiment(startTime=0.0)
+            inst.enterInitializationMode()
+            inst.exitInitializationMode()
+            for k in range(10):
+                inst.doStep(0.01 * k, 0.01)
+            inst.terminate()
+            inst.freeInstance()
+        facade = sys.modules["fmu_support.facade"]  # (the FMUs' copy)
+        binaries = list(facade._PYTHONFMU_BINARIES)
+        assert len(binaries) == 4 and all(b.endswith(".so") for b in binaries), binaries
+        assert registered.count("_release_pythonfmu_states") == 1, registered  # (one hook for all of them)
+        print("survived")
+        """)
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "survived" in run.stdout
+
+
 def test_missing_requirement_fails_instantiation_naming_module(tmp_path):
     fmu = build_fmu(TOY, tmp_path, [], ["numpy", "nonexistent_module_xyz>=1.0"])
     messages = []

@@ -14,12 +14,14 @@ with :meth:`Facade.declare` and implements :meth:`Facade.initialize` and
 """
 from __future__ import annotations
 
+import atexit
 import copy
 import ctypes
 import importlib
 import json
 import math
 import operator
+import os
 import pickle
 import re
 import sys
@@ -57,6 +59,60 @@ def values_getter(names: Sequence[str]) -> Callable[[dict], tuple]:
 
 class FmuError(Exception):
     """An error detected by a facade; its message is what the importer sees."""
+
+
+# The FMU binaries (pythonfmu's C++ wrapper) loaded in this process: _release_pythonfmu_states
+_PYTHONFMU_BINARIES: Dict[str, None] = {}
+
+
+def _guard_pythonfmu_exit(resources: Path) -> None:
+    """Have :func:`_release_pythonfmu_states` run at interpreter exit for this FMU's binary.
+
+    pythonfmu 0.7.0's C++ wrapper keeps a namespace-scope ``std::shared_ptr<PyState>
+    pyState`` (set by fmi2Instantiate) and an ``__attribute__((destructor))`` that assigns
+    ``pyState = nullptr``. When the process exits with the library still loaded -- always
+    the first copy loaded in a process, which dlclose does not unload (measured; likely its
+    STB_GNU_UNIQUE symbols, which make it NODELETE), and any copy never freed -- exit() first
+    runs the shared_ptr's C++ destructor (registered with __cxa_atexit at the dlopen, so
+    before _dl_fini), which frees the 128-byte PyState block, and then _dl_fini runs the
+    destructor function, which decrements a counter inside the freed block: a write into
+    freed heap memory (glibc's free-list link there, or a later owner's data), which
+    aborts the process now and then with "corrupted double-linked list" after its output
+    (valgrind: "Invalid read ... in finalizePythonInterpreter ... inside a block free'd by
+    __run_exit_handlers"). Releasing the state through the wrapper's own exported
+    ``finalizePythonInterpreter`` before exit() leaves both destructors a null pointer.
+
+    Only where the importer's process hosts Python (a non-empty ``sys.orig_argv``): where
+    the wrapper initialized Python itself (a C/C++ importer), its PyState finalizes the
+    interpreter and must be left alone."""
+    if not sys.platform.startswith("linux") or not getattr(sys, "orig_argv", None):
+        return
+    binaries = sorted((resources.parent / "binaries" / "linux64").glob("*.so"))
+    if len(binaries) != 1:
+        return  # (not a pythonfmu FMU's layout, e.g. the builder's own instantiation)
+    if not _PYTHONFMU_BINARIES:
+        atexit.register(_release_pythonfmu_states)
+    _PYTHONFMU_BINARIES[str(binaries[0])] = None
+
+
+def _release_pythonfmu_states() -> None:
+    """At interpreter exit (before C exit(): Python's atexit runs in Py_FinalizeEx): reset
+    the PyState of every FMU binary still loaded (:func:`_guard_pythonfmu_exit`). A binary
+    dlclose already unloaded is skipped (RTLD_NOLOAD): its destructors ran at the dlclose,
+    in the right order."""
+    import _ctypes
+
+    for path in _PYTHONFMU_BINARIES:
+        try:
+            lib = ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_NOW)
+        except OSError:
+            continue  # not loaded any more
+        try:
+            lib.finalizePythonInterpreter()
+        except AttributeError:  # pragma: no cover - not pythonfmu 0.7's wrapper
+            pass
+        finally:
+            _ctypes.dlclose(lib._handle)  # (the reference RTLD_NOLOAD took)
 
 
 def _prepay_wrapper_decref(*objs: Any) -> None:
@@ -113,6 +169,7 @@ class Facade(Fmi2Slave):
         if self.resources:
             self._check_requirements(Path(self.resources))
             self._warn_shared_code(Path(self.resources))
+            _guard_pythonfmu_exit(Path(self.resources))
 
     # ------------------------------------------------------------------ declaration
     def declare(self, name: str, causality: str, start: Any, unit: Optional[str],
