@@ -21,6 +21,7 @@ import argparse
 import gc
 import math
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -85,7 +86,9 @@ def fmu_instance(fmu, **start):
     md = read_model_description(str(fmu))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     t0 = time.perf_counter()
-    inst = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)), modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
+    where = extract(str(fmu))  # (fmpy leaves its extractions: removed after freeInstance)
+    inst = FMU2Slave(guid=md.guid, unzipDirectory=where, modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
+    inst.extracted = where
     inst.instantiate()
     inst.setupExperiment(startTime=0.0)
     inst.enterInitializationMode()
@@ -147,6 +150,7 @@ def fmu_run(fmu, seconds, h, port, io="arrays", pressure_scale=1.0, **start):
     t1 = time.perf_counter()
     inst.terminate()
     inst.freeInstance()
+    shutil.rmtree(inst.extracted, ignore_errors=True)
     fmu_run.second_half_per_step = (t1 - t_half) / (n - n // 2)  # the steady cost, once-only costs excluded
     return t1 - t0, rows, t_init
 

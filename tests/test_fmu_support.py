@@ -331,7 +331,7 @@ def test_the_process_exits_cleanly_after_several_fmu_copies(toy_fmu):
     Here: each instance from an extraction of its own (as fmpy.simulate_fmu and the
     benchmarks do), the hook registered once with every copy's binary, and a clean exit."""
     code = textwrap.dedent(f"""
-        import atexit, sys
+        import atexit, shutil, sys
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave
         fmu = {str(toy_fmu)!r}
@@ -339,7 +339,8 @@ def test_the_process_exits_cleanly_after_several_fmu_copies(toy_fmu):
         registered, register = [], atexit.register
         atexit.register = lambda f, *a, **k: registered.append(f.__name__) or register(f, *a, **k)
         for i in range(4):
-            inst = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu), modelIdentifier=md.coSimulation.modelIdentifier,
+            where = extract(fmu)
+            inst = FMU2Slave(guid=md.guid, unzipDirectory=where, modelIdentifier=md.coSimulation.modelIdentifier,
                              instanceName=f"copy{{i}}")
             inst.instantiate()
             inst.setupExperiment(startTime=0.0)
@@ -349,6 +350,7 @@ def test_the_process_exits_cleanly_after_several_fmu_copies(toy_fmu):
                 inst.doStep(0.01 * k, 0.01)
             inst.terminate()
             inst.freeInstance()
+            shutil.rmtree(where)  # (a loaded copy stays mapped)
         facade = sys.modules["fmu_support.facade"]  # (the FMUs' copy)
         binaries = list(facade._PYTHONFMU_BINARIES)
         assert len(binaries) == 4 and all(b.endswith(".so") for b in binaries), binaries
