@@ -141,7 +141,7 @@ class CompressorDynamics(SimulatorFacade):
           "'radau': adaptive Radau IIA (every case); 'periodic' (flexible model, speed drive): at a "
           "constant speed, with pressure_source cycle or table a crank-angle grid with the periodic "
           "orbit (~20-40x faster), with the pressure input the response linearised around the ideal "
-          "cycle's orbit, checked against the exact model every 32 steps and where the deviation grows "
+          "cycle's orbit, checked against the exact model every 32 to 128 steps and where the deviation grows "
           "(exact fixed-size steps where a check fails; ~10x); steps with a speed ramp or block motion, "
           "and speeds without a converged orbit, fall back to Radau")
         d("solver.input_response", "parameter", _SIM_DEFAULTS["input_response"], None,

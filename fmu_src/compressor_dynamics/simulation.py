@@ -199,8 +199,9 @@ class Simulator:
     input_response : the periodic solver with the pressure input: "linear" (the response
         linearised around the orbit of the ideal cycle, derivation §6.7: at the start speed
         from the first step, at another once it has held for a revolution; checked against
-        the exact model every 32 steps and where the deviation grows, exact steps where a
-        check fails) or "exact" (the fixed-size Radau steps on every step).
+        the exact model every 32 steps (128 after one well inside the tolerance) and where the
+        deviation grows, exact steps where a check fails) or "exact" (the fixed-size Radau
+        steps on every step).
     """
 
     def __init__(
