@@ -114,7 +114,6 @@ class CompressorDynamics(SimulatorFacade):
     input_names = INPUT_NAMES
     output_names = simulation.OUTPUT_NAMES
     library_errors = (ValueError, StepFailure)
-    lane_inputs = ("pressure", "pressure_rate")  # the steady step of the pressure input (lane_advance)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -201,7 +200,12 @@ class CompressorDynamics(SimulatorFacade):
                                  pressure_rate=pressure_rate, torque_rate=torque_rate, frame_rate=frame_rate)
 
     def lane_advance(self):
-        return self.sim.advance_pressure if self.sim.steps_pressure_in_place else None
+        sim = self.sim
+        if sim.steps_pressure_in_place:  # the pressure input's steady step
+            return sim.advance_pressure, ("pressure", "pressure_rate")
+        if sim.steps_held_in_place:  # an internal source's: nothing set, or set to the same values
+            return sim.advance_held, ()
+        return None
 
     def initial_state(self, inputs: simulation.Inputs) -> simulation.SimState:
         try:

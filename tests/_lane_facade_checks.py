@@ -28,17 +28,23 @@ def facades():
         f.exit_initialization_mode()
         if not lane:
             f._lane_step = lambda t, dt: False
-        calls = []  # what each try of the lane returned
-        inner = f.lane_advance
-
-        def counted():
-            step = inner()
-            if step is None:
-                return None
-            return lambda *a: calls.append(step(*a)) or calls[-1]
-        f.lane_advance = counted
-        return f, vr, calls
+        return (f, vr, _count_lane(f))
     return make(True), make(False)
+
+
+def _count_lane(f) -> list:
+    """What each try of ``f``'s lane returns, recorded in the list returned."""
+    calls = []
+    inner = f.lane_advance
+
+    def counted():
+        lane = inner()
+        if lane is None:
+            return None
+        step, names = lane
+        return (lambda *a: calls.append(step(*a)) or calls[-1]), names
+    f.lane_advance = counted
+    return calls
 
 
 def _drive(f, vr, k0, n):
@@ -88,19 +94,61 @@ def test_lane_declines_what_only_the_general_path_may_take(facades):
 
 
 def test_no_lane_where_the_library_can_never_take_it():
-    """An internal pressure source (or the adaptive Radau): the facade does not try the lane at
-    every step (lane_advance), and asks again when the simulator is rebuilt."""
+    """The adaptive Radau: the facade does not try the lane at every step (lane_advance)."""
     from CompressorDynamics import CompressorDynamics
 
-    f = CompressorDynamics(instance_name="cycle", resources=None)
+    f = CompressorDynamics(instance_name="radau", resources=None)
     vr = {v.name: v.value_reference for v in f.vars.values()}
     f.setup_experiment(0.0)
     f.enter_initialization_mode()
-    f.set_string([vr["pressure_source"], vr["solver.method"]], ["cycle", "periodic"])
+    f.set_string([vr["pressure_source"], vr["solver.method"]], ["cycle", "radau"])
     f.exit_initialization_mode()
     for k in range(5):
         assert f.do_step(k * H, H)
     assert "_lane_names" not in f.__dict__ and f.lane_advance() is None
+
+
+@pytest.mark.parametrize("h", [H, 1e-3])
+def test_the_internal_cycles_lane_gives_the_general_paths_numbers(h):
+    """An internal pressure source with the periodic solver: the steps after which nothing was
+    set (or inputs to the same values) are the lane's (Simulator.advance_held, in place), bit for
+    bit the general path's; an input set to a new value, or a state restored, goes through the
+    general path."""
+    from CompressorDynamics import CompressorDynamics
+
+    def make(name):
+        f = CompressorDynamics(instance_name=name, resources=None)
+        vr = {v.name: v.value_reference for v in f.vars.values()}
+        f.setup_experiment(0.0)
+        f.enter_initialization_mode()
+        f.set_string([vr["pressure_source"], vr["solver.method"]], ["cycle", "periodic"])
+        f.set_real([vr["speed"]], [W])
+        f.exit_initialization_mode()
+        return f, vr
+
+    (lane, vr), (general, _) = make("lane"), make("general")
+    calls = _count_lane(lane)
+    general._lane_step = lambda t, dt: False
+    out_vrs = [vr[n] for n in OUTPUT_NAMES]
+
+    def run(f, k0, n, speed_set=False):
+        rows = []
+        for k in range(k0, k0 + n):
+            if speed_set:
+                f.set_real([vr["speed"]], [W])  # (the value it holds)
+            assert f.do_step(k * h, h)
+            rows.append(f.get_real(out_vrs))
+        return rows
+
+    assert np.array_equal(run(lane, 0, 100), run(general, 0, 100))
+    assert np.array_equal(run(lane, 100, 20, True), run(general, 100, 20, True))
+    assert sum(c is not None for c in calls) >= 100  # the steady steps (the start's first is the general path's)
+    n0 = len(calls)
+    lane.set_real([vr["speed"]], [1.01 * W])  # a new speed: the general path
+    general.set_real([vr["speed"]], [1.01 * W])
+    assert np.array_equal(run(lane, 120, 3), run(general, 120, 3))
+    assert len(calls) == n0 + 2  # (the first of them through the general path; then the new speed is held)
+    assert lane.time == general.time and lane.state.t == general.state.t
 
 
 def test_a_master_that_sets_every_input_keeps_the_lane(facades):

@@ -1,7 +1,8 @@
-"""The pressure input's steady step without the general path's bookkeeping:
-``Simulator.advance_pressure`` (in place, no Inputs, no state copy) and the facades' lane
+"""The steady steps without the general path's bookkeeping: the pressure input's
+(``Simulator.advance_pressure``) and an internal source's with the inputs held
+(``Simulator.advance_held``), both in place, no Inputs, no state copy, and the facades' lane
 (``SimulatorFacade._lane_step``: no rollback snapshot, no inputs object; checked in a
-subprocess, tests/_lane_facade_checks.py). Both must give the numbers of the general path bit
+subprocess, tests/_lane_facade_checks.py). They must give the numbers of the general path bit
 for bit, take the steady steps, and leave everything untouched where they decline a step
 (docs/performance.md)."""
 
@@ -105,6 +106,46 @@ def test_advance_pressure_declines_and_leaves_the_state_untouched():
     assert cyc.advance_pressure(cyc.initial_state(Inputs(speed=W)), H, p, r) is None
 
 
+def test_advance_held_is_advance_bit_for_bit_and_declines_untouched():
+    """An internal source (the ideal cycle), the periodic solver, the inputs held: in place,
+    the numbers advance + outputs give, over the start transient's Newton steps and the linear
+    grid steps; None and the state untouched off the grid (a new speed), with block motion,
+    for a non-advancing time, and where the kernel fails (a Newton iteration cap of 0)."""
+    sim = Simulator(P, "flexible", "speed", CYCLE, solver="periodic")
+    inp = Inputs(speed=W)
+    a = sim.advance(sim.initial_state(inp), H, inp)
+    b = a.copy()
+    taken = 0
+    for k in range(400):
+        t_end = a.t + H
+        out = sim.advance_held(a, t_end)
+        if out is None:  # (off the grid: the start's adaptive Radau up to the next grid point)
+            a = sim.advance(a, t_end, inp)
+            out = sim.outputs(a, inp)
+        else:
+            taken += 1
+        b = sim.advance(b, t_end, inp)
+        assert np.array_equal(out, sim.outputs(b, inp)) and np.array_equal(a.y, b.y)
+        assert a.t == b.t and a.t_in == b.t_in and a.held == b.held and _same(_arrays(a), _arrays(b))
+    assert taken >= 395, taken
+    c = a.stepper.counters  # (both kinds of grid step: the start transient's Newton ones, then linear)
+    assert 0 < c["newton_steps"] < c["grid_steps"]
+    before = _arrays(a)
+    for t_bad in (a.t, a.t - H, math.nan, math.inf):
+        assert sim.advance_held(a, t_bad) is None
+    moved = sim.advance(a.copy(), a.t + H, Inputs(speed=1.01 * W))  # off the grid at the new speed
+    assert sim.advance_held(moved, moved.t + H) is None
+    shaken = a.copy()
+    shaken.held = shaken.held[:6] + (1.0,) + shaken.held[7:]  # (a block acceleration held)
+    assert sim.advance_held(shaken, a.t + H) is None
+    sim._newton_maxiter = 0  # the kernel fails: declined, its partial writes undone
+    a.stepper.ist[1] = 0  # (out of the linear grid mode: Newton steps)
+    before = _arrays(a)
+    assert sim.advance_held(a, a.t + H) is None and _same(_arrays(a), before)
+    radau = Simulator(P, "flexible", "speed", CYCLE)
+    assert radau.advance_held(radau.initial_state(inp), H) is None
+
+
 def test_the_facades_lane_in_a_process_of_its_own():
     """tests/_lane_facade_checks.py: the lane gives the general path's numbers bit for bit and
     takes the steady steps, also when a master sets every input at every step; it declines
@@ -121,4 +162,4 @@ def test_the_facades_lane_in_a_process_of_its_own():
                          cwd=root, env={**__import__("os").environ, "PYTHONPATH": f"{root / 'fmu_src'}:{root}"},
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
-    assert "5 passed" in run.stdout and "failed" not in run.stdout
+    assert "7 passed" in run.stdout and "failed" not in run.stdout

@@ -252,8 +252,10 @@ class Simulator:
         if input_response not in ("linear", "exact"):
             raise ValueError(f"input_response must be 'linear' or 'exact', got {input_response!r}")
         self.input_response = input_response
-        # whether advance_pressure can take a step at all: the periodic solver, the pressure input
+        # whether advance_pressure / advance_held can take a step at all: the periodic solver with
+        # the pressure input / with an internal pressure source
         self.steps_pressure_in_place = self.source is None and self.solver == "periodic"
+        self.steps_held_in_place = self.source is not None and self.solver == "periodic"
 
     def _choose_solver(self, solver, n_grid):
         if solver not in ("radau", "periodic"):
@@ -805,6 +807,33 @@ class Simulator:
         held = state.held  # (a fixed housing: the frame's components are zeros)
         state.held = (held[0], held[1], pressure, held[3], held[4], pressure_rate) + _ZEROS18
         state.t_in, state.out, state.outputs_for = t0, out, None
+        return out
+
+    def advance_held(self, state: SimState, t_end: float):
+        """In place: ``state`` advanced to ``t_end`` with the inputs of the step that led to it
+        -- the steady step of a run whose inputs do not change (the periodic solver on its grid
+        at the speed of that step, a fixed housing, an internal pressure source) in one kernel
+        call, without an :class:`Inputs` or a copy of the state -- and its outputs returned (the
+        numbers :meth:`advance` + :meth:`outputs` give). None, ``state`` untouched, wherever
+        :meth:`advance` must take the step (another solver or source, off the grid, a speed
+        ramp, block motion, Newton failing, a non-finite output)."""
+        st = state.stepper
+        held = state.held
+        if not (self.steps_held_in_place and st.radau is None and held is not None and held[0] == st.omega
+                and held[3] == 0.0 and held[6:] == _ZEROS18 and st._t < t_end < math.inf):
+            return None
+        orb = self.orbit(st.omega)
+        arrays = (st.ist, st.e, st.Z, st.theta, st.yg)
+        saved = [a.copy() for a in arrays]  # (the kernel writes them as it goes)
+        out = np.empty(len(OUTPUT_NAMES))
+        if _compiled.periodic_advance_out(
+                st.phi_ref + st.omega * (t_end - st.t_ref), st.ist, st.e, st.Z, st.theta, st.yg, orb.table, orb.md,
+                orb._scale, self._newton_tol, self._newton_maxiter, self._switch_tol, self._vol, self._clear, out) != 0:
+            for a, b in zip(arrays, saved):
+                a[...] = b
+            return None
+        state.t_in, state.out = st._t, out  # (held and outputs_for: the same inputs)
+        st._t = t_end
         return out
 
     def _linear_into(self, st, t_end: float, pressure: float, pressure_rate: float):

@@ -55,10 +55,6 @@ class SimulatorFacade(Facade):
     max_communication_step, time_tolerance : float
         A longer doStep is discarded [s]; tolerance of currentCommunicationPoint
         against the FMU's time [s], relative to max(1, |t|).
-    lane_inputs : tuple of str
-        Inputs the library can take as plain values in its steady step
-        (:meth:`lane_advance`): a step after which only these were set (or others to
-        the values of the last step) skips the inputs object and the rollback snapshot.
     """
 
     input_names: Sequence[str] = ()
@@ -68,7 +64,6 @@ class SimulatorFacade(Facade):
     max_communication_step = 1.0
     time_tolerance = 1e-9
     copy_state_on_step = False  # the simulator's advance returns a new state; step() only rebinds
-    lane_inputs: Sequence[str] = ()
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -102,13 +97,16 @@ class SimulatorFacade(Facade):
     def check_inputs(self, inputs: Any) -> Any:
         return self.sim.check_inputs(inputs)
 
-    def lane_advance(self) -> Callable[..., Any] | None:
-        """The library's steady step with this simulator, or None where it can never take one
-        (asked again when the simulator is rebuilt): a callable ``(state, t_end, *values)``
-        that advances ``state`` in place to ``t_end`` with the inputs of the step that led to it
-        but the ``lane_inputs``, whose values are ``values`` (that order), and returns the
-        outputs array (finite: the library guarantees it, the lane does not check), or None
-        with ``state`` untouched where :meth:`advance` must take the step. Default: None."""
+    def lane_advance(self) -> tuple[Callable[..., Any], Sequence[str]] | None:
+        """The library's steady step with this simulator and the inputs it takes as plain
+        values, ``(step, names)``, or None where it can never take one (asked again when the
+        simulator is rebuilt). ``step(state, t_end, *values)`` advances ``state`` in place to
+        ``t_end`` with the inputs of the step that led to it but ``names``, whose values are
+        ``values`` (that order), and returns the outputs array (finite: the library guarantees
+        it, the lane does not check), or None with ``state`` untouched where :meth:`advance`
+        must take the step. A step after which only ``names`` were set (or other inputs to the
+        values of the last step) then skips the inputs object and the rollback snapshot.
+        Default: None."""
         return None
 
     def initialized(self) -> None:
@@ -259,13 +257,12 @@ class SimulatorFacade(Facade):
         self.state = state  # the base class rolls back values and state if a check fails later
         self._publish(out, key)
         self._step_key = key  # the inputs of the step that led to the state (the lane's premise)
-        if (self.lane_inputs and "_lane_names" not in self.__dict__ and self.__dict__.get("_outputs_plain")
-                and not any(self.specs[n].bounded for n in self.lane_inputs)):
-            # (outputs without bounds and lane inputs without bounds: the lane checks neither)
+        if "_lane_names" not in self.__dict__ and self.__dict__.get("_outputs_plain"):
             lane = self.lane_advance()
-            if lane is not None:
-                self._lane_names = frozenset(self.lane_inputs)
-                self._lane_advance, self._lane_reader = lane, values_getter(self.lane_inputs)
+            if lane is not None and not any(self.specs[n].bounded for n in lane[1]):
+                # (outputs without bounds and lane inputs without bounds: the lane checks neither)
+                self._lane_names = frozenset(lane[1])
+                self._lane_advance, self._lane_reader = lane[0], values_getter(lane[1])
                 self._lane_validates = type(self).validate is not Facade.validate  # (else a no-op)
                 self._input_pos = {n: i for i, n in enumerate(self.input_names)}
 
@@ -275,7 +272,7 @@ class SimulatorFacade(Facade):
         return super().do_step(current_time, step_size)
 
     def _lane_step(self, t: float, dt: float) -> bool:
-        """do_step's steady case, all of it: since the last step only ``lane_inputs`` were set
+        """do_step's steady case, all of it: since the last step only the lane's inputs were set
         (through fmi2SetReal, which rejected non-finite values; none of them bounded), or other
         inputs to the values the last step was taken with, the step size and time are valid,
         and the library's step (:meth:`lane_advance`) takes it. It changes the state only when
