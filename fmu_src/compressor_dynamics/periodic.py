@@ -511,7 +511,8 @@ class InputResponse:
         # the tables are written straight into the packed array the kernels take (views of it;
         # a concatenation after the build cost a copy of ~3.6 MB, most of it first touches)
         Ng = orbit.n
-        self._layout(N, Ng, n_out, orbit, atol[FIDX], check_every, i_angle)
+        self._scale = atol[FIDX]
+        self._layout(N, Ng, n_out, orbit, check_every, i_angle)
         # J and, from the same evaluations, the outputs' C = ∂g/∂y and D = ∂g/∂p on the table's
         # angles (the outputs are near-linear in the µm deflections; the kernel interpolates C
         # and D at a step's end angle); the grid's end (2π) for J's interpolation only
@@ -551,7 +552,6 @@ class InputResponse:
                                      vol, clear, self.ON.reshape(Ng * 4, n_out)), (0, 1, 5), md=2)
         self.orbit = orbit
         self.n_out = n_out
-        self._scale = atol[FIDX]
 
     def _pbar(self, phi):
         """The reference cycle's pressure at the angles ``phi`` (flattened): one compiled call."""
@@ -561,14 +561,14 @@ class InputResponse:
         _compiled.source_pressures(phi, _compiled.SRC_CYCLE, self.cons, nowhere, nowhere, out)
         return out
 
-    def _layout(self, N, Ng, n_out, orbit, scale, check_every, i_angle):
+    def _layout(self, N, Ng, n_out, orbit, check_every, i_angle):
         """The packed array ``data`` the kernels take (one flat float array and the int array
         ``meta`` of its counts and offsets, _compiled.LI_*, so that a step unboxes few arrays):
         S, T, C, D, ON as views of it (written by the build), then the orbit's grid, states and
         stage values, the Lagrange basis, the reference cycle's constants, the tolerance scale,
         (Δφ, h, Ω)."""
         shapes = [(N, 3, NF, NF), (N, 3, NF, 3), (N, n_out, NF), (N, n_out), (Ng, 4, n_out)]
-        small = [orbit.phi, orbit.Y, orbit.Z, LAG, self.cons, scale, np.array([self.dphi, self.h, self.omega])]
+        small = [orbit.phi, orbit.Y, orbit.Z, LAG, self.cons, self._scale, np.array([self.dphi, self.h, self.omega])]
         sizes = [math.prod(sh) for sh in shapes] + [a.size for a in small]
         offsets = np.cumsum([0] + sizes)
         self.data = np.empty(offsets[-1])

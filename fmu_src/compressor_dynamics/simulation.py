@@ -556,14 +556,8 @@ class Simulator:
             if st.radau is None and st.omega == inputs.speed and inputs.speed_rate == 0.0 and inputs.fixed_housing:
                 # on the grid, nothing changed: the whole step and its outputs in one kernel call
                 new = state.copy()
-                st = new.stepper
-                orb = self.orbit(st.omega)
-                out = np.empty(len(OUTPUT_NAMES))
-                code = _compiled.periodic_advance_out(
-                    st.phi_ref + st.omega * (t_end - st.t_ref), st.ist, st.e, st.Z, st.theta, st.yg, orb.table, orb.md, orb._scale,
-                    self._newton_tol, self._newton_maxiter, self._switch_tol, self._vol, self._clear, out)
-                if code == 0:  # (2: a non-finite output, 1: Newton failed -- the general path below)
-                    st._t = t_end
+                out = self._grid_step_out(new.stepper, t_end)
+                if out is not None:  # (else the general path below)
                     new.t_in, new.held, new.out, new.outputs_for = state.t, inputs.key(), out, inputs
                     return new
         new = state.copy()
@@ -822,17 +816,28 @@ class Simulator:
         if not (self.steps_held_in_place and st.radau is None and held is not None and held[0] == st.omega
                 and held[3] == 0.0 and held[6:] == _ZEROS18 and st._t < t_end < math.inf):
             return None
-        orb = self.orbit(st.omega)
+        t0 = st._t
         arrays = (st.ist, st.e, st.Z, st.theta, st.yg)
         saved = [a.copy() for a in arrays]  # (the kernel writes them as it goes)
+        out = self._grid_step_out(st, t_end)
+        if out is None:
+            for a, b in zip(arrays, saved):
+                a[...] = b
+            return None
+        state.t_in, state.out = t0, out  # (held and outputs_for: the same inputs)
+        return out
+
+    def _grid_step_out(self, st, t_end: float):
+        """The periodic solver's grid steps of the stepper state ``st`` (on the grid, at its
+        speed, the inputs held) to ``t_end`` and the outputs there, in one kernel call: the
+        outputs, or None where Newton failed or an output is not finite (``st``'s arrays then
+        partly written)."""
+        orb = self.orbit(st.omega)
         out = np.empty(len(OUTPUT_NAMES))
         if _compiled.periodic_advance_out(
                 st.phi_ref + st.omega * (t_end - st.t_ref), st.ist, st.e, st.Z, st.theta, st.yg, orb.table, orb.md,
                 orb._scale, self._newton_tol, self._newton_maxiter, self._switch_tol, self._vol, self._clear, out) != 0:
-            for a, b in zip(arrays, saved):
-                a[...] = b
             return None
-        state.t_in, state.out = st._t, out  # (held and outputs_for: the same inputs)
         st._t = t_end
         return out
 
