@@ -12,20 +12,29 @@ from compressor_dynamics.simulation import OUTPUT_NAMES
 from test_pressure_lane import CYCLE, H, W, _feed  # (the library checks: their input and constants)
 
 
-@pytest.fixture()
-def facades():
-    """Two CompressorDynamics facades in this process (no pythonfmu wrapper), the pressure
-    input, the periodic solver; the second never takes the lane."""
+def _facade(name, source, solver, **reals):
+    """A CompressorDynamics facade in this process (no pythonfmu wrapper), initialised with
+    the pressure source and solver method given and the Real start values ``reals``: (f, vr)."""
     from CompressorDynamics import CompressorDynamics
 
+    f = CompressorDynamics(instance_name=name, resources=None)
+    vr = {v.name: v.value_reference for v in f.vars.values()}
+    f.setup_experiment(0.0)
+    f.enter_initialization_mode()
+    f.set_string([vr["pressure_source"], vr["solver.method"]], [source, solver])
+    if reals:
+        f.set_real([vr[n] for n in reals], list(reals.values()))
+    f.exit_initialization_mode()
+    return f, vr
+
+
+@pytest.fixture()
+def facades():
+    """Two CompressorDynamics facades, the pressure input, the periodic solver; the second
+    never takes the lane."""
+
     def make(lane):
-        f = CompressorDynamics(instance_name="lane" if lane else "general", resources=None)
-        vr = {v.name: v.value_reference for v in f.vars.values()}
-        f.setup_experiment(0.0)
-        f.enter_initialization_mode()
-        f.set_string([vr["pressure_source"], vr["solver.method"]], ["input", "periodic"])
-        f.set_real([vr["speed"], vr["pressure"]], [W, float(CYCLE.pressure(0.0))])
-        f.exit_initialization_mode()
+        f, vr = _facade("lane" if lane else "general", "input", "periodic", speed=W, pressure=float(CYCLE.pressure(0.0)))
         if not lane:
             f._lane_step = lambda t, dt: False
         return (f, vr, _count_lane(f))
@@ -95,14 +104,7 @@ def test_lane_declines_what_only_the_general_path_may_take(facades):
 
 def test_no_lane_where_the_library_can_never_take_it():
     """The adaptive Radau: the facade does not try the lane at every step (lane_advance)."""
-    from CompressorDynamics import CompressorDynamics
-
-    f = CompressorDynamics(instance_name="radau", resources=None)
-    vr = {v.name: v.value_reference for v in f.vars.values()}
-    f.setup_experiment(0.0)
-    f.enter_initialization_mode()
-    f.set_string([vr["pressure_source"], vr["solver.method"]], ["cycle", "radau"])
-    f.exit_initialization_mode()
+    f, vr = _facade("radau", "cycle", "radau")
     for k in range(5):
         assert f.do_step(k * H, H)
     assert "_lane_names" not in f.__dict__ and f.lane_advance() is None
@@ -112,21 +114,8 @@ def test_no_lane_where_the_library_can_never_take_it():
 def test_the_internal_cycles_lane_gives_the_general_paths_numbers(h):
     """An internal pressure source with the periodic solver: the steps after which nothing was
     set (or inputs to the same values) are the lane's (Simulator.advance_held, in place), bit for
-    bit the general path's; an input set to a new value, or a state restored, goes through the
-    general path."""
-    from CompressorDynamics import CompressorDynamics
-
-    def make(name):
-        f = CompressorDynamics(instance_name=name, resources=None)
-        vr = {v.name: v.value_reference for v in f.vars.values()}
-        f.setup_experiment(0.0)
-        f.enter_initialization_mode()
-        f.set_string([vr["pressure_source"], vr["solver.method"]], ["cycle", "periodic"])
-        f.set_real([vr["speed"]], [W])
-        f.exit_initialization_mode()
-        return f, vr
-
-    (lane, vr), (general, _) = make("lane"), make("general")
+    bit the general path's; an input set to a new value goes through the general path."""
+    (lane, vr), (general, _) = (_facade(name, "cycle", "periodic", speed=W) for name in ("lane", "general"))
     calls = _count_lane(lane)
     general._lane_step = lambda t, dt: False
     out_vrs = [vr[n] for n in OUTPUT_NAMES]
