@@ -1,6 +1,6 @@
 """Wall time of the co-simulated system per simulated second (docs/performance.md item 12).
 
-Runs ``python -m harness cosim --system S --stop T --no-plots -q`` (the CLI's defaults: 1e-4 s
+Runs ``python -m compressor_dynamics_harness cosim --system S --stop T --no-plots -q`` (the CLI's defaults: 1e-4 s
 steps, with the Suspension one coupling iteration) for a short and a longer stop time and
 prints the difference per simulated second -- process start, FMU instantiation and
 initialisation cancel out -- with the wall times themselves (best of --repeat each).
@@ -21,7 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def wall(system: str, stop: float, build_dir: Path) -> float:
     with tempfile.TemporaryDirectory(prefix="bench_cosim_") as out:
-        cmd = [sys.executable, "-m", "harness", "cosim", "--system", system, "--stop", str(stop), "--no-plots", "-q",
+        cmd = [sys.executable, "-m", "compressor_dynamics_harness", "cosim", "--system", system, "--stop", str(stop), "--no-plots", "-q",
                "-o", str(Path(out) / "r"), "--build-dir", str(build_dir)]
         t0 = time.perf_counter()
         subprocess.run(cmd, cwd=REPO, check=True, capture_output=True)

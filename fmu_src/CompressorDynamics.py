@@ -172,7 +172,8 @@ class CompressorDynamics(SimulatorFacade):
         elif source == "cycle":
             pressure = gas.IdealCycle(params)
         elif source == "table":
-            pressure = gas.CrankAngleTable.from_csv(v["pressure_table"] or gas.IDEAL_CYCLE_CSV)
+            pressure = gas.CrankAngleTable.from_csv(  # the shipped table: from this instance's resources
+                v["pressure_table"] or gas.data_file(gas.IDEAL_CYCLE_NAME, self.shipped_dir(gas)))
         else:
             raise ValueError(f"pressure_source must be one of {', '.join(map(repr, PRESSURE_SOURCES))}, "
                              f"got {source!r}")

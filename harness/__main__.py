@@ -1,4 +1,4 @@
-"""``python -m harness`` = ``compressor-fmu``."""
+"""``python -m compressor_dynamics_harness`` = ``compressor-fmu``."""
 import sys
 
 from .cli import main

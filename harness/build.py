@@ -11,9 +11,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
 
-from .fmu_build import REPO, build_fmu, fmu_up_to_date
+from .fmu_build import build_fmu, fmu_sources, fmu_up_to_date, library_dir
 
-FMU_SRC = REPO / "fmu_src"
+FMU_SRC = fmu_sources()  # the facade scripts (installed package data, or the checkout's fmu_src/)
+LIBRARY = library_dir()  # the compressor_dynamics package the product FMUs ship
+# what the FMU's importing Python must provide (resources/requirements.txt); numba is
+# optional there: without it the library warns once and runs its numpy path
+REQUIREMENTS = ("numpy", "scipy", "numba  # optional: the compiled kernels (without it ~50x slower)")
 
 
 @dataclass(frozen=True)
@@ -27,10 +31,10 @@ class ProductFmu:
 
 
 PRODUCT_FMUS = (
-    ProductFmu(FMU_SRC / "CompressorDynamics.py", (FMU_SRC / "compressor_dynamics",), ("numpy", "scipy")),
-    ProductFmu(FMU_SRC / "Suspension.py", (FMU_SRC / "compressor_dynamics",), ("numpy", "scipy")),
-    ProductFmu(FMU_SRC / "GasCycle.py", (FMU_SRC / "compressor_dynamics",), ("numpy", "scipy")),
-    ProductFmu(FMU_SRC / "InductionMotor.py", (FMU_SRC / "compressor_dynamics",), ("numpy", "scipy")),
+    ProductFmu(FMU_SRC / "CompressorDynamics.py", (LIBRARY,), REQUIREMENTS),
+    ProductFmu(FMU_SRC / "Suspension.py", (LIBRARY,), REQUIREMENTS),
+    ProductFmu(FMU_SRC / "GasCycle.py", (LIBRARY,), REQUIREMENTS),
+    ProductFmu(FMU_SRC / "InductionMotor.py", (LIBRARY,), REQUIREMENTS),
 )
 
 
@@ -130,7 +134,9 @@ centre (x, y for the journal bearings, y, z for the piston supports).
   (they are also printed on the importer's stderr).
 * `canGetAndSetFMUstate` and `canSerializeFMUstate`: the state is the complete
   simulation state; restoring it reproduces the continuation bit for bit.
-* Requirements: the importing Python needs numpy and scipy (resources/requirements.txt).
+* Requirements: the importing Python needs numpy and scipy, and numba for the compiled
+  kernels (resources/requirements.txt; without numba the FMU warns once and runs ~50x slower,
+  and `solver.method = periodic` is refused with a message naming numba).
 
 """
 

@@ -706,7 +706,7 @@ def coupling_summary(result: CosimResult, t_from: float) -> dict:
 def fmus_of(system: System, build_dir="build", overrides: Optional[dict] = None, log=None) -> dict:
     """FMU path of every component: ``overrides[name]`` or ``<build_dir>/<fmu>.fmu`` (the
     product FMUs are built first when they are missing or out of date)."""
-    from .build import FMU_SRC, build_all
+    from .build import FMU_SRC, LIBRARY, REQUIREMENTS, build_all
     from .fmu_build import build_fmu, fmu_up_to_date
 
     overrides = dict(overrides or {})
@@ -717,7 +717,7 @@ def fmus_of(system: System, build_dir="build", overrides: Optional[dict] = None,
             if c.name in overrides or c.fmu in built or not script.is_file():
                 continue
             # a facade not (yet) among the product FMUs: build it the same way
-            res, reqs = [FMU_SRC / "compressor_dynamics"], ["numpy", "scipy"]
+            res, reqs = [LIBRARY], list(REQUIREMENTS)
             target = Path(build_dir) / f"{c.fmu}.fmu"
             if not fmu_up_to_date(script, res, target, reqs):
                 target = build_fmu(script, Path(build_dir), res, reqs)

@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
-from .fmu_build import REPO
+# the folder the child imports this package from (a checkout's root, or site-packages)
+_IMPORT_ROOT = Path(sys.modules[__package__].__file__).resolve().parents[1]
 
 # the child: run_with_libcosim for N steps of the default experiment's step size
 _CHILD = r"""
@@ -25,7 +26,7 @@ from fmpy import read_model_description
 fmu, steps = sys.argv[1], int(sys.argv[2])
 de = read_model_description(fmu).defaultExperiment
 h = float(de.stepSize) if de is not None and de.stepSize else 1e-3
-from harness.cosim_libcosim import run_with_libcosim
+from compressor_dynamics_harness.cosim_libcosim import run_with_libcosim
 import numpy as np
 res = run_with_libcosim(fmu, h, steps * h, {})
 bad = [k for k, v in res.items() if not np.all(np.isfinite(v))]
@@ -55,7 +56,7 @@ def libcosim_available() -> bool:
 def libcosim_run(fmu: Path, steps: int = 20, timeout: float = 300.0) -> tuple[bool, str]:
     """Run ``fmu`` for ``steps`` steps under libcosim in a child process: (ok, message)."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    env["PYTHONPATH"] = os.pathsep.join([str(_IMPORT_ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
     try:
         r = subprocess.run([sys.executable, "-c", _CHILD, str(fmu), str(int(steps))], capture_output=True,
                            text=True, timeout=timeout, env=env)

@@ -2,7 +2,7 @@
 
 Nothing here imports the library's kinematics or model code: rotation matrices, body
 positions, bearing displacements and the rigid slider-crank are written out again from
-the conventions of PARAMETERS.md and the coordinate table of flexible.py's docstring:
+the conventions of docs/parameters.md and the coordinate table of flexible.py's docstring:
 
     q = [x, y, a, b, φ, ψc, xp, yp, zp, θ, ψp]
     A_r = Rx(a) Ry(b) Rz(φ);  A_c = Ry(θ) Rz(ψc);  A_p = Ry(θ) Rz(ψp)

@@ -1,6 +1,6 @@
 """Physics outcomes of the core library: Table 3, energy, rigid limit, drive modes, convergence.
 
-Reference figures: the paper's Table 3 and PARAMETERS.md (an independent derivation).
+Reference figures: the paper's Table 3 and docs/parameters.md (an independent derivation).
 The flexible runs are shared between tests through module-scoped fixtures.
 """
 
@@ -40,7 +40,7 @@ def test_pinned_rms_loads_match_table3_within_2_5_percent(pinned_run):
 
 
 def test_pinned_matches_independent_derivation(pinned_run):
-    # PARAMETERS.md, "Independent figures for the default preset" (4 significant digits).
+    # docs/parameters.md, "Independent figures for the default preset" (4 significant digits).
     ref = {"primary": 376.2, "secondary": 144.6, "eccentric": 233.4, "piston_skirt": 16.36, "piston_top": 15.10}
     for b, r in ref.items():
         assert rel(pinned_run.summary["rms_load_N"][b], r) < 6e-4, b
@@ -55,7 +55,7 @@ def test_pinned_energy_shaft_work_equals_gas_work_to_1e6():
     tau = pinned.solve_pinned(P, phi, src.pressure(phi)).torque
     shaft = np.trapezoid(tau, phi)
     assert rel(shaft, src.work_per_cycle()) < 1e-6
-    assert rel(shaft, 2.9587) < 5e-5  # PARAMETERS.md
+    assert rel(shaft, 2.9587) < 5e-5  # docs/parameters.md
 
 
 def test_pinned_torque_is_linear_in_crank_acceleration():
@@ -103,7 +103,7 @@ def test_flexible_energy_shaft_work_equals_gas_work_plus_bearing_dissipation(fle
     w = steady.work_per_cycle(flexible_run, P)
     assert w["bearing_dissipation_J"] > 0
     assert rel(w["shaft_J"], w["gas_J"] + w["bearing_dissipation_J"]) < 1e-3
-    # PARAMETERS.md: shaft 2.9663 = gas 2.9463 + dissipation 0.0199
+    # docs/parameters.md: shaft 2.9663 = gas 2.9463 + dissipation 0.0199
     assert rel(w["bearing_dissipation_J"], 0.0199) < 0.01
 
 

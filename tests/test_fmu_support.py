@@ -21,7 +21,7 @@ from fmpy.validation import validate_fmu
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-from harness.fmu_build import build_fmu, fmu_up_to_date  # noqa: E402
+from compressor_dynamics_harness.fmu_build import build_fmu, fmu_up_to_date, shipped_as  # noqa: E402
 from _fmi import Instance as _Instance  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
 from _fmi import expect_failure as _expect_failure  # noqa: E402
 
@@ -92,7 +92,7 @@ def test_model_description_is_complete(toy_fmu):
     with zipfile.ZipFile(toy_fmu) as z:
         root = ET.fromstring(z.read("modelDescription.xml"))
         assert z.read("resources/requirements.txt").decode() == "numpy\n"
-        assert "resources/fmu_support/facade.py" in z.namelist()
+        assert f"resources/{shipped_as(toy_fmu)['fmu_support']}/facade.py" in z.namelist()
     cs = root.find("CoSimulation")
     assert cs.get("canGetAndSetFMUstate") == "true" and cs.get("canSerializeFMUstate") == "true"
     units = {u.get("name"): u.find("BaseUnit").attrib for u in root.iter("Unit")}
@@ -351,7 +351,8 @@ def test_the_process_exits_cleanly_after_several_fmu_copies(toy_fmu):
             inst.terminate()
             inst.freeInstance()
             shutil.rmtree(where)  # (a loaded copy stays mapped)
-        facade = sys.modules["fmu_support.facade"]  # (the FMUs' copy)
+        facade, = [m for n, m in sys.modules.items()  # (the FMUs' copy, under its content name)
+                   if n.startswith("fmu_support_") and n.endswith(".facade")]
         binaries = list(facade._PYTHONFMU_BINARIES)
         assert len(binaries) == 4 and all(b.endswith(".so") for b in binaries), binaries
         assert registered.count("_release_pythonfmu_states") == 1, registered  # (one hook for all of them)
@@ -384,16 +385,27 @@ def test_failing_physics_step_is_discarded_and_rolled_back(toy_fmu):
     inst.close()
 
 
-def test_same_script_name_with_other_code_is_reported(toy_fmu, tmp_path):
-    Instance(toy_fmu, "first").close()  # make sure the session's ToyOscillator is loaded
+def test_same_script_name_with_other_code_runs_its_own_code(toy_fmu, tmp_path):
+    """Two builds of the script ToyOscillator.py, the second with a spring law of twice the
+    stiffness, loaded in one process: each FMU runs the code it ships (content-named
+    modules), so the second with stiffness k gives the first's numbers with stiffness 2 k."""
     script = tmp_path / "src" / "ToyOscillator.py"
     script.parent.mkdir()
-    script.write_text(TOY.read_text() + "\n# a different version\n")
+    law = "(f - k * y[0] - c * y[1]) / m"
+    assert law in TOY.read_text()
+    script.write_text(TOY.read_text().replace(law, "(f - 2.0 * k * y[0] - c * y[1]) / m"))
+    first = Instance(toy_fmu, "first")
+    first.init(stiffness=200.0)
     other = Instance(build_fmu(script, tmp_path / "out", [], ["numpy"]), "other")
-    other.init()  # log messages queued at instantiation are delivered with the next call
-    assert any(m[0] == 1 and "module 'ToyOscillator' of this FMU differs" in m[2]
-               for m in other.messages)
-    other.close()
+    other.init(stiffness=100.0)
+    a, b = first.run(0.0, 50), other.run(0.0, 50)
+    assert np.abs(a[:, 0]).max() > 0.05  # (it oscillates)
+    assert np.array_equal(a, b)
+    plain = Instance(toy_fmu, "plain")  # and the first build is still the original law
+    plain.init(stiffness=100.0)
+    assert not np.allclose(plain.run(0.0, 50), b, atol=1e-3)
+    for inst in (first, other, plain):
+        inst.close()
 
 
 # ---------------------------------------------------------------------- build + libcosim
@@ -414,7 +426,7 @@ def test_fmu_up_to_date(toy_fmu, gain_script, gain_fmu, tmp_path):
 
 
 def test_libcosim_gives_same_outputs_as_fmpy(toy_fmu):
-    from harness.cosim_libcosim import run_with_libcosim
+    from compressor_dynamics_harness.cosim_libcosim import run_with_libcosim
 
     start = {"mass": 2.0, "damping": 0.3}
     lib = run_with_libcosim(toy_fmu, 0.01, 0.5, start, {"F": lambda t: 1.0 + t})

@@ -157,7 +157,7 @@ def test_scalar_and_array_agree_and_keep_types():
 def test_work_per_cycle_default_preset():
     w = CYC.work_per_cycle()
     assert w == pytest.approx(textbook_work(PS, PD, N, G.vc, G.vmax), rel=1e-12)
-    assert w == pytest.approx(2.9587, rel=1e-3)  # PARAMETERS.md: shaft = gas = 2.9587 J
+    assert w == pytest.approx(2.9587, rel=1e-3)  # docs/parameters.md: shaft = gas = 2.9587 J
     assert w == pytest.approx(2.958685, rel=1e-6)  # what this implementation gives
     # numerical integration of the actual p(φ) dV(φ)
     assert gas.gas_work_per_cycle(P, CYC) == pytest.approx(w, rel=1e-6)

@@ -27,8 +27,8 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
         sys.path.insert(0, _p)
 from compressor_dynamics import motor, parameters  # noqa: E402
 from compressor_dynamics.stepping import StepFailure  # noqa: E402
-from harness.build import PRODUCT_FMUS  # noqa: E402
-from harness.fmu_build import build_fmu  # noqa: E402
+from compressor_dynamics_harness.build import PRODUCT_FMUS, REQUIREMENTS  # noqa: E402
+from compressor_dynamics_harness.fmu_build import build_fmu, shipped_as  # noqa: E402
 from _fmi import expect_failure  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
 from _fmi import Instance as _Instance  # noqa: E402
 
@@ -303,8 +303,8 @@ def test_fmpy_validate_is_clean(fmu):
 def test_model_description_units_descriptions_bounds(fmu):
     with zipfile.ZipFile(fmu) as z:
         root = ET.fromstring(z.read("modelDescription.xml"))
-        assert z.read("resources/requirements.txt").decode() == "numpy\nscipy\n"
-        assert "resources/compressor_dynamics/motor.py" in z.namelist()
+        assert z.read("resources/requirements.txt").decode() == "".join(f"{r}\n" for r in REQUIREMENTS)
+        assert f"resources/{shipped_as(fmu)['compressor_dynamics']}/motor.py" in z.namelist()
     assert root.find("CoSimulation").get("modelIdentifier") == "InductionMotor"
     assert root.find("DefaultExperiment").attrib == {"startTime": "0.0", "stopTime": "1.0", "stepSize": "0.0001"}
     svs = {sv.get("name"): sv for sv in root.find("ModelVariables")}

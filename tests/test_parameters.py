@@ -1,6 +1,6 @@
-"""Parameters: the presets against PARAMETERS.md, files, validation, immutability.
+"""Parameters: the presets against docs/parameters.md, files, validation, immutability.
 
-The expected values are typed here from PARAMETERS.md (Tables 1 and 2 as decoded, and
+The expected values are typed here from docs/parameters.md (Tables 1 and 2 as decoded, and
 "The kurka2012 preset"), in the form printed there.
 """
 
@@ -19,7 +19,7 @@ from compressor_dynamics.parameters import from_flat, load, preset, save
 
 
 def eq(actual, expected):
-    """Equal to PARAMETERS.md's value (to the last bit of the product it is written as)."""
+    """Equal to docs/parameters.md's value (to the last bit of the product it is written as)."""
     np.testing.assert_allclose(np.asarray(actual, dtype=float), np.asarray(expected, dtype=float), rtol=1e-15, atol=0)
 
 
@@ -71,7 +71,7 @@ def test_preset_table1_and_conditions(name):
     eq(p.gravity, 9.81)
     for b, c in CLEARANCE.items():
         eq(p.bearings[b].clearance, c)
-    # derived figures of PARAMETERS.md
+    # derived figures of docs/parameters.md
     assert p.crank_radius == pytest.approx(0.0105)
     assert p.rod.length == pytest.approx(0.0384)
     assert p.cylinder.area == pytest.approx(math.pi * 0.0261**2 / 4)

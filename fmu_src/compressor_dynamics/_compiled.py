@@ -25,62 +25,76 @@ def available() -> bool:
 
 
 def _cache_dir() -> str:
-    """Where compiled kernels are kept: $COMPRESSOR_DYNAMICS_CACHE, else the user cache."""
+    """Where compiled kernels are kept: $COMPRESSOR_DYNAMICS_CACHE, else
+    $NUMBA_CACHE_DIR/compressor_dynamics, else the user cache."""
     import os
 
     d = os.environ.get("COMPRESSOR_DYNAMICS_CACHE")
+    if not d and os.environ.get("NUMBA_CACHE_DIR"):
+        d = os.path.join(os.environ["NUMBA_CACHE_DIR"], "compressor_dynamics")
     if not d:
         base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
         d = os.path.join(base, "compressor_dynamics", "numba")
     return d
 
 
-def _install_content_cache_locator() -> None:
-    """Key numba's on-disk cache by this file's content, not its path.
+def _install_content_cache_locator() -> str:
+    """Key numba's on-disk cache by this file's content and module name, not its path.
 
     An FMU is unpacked into a fresh folder at every instantiation, so numba's default
-    cache (next to the source, keyed by its path) would miss every time and pay the JIT
-    (~10 s). This locator puts the cache in a per-user folder named by the source's hash:
-    any copy of the same source finds it. Uses numba's cache-locator hook; if that
-    internal interface is missing, numba's default caching applies.
+    cache (next to the source, keyed by its path) would miss every time and pay the JIT.
+    This locator puts the cache in a per-user folder named by a hash of the source and of
+    this module's name: any copy of the same source under the same name finds it (an FMU
+    ships the library as ``compressor_dynamics_<content hash>``, harness.fmu_build). The
+    name is part of the key because a cached kernel re-imports its module by name when
+    it is loaded: an FMU's copy must not load entries compiled for the host's library.
+    The source stamp is the hash too, so a copy whose folder was deleted since it was
+    imported (fmpy removes an FMU's extraction folder) still compiles into the cache.
+    Uses numba's cache-locator hook; if that internal interface is missing, numba's
+    default caching applies. Returns the cache folder.
     """
     import hashlib
     import os
 
-    try:
-        from numba.core import caching
-    except ImportError:  # pragma: no cover
-        return
-
     here = os.path.abspath(__file__)
-    sha = hashlib.sha256()
+    sha = hashlib.sha256(__name__.encode() + b"\0")
     # the kernels also freeze stepping.py's Radau coefficients: both files key the cache
     for name in (here, os.path.join(os.path.dirname(here), "stepping.py")):
         with open(name, "rb") as fh:
             sha.update(fh.read())
     digest = sha.hexdigest()[:20]
+    cache_path = os.path.join(_cache_dir(), f"kernels-{digest}-numba{numba.__version__}")
+    try:
+        from numba.core import caching
+    except ImportError:  # pragma: no cover
+        return cache_path
 
-    class _ContentCacheLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
+    class _ContentCacheLocator(caching._CacheLocator):
+        _file = here  # each copy of this module (host library, FMUs) installs its own
+
         def __init__(self, py_func, py_file):
-            self._py_file = py_file
             self._lineno = py_func.__code__.co_firstlineno
-            self._cache_path = os.path.join(_cache_dir(), f"kernels-{digest}-numba{numba.__version__}")
 
         def get_cache_path(self):
-            return self._cache_path
+            return cache_path
+
+        def get_source_stamp(self):
+            return digest
+
+        def get_disambiguator(self):
+            return str(self._lineno)
 
         @classmethod
         def from_function(cls, py_func, py_file):
-            if os.path.abspath(py_file) != here:
-                return None
-            return super().from_function(py_func, py_file)
+            return cls(py_func, py_file) if os.path.abspath(py_file) == here else None
 
     try:
         classes = caching.CacheImpl._locator_classes
-        if not any(c.__name__ == "_ContentCacheLocator" for c in classes):
+        if not any(getattr(c, "_file", None) == here for c in classes):
             classes.insert(0, _ContentCacheLocator)
     except AttributeError:  # pragma: no cover - numba changed its internals
         pass
+    return cache_path
 
 
 NQ = 11
@@ -141,8 +155,7 @@ def pack(params, laws=None):
     return inert, pts, K, C, scal
 
 
-if numba is not None:
-    _install_content_cache_locator()
+CACHE_PATH = _install_content_cache_locator() if numba is not None else None
 
 
 class CompiledStepperState:

@@ -40,6 +40,8 @@ __all__ = [
     "gas_work_per_cycle",
     "DATA_DIR",
     "IDEAL_CYCLE_CSV",
+    "IDEAL_CYCLE_NAME",
+    "data_file",
     "CSV_HEADER",
     "MAX_PRESSURE",
 ]
@@ -54,10 +56,19 @@ CSV_HEADER = ("crank_angle_deg", "pressure_Pa")
 """The two columns of a pressure table file, in this order."""
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
-"""Data files shipped with the package."""
+"""Data files shipped with the package (where this module was imported from)."""
 
-IDEAL_CYCLE_CSV = DATA_DIR / "ideal_cycle_kurka2012.csv"
+IDEAL_CYCLE_NAME = "ideal_cycle_kurka2012.csv"
+IDEAL_CYCLE_CSV = DATA_DIR / IDEAL_CYCLE_NAME
 """The ideal cycle of the ``kurka2012`` preset, 0..360° in 1° steps (from :meth:`IdealCycle.to_table`)."""
+
+
+def data_file(name: str, package_dir=None) -> Path:
+    """The shipped data file ``name``: in ``package_dir`` (a folder holding a copy of this
+    package, e.g. an FMU instance's own ``resources/<package>``; an FMU finds its data
+    there at every instantiation, not in the folder the module was first imported from,
+    which may be gone), else in :data:`DATA_DIR`."""
+    return (Path(package_dir) / "data" if package_dir is not None else DATA_DIR) / name
 
 
 class PressureSource:

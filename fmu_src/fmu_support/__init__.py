@@ -1,9 +1,8 @@
 """Shared infrastructure of the project's pythonfmu FMU facades.
 
-Ship this package in every FMU's resources (``harness.fmu_build.build_fmu``
-does it); pythonfmu puts ``<fmu>/resources`` first on ``sys.path`` at
-instantiation, so ``import fmu_support`` resolves there unless the process
-already imported a copy.
+Shipped in every FMU's resources by ``compressor_dynamics_harness.fmu_build.build_fmu``
+under a content-derived name (``fmu_support_<hash>``, the facade's imports renamed to
+match), so that each FMU runs its own copy whatever the process imported before.
 """
 from pythonfmu.default_experiment import DefaultExperiment
 

@@ -10,7 +10,9 @@ with :meth:`Facade.declare` and implements :meth:`Facade.initialize` and
 * guarded FMI callbacks: no Python exception reaches pythonfmu unannounced,
   the message is logged in ``logStatusError`` and the state is left as it
   was before the failing call,
-* a requirements check at instantiation.
+* a requirements check at instantiation,
+* the FMU's own shipped code and data (:meth:`Facade.shipped_dir`), whatever the
+  process imported before (harness.fmu_build ships it under content-derived names).
 """
 from __future__ import annotations
 
@@ -41,8 +43,10 @@ INSTANTIATED, INITIALIZING, STEPPING, TERMINATED = (
     "instantiated", "initialization mode", "step mode", "terminated")
 
 
-# module name -> (sources digest, resources folder) of the first FMU that loaded it
-_LOADED_CODE: Dict[str, tuple] = {}
+# shipped module name -> digest of the sources of the first FMU that loaded it
+_LOADED_CODE: Dict[str, str] = {}
+# optional requirements found missing (warned about once per process)
+_OPTIONAL_SEEN: set = set()
 
 
 def values_getter(names: Sequence[str]) -> Callable[[dict], tuple]:
@@ -167,8 +171,8 @@ class Facade(Fmi2Slave):
         self._dirty = None  # names set since the last step's check (None: check them all)
         self._last_real_set = None  # (phase, value references, names) of the last fmi2SetReal plan
         if self.resources:
+            self._adopt_shipped_code(Path(self.resources))
             self._check_requirements(Path(self.resources))
-            self._warn_shared_code(Path(self.resources))
             _guard_pythonfmu_exit(Path(self.resources))
 
     # ------------------------------------------------------------------ declaration
@@ -512,13 +516,16 @@ class Facade(Fmi2Slave):
         """Import every module listed in resources/requirements.txt.
 
         Raises ImportError naming the module; pythonfmu then fails
-        fmi2Instantiate and logs the message (fmi2Fatal).
+        fmi2Instantiate and logs the message (fmi2Fatal). A line whose comment
+        says ``optional`` (e.g. ``numba  # optional: ...``) only logs a warning:
+        the code runs without it (more slowly).
         """
         req = resources / "requirements.txt"
         if not req.is_file():
             return
-        for line in req.read_text().splitlines():
-            line = line.split("#")[0].strip()
+        for raw in req.read_text().splitlines():
+            line, _, comment = raw.partition("#")
+            line = line.strip()
             if not line or line.startswith("-"):
                 continue
             dist = re.split(r"[\s<>=!~;\[@]", line, maxsplit=1)[0]
@@ -526,22 +533,51 @@ class Facade(Fmi2Slave):
             try:
                 importlib.import_module(module)
             except ImportError as exc:
+                if "optional" in comment:
+                    if module not in _OPTIONAL_SEEN:  # once per process
+                        _OPTIONAL_SEEN.add(module)
+                        self.log(f"optional Python module {module!r} cannot be imported in {sys.executable} "
+                                 f"({exc}); running without it ({comment.strip()}); pip install {line}",
+                                 Fmi2Status.warning)
+                    continue
                 raise ImportError(
                     f"{type(self).__name__}: required Python module {module!r} "
                     f"(requirements.txt: {line!r}) cannot be imported in {sys.executable}: "
                     f"{exc}. Install the FMU's requirements into the importing Python: "
                     f"pip install -r {req}") from None
 
-    def _warn_shared_code(self, resources: Path) -> None:
-        # All pythonfmu FMUs of a process share one interpreter: a module name
-        # (script or shipped package) imported by a first FMU is reused by every
-        # later one. Warn when a later FMU was built from different sources.
+    # ------------------------------------------------------------------ the shipped code
+    def _adopt_shipped_code(self, resources: Path) -> None:
+        """Make the packages this FMU ships resolve to this instance's own copy.
+
+        harness.fmu_build ships each package under a name derived from its content
+        (``compressor_dynamics_<hash>``), so a module of that name already imported in
+        this process (by an earlier instance, from its own extraction folder) has the
+        same code. But that folder may be gone (fmpy deletes it after a run): the
+        package's ``__path__``, where its not yet imported submodules are found, is
+        pointed at this instance's copy first (folders that no longer exist dropped).
+        Data files are found through :meth:`shipped_dir`, from this instance's
+        resources, never from module state."""
         try:
-            modules = json.loads((resources / "fmu_build.json").read_text())["modules_sha256"]
+            modules = json.loads((resources / "fmu_build.json").read_text())["modules"]
         except (OSError, ValueError, KeyError):
-            return  # not built by harness.fmu_build (e.g. the builder's own instantiation)
-        for name, digest in modules.items():
-            first = _LOADED_CODE.setdefault(name, (digest, resources))
-            if first[0] != digest:
-                self.log(f"module {name!r} of this FMU differs from the one already loaded "
-                         f"in this process from {first[1]}; that one is used", Fmi2Status.warning)
+            return  # not built by compressor_dynamics_harness.fmu_build (e.g. the builder's own instantiation)
+        for original, entry in modules.items():
+            name, digest = entry["shipped_as"], entry["sha256"]
+            first = _LOADED_CODE.setdefault(name, digest)
+            if first != digest:  # a hand-edited FMU that kept the name: its code does not run
+                self.log(f"module {name!r} ({original}) of this FMU differs from the one of the same name "
+                         f"already loaded in this process; that one is used", Fmi2Status.warning)
+            module, mine = sys.modules.get(name), resources / name
+            path = getattr(module, "__path__", None)
+            if path is not None and mine.is_dir():
+                path[:] = [str(mine)] + [p for p in path if p != str(mine) and os.path.isdir(p)]
+
+    def shipped_dir(self, module) -> Optional[Path]:
+        """The folder of ``module``'s top-level package in this instance's resources
+        (``<resources>/compressor_dynamics_<hash>``); None where the package is not
+        shipped there (a facade instantiated outside an FMU, e.g. from the source tree)."""
+        if not self.resources:
+            return None
+        folder = Path(self.resources) / module.__name__.partition(".")[0]
+        return folder if folder.is_dir() else None
