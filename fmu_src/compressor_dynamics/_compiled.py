@@ -16,8 +16,13 @@ try:  # numba is optional: without it the numpy path is used
     import numba
     from numba import njit, types
     from numba.extending import overload
-except ImportError:  # pragma: no cover - exercised where numba is missing
+except ImportError as _exc:  # exercised where numba is missing (tests/test_packaging.py)
+    import warnings
+
     numba = None
+    warnings.warn(f"{__name__.partition('.')[0]}: numba cannot be imported ({_exc}): the compiled kernels are "
+                  f"off and the numpy path runs (about 50x slower; solver 'periodic' needs numba). "
+                  f"pip install numba", RuntimeWarning, stacklevel=2)
 
 
 def available() -> bool:
@@ -156,6 +161,43 @@ def pack(params, laws=None):
 
 
 CACHE_PATH = _install_content_cache_locator() if numba is not None else None
+
+# The first compile of this module's kernels (a cache miss) prints one line: a first run
+# on a machine, or after the kernels' sources changed, spends this once (docs/performance.md
+# item 17 has the figures); every later process loads the kernels from CACHE_PATH.
+COMPILE_NOTICE = ("{package}: compiling the numba kernels this run needs, once (later runs load them from "
+                  "{cache}); this takes roughly 1-3 minutes")
+
+
+def _announce_first_compile() -> None:
+    """One line on stderr when numba starts compiling a kernel of this module (cache miss)."""
+    import sys
+
+    from numba.core import event
+
+    class _FirstCompile(event.Listener):
+        said = False
+
+        def on_start(self, ev):
+            if self.said:
+                return
+            func = getattr(ev.data.get("dispatcher"), "py_func", None)
+            if getattr(func, "__module__", None) == __name__:
+                self.said = True
+                print(COMPILE_NOTICE.format(package=__name__.partition(".")[0], cache=CACHE_PATH),
+                      file=sys.stderr, flush=True)
+
+        def on_end(self, ev):
+            pass
+
+    event.register("numba:compile", _FirstCompile())
+
+
+if numba is not None:
+    try:
+        _announce_first_compile()
+    except (ImportError, AttributeError):  # pragma: no cover - numba changed its event API
+        pass
 
 
 class CompiledStepperState:

@@ -3,7 +3,7 @@
 A :class:`PressureSource` maps the crank angle φ [rad] to the absolute cylinder
 pressure p [Pa]. Three sources are provided:
 
-* :class:`IdealCycle` -- the ideal refrigeration cycle of PARAMETERS.md (re-expansion
+* :class:`IdealCycle` -- the ideal refrigeration cycle of docs/parameters.md (re-expansion
   of the clearance gas, suction, polytropic compression, discharge), evaluated
   exactly from the rigid-mechanism piston position at each crank angle;
 * :class:`CrankAngleTable` -- a measured or computed pressure curve, one cycle over
@@ -120,7 +120,7 @@ def _polytropic_integral(p_a: float, v_a: float, v_b: float, n: float) -> float:
 
 
 class IdealCycle(PressureSource):
-    """The ideal refrigeration cycle of PARAMETERS.md, on the rigid mechanism.
+    """The ideal refrigeration cycle of docs/parameters.md, on the rigid mechanism.
 
     With the cylinder volume V(φ) of the rigid (pinned) slider-crank, the clearance
     volume V_c = clearance_fraction · A · stroke and V_max = V_c + A · stroke:

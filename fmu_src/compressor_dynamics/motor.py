@@ -209,7 +209,7 @@ def _check(info: MotorInfo, value) -> float:
 
 
 _W60 = 2.0 * math.pi * 60.0
-# The compressor's mean shaft load at the paper's conditions (PARAMETERS.md, flexible model,
+# The compressor's mean shaft load at the paper's conditions (docs/parameters.md, flexible model,
 # 3261 rpm) and the speed the motor must reach under it.
 COMPRESSOR_MEAN_LOAD = 0.4721  # N m
 DESIGN_SPEED_RPM = 3261.0

@@ -236,7 +236,7 @@ class Cylinder:
 
 @dataclass(frozen=True)
 class GasCycle:
-    """Ideal refrigeration cycle (PARAMETERS.md): re-expansion, suction, polytropic compression, discharge.
+    """Ideal refrigeration cycle (docs/parameters.md): re-expansion, suction, polytropic compression, discharge.
 
     suction_pressure p_s [Pa], discharge_pressure p_d [Pa] (absolute),
     polytropic_exponent n [1], clearance_fraction: clearance volume / swept volume [1].
@@ -515,7 +515,7 @@ def from_flat(flat: dict) -> CompressorParams:
 
 
 # --------------------------------------------------------------------------------------------
-# Presets (PARAMETERS.md, "The kurka2012 preset").
+# Presets (docs/parameters.md, "The kurka2012 preset").
 
 
 def _journal(k, c, clearance, name):
@@ -576,7 +576,7 @@ PRESETS = {
     "kurka2012-as-printed": lambda: _kurka2012(-0.020),
     "kurka2012-static": lambda: _static_set(_kurka2012(-0.0020)),
 }
-"""Named parameter sets. ``kurka2012`` is the project's default (PARAMETERS.md)."""
+"""Named parameter sets. ``kurka2012`` is the project's default (docs/parameters.md)."""
 
 DEFAULT_PRESET = "kurka2012"
 

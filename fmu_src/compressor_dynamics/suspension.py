@@ -65,7 +65,7 @@ __all__ = [
 ]
 
 _AXES = "xyz"
-_MOVING_MASS_KURKA2012 = 0.945 + 0.029 + 0.045  # rotor + rod + piston [kg], PARAMETERS.md Table 1
+_MOVING_MASS_KURKA2012 = 0.945 + 0.029 + 0.045  # rotor + rod + piston [kg], docs/parameters.md Table 1
 
 
 def _skew(v) -> np.ndarray:

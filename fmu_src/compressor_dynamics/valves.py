@@ -63,7 +63,7 @@ __all__ = [
 
 MODELS = ("ideal", "valves")
 R134A_GAS_CONSTANT = 81.49  # J/(kg K): 8.314462618 / 0.10203 kg/mol
-R134A_GAMMA = 1.12  # cp/cv of R134a vapour near the suction state (the ideal cycle's n, PARAMETERS.md)
+R134A_GAMMA = 1.12  # cp/cv of R134a vapour near the suction state (the ideal cycle's n, docs/parameters.md)
 # Below this pressure drop ratio 1 - p_down/p_up the nozzle law is replaced by its secant
 # (linear in Δp): the exact law has an infinite slope at Δp = 0, which the Newton
 # iterations of an implicit integrator cannot follow. 1e-3 of 114.8 kPa is 115 Pa.
