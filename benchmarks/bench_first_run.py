@@ -70,13 +70,15 @@ def measure(cmd: list, cache: Path, cwd=None) -> dict:
     line = next((ln for ln in r.stderr.splitlines() if ln.startswith("COMPILES ")), "COMPILES []")
     compiles = json.loads(line[len("COMPILES "):])
     return {"wall": wall, "compile": sum(c[1] for c in compiles), "n": len(compiles),
+            "distinct": len({c[0] for c in compiles}),
             "slowest": sorted(compiles, key=lambda c: -c[1])[:3],
             "notices": sum("compiling the numba kernels" in ln for ln in r.stderr.splitlines())}
 
 
 def report(name: str, cold: dict, warm: dict) -> None:
     slow = ", ".join(f"{n} {t:.0f} s" for n, t in cold["slowest"])
-    print(f"{name}: cold {cold['wall']:.1f} s ({cold['n']} kernels compiled in {cold['compile']:.1f} s; "
+    print(f"{name}: cold {cold['wall']:.1f} s ({cold['n']} compiles of {cold['distinct']} kernels in "
+          f"{cold['compile']:.1f} s; "
           f"slowest {slow}; {cold['notices']} notice line(s)), warm {warm['wall']:.1f} s "
           f"({warm['n']} compiled, {warm['notices']} notices)", flush=True)
 

@@ -166,7 +166,7 @@ CACHE_PATH = _install_content_cache_locator() if numba is not None else None
 # on a machine, or after the kernels' sources changed, spends this once (docs/performance.md
 # item 17 has the figures); every later process loads the kernels from CACHE_PATH.
 COMPILE_NOTICE = ("{package}: compiling the numba kernels this run needs, once (later runs load them from "
-                  "{cache}); this takes roughly 1-3 minutes")
+                  "{cache}); this takes roughly 1-3 minutes on an idle machine, longer on a busy one")
 
 
 def _announce_first_compile() -> None:
