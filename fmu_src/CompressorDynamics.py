@@ -127,9 +127,9 @@ class CompressorDynamics(SimulatorFacade):
           "mechanism model: 'flexible' (11 DOF, bearings as springs/dampers) or 'pinned' (rigid joints)")
         d("drive", "parameter", "speed", None,
           "'speed': the speed input is imposed; 'torque': the torque input drives the shaft")
-        d("pressure_source", "parameter", "input", None,
-          "cylinder pressure from: 'input' (the pressure input), 'table' (pressure_table), "
-          "'cycle' (the ideal refrigeration cycle of the cycle.* parameters)")
+        d("pressure_source", "parameter", "cycle", None,
+          "cylinder pressure from: 'cycle' (default: the ideal refrigeration cycle of the cycle.* parameters), "
+          "'input' (the pressure input: set it to 'input' when a gas model feeds it), 'table' (pressure_table)")
         d("pressure_table", "parameter", "", None,
           "CSV file crank_angle_deg,pressure_Pa (absolute Pa, one cycle, periodic) used when "
           "pressure_source = table; empty = the shipped kurka2012 ideal-cycle table")

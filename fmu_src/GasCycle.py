@@ -2,16 +2,21 @@
 
 A thin facade over ``compressor_dynamics.valves``: the ideal refrigeration cycle as a
 function of volume and direction (``model = ideal``) or the cylinder control volume with
-reed valves (``model = valves``, default). Inputs ``cylinder.volume`` [m3] and
-``cylinder.volume_rate`` [m3/s] (from CompressorDynamics: ``cylinder.volume`` and
--A ``piston.velocity``, A = pi D^2/4), extrapolated linearly over each step; output
-``cylinder.pressure`` [Pa] for CompressorDynamics' ``pressure`` input. See docs/gascycle.md.
+reed valves (``model = valves``, default). The volume comes from the inputs
+``cylinder.volume`` [m3] and ``cylinder.volume_rate`` [m3/s] (``volume_source = input``;
+from CompressorDynamics: ``cylinder.volume`` and -A ``piston.velocity``, A = pi D^2/4),
+extrapolated linearly over each step, or, by default (``volume_source = crank``), from the
+kurka2012 slider-crank turning at ``crank.speed`` (the stand-alone run: the gas on a moving
+piston, sampled at each step's start as a master would). Output ``cylinder.pressure`` [Pa]
+for CompressorDynamics' ``pressure`` input. See docs/gascycle.md.
 """
 from __future__ import annotations
 
 import dataclasses
 
-from compressor_dynamics import parameters, valves
+import math
+
+from compressor_dynamics import kinematics, parameters, valves
 from compressor_dynamics.stepping import StepFailure
 from fmu_support import DefaultExperiment, SimulatorFacade
 
@@ -47,6 +52,7 @@ INPUTS = (
      "dV/dt at the start of the step = -(pi D^2/4) x CompressorDynamics output piston.velocity"),
 )
 INPUT_NAMES = tuple(i[0] for i in INPUTS)
+VOLUME_SOURCES = ("crank", "input")
 
 
 class GasCycle(SimulatorFacade):
@@ -74,6 +80,14 @@ class GasCycle(SimulatorFacade):
             for field, unit, desc, lo, strict in _VALVE_FIELDS:
                 d(f"{valve}.{field}", "parameter", float(getattr(vp, field)), unit, f"{valve} valve: {desc}",
                   min=lo, strict=strict)
+        d("volume_source", "parameter", "crank", None,
+          "cylinder volume from: 'crank' (default: the kurka2012 slider-crank with this cylinder.bore turning at "
+          "crank.speed from initial_crank_angle; the volume inputs are ignored) or 'input' (the cylinder.volume "
+          "and cylinder.volume_rate inputs: set it to 'input' when coupling to CompressorDynamics)")
+        d("crank.speed", "parameter", float(_CP.speed), "rad/s",
+          "volume_source = crank: constant crank speed (default 3261 rpm, the paper's)", min=0.0, strict=True)
+        d("initial_crank_angle", "parameter", 0.0, "rad",
+          "volume_source = crank: crank angle at the start time (0 = top dead centre)")
         for name, _, start, unit, desc in SOLVER:
             d(name, "parameter", start, unit, desc, min=0.0, strict=True)
         for name, start, unit, desc in INPUTS:
@@ -94,3 +108,32 @@ class GasCycle(SimulatorFacade):
 
     def build_inputs(self, key: tuple) -> valves.GasCycleInputs:
         return valves.GasCycleInputs(volume=key[0], volume_rate=key[1])
+
+    # volume_source = crank: the inputs of the slider-crank at the time a step starts (or the
+    # outputs refer to), in place of the input values
+    def _volume(self, inputs: valves.GasCycleInputs, t: float) -> valves.GasCycleInputs:
+        v = self.values
+        source = v["volume_source"]
+        if source == "input":
+            return inputs
+        if source != "crank":
+            raise ValueError(f"volume_source must be one of {', '.join(map(repr, VOLUME_SOURCES))}, got {source!r}")
+        omega, phi0 = v["crank.speed"], v["initial_crank_angle"]
+        if not (math.isfinite(omega) and omega > 0 and math.isfinite(phi0)):
+            raise ValueError(f"crank.speed must be finite and > 0 and initial_crank_angle finite, got "
+                             f"{omega!r} and {phi0!r}")
+        comp = self.sim.params.compressor
+        kin = kinematics.slider_crank(comp, phi0 + omega * (t - self._t0), omega=omega)
+        return valves.GasCycleInputs(float(kinematics.cylinder_volume(comp, kin.x)),
+                                     -comp.cylinder.area * float(kin.x_d))
+
+    def initial_state(self, inputs: valves.GasCycleInputs) -> valves.GasCycleState:
+        self._t0 = self.time
+        return self.sim.initial_state(self._volume(inputs, self.time), t0=self.time)
+
+    def advance(self, state, t_end: float, inputs: valves.GasCycleInputs):
+        return self.sim.advance(state, t_end, self._volume(inputs, state.t))
+
+    def outputs(self, state, inputs: valves.GasCycleInputs, t_in=None):
+        t_in = state.t_in if t_in is None else t_in
+        return self.sim.outputs(state, self._volume(inputs, t_in), t_in=t_in)

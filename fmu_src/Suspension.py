@@ -34,6 +34,11 @@ INPUTS = (
     ("motor.reaction_torque_rate", "N.m/s", "rate of motor.reaction_torque over the coming step (0 = held)"),
 )
 INPUT_NAMES = tuple(i[0] for i in INPUTS)
+# Start values of the load inputs: the constant wrench of the static equilibrium (the default
+# reference_force / reference_moment, the moving parts' weight), so that the FMU run with
+# nothing set stays at rest in its static equilibrium (0 would drop the weight: a 1 mm jump).
+INPUT_STARTS = {**{f"block.force.{a}": float(_DEFAULT.reference_force[i]) for i, a in enumerate(_AXES)},
+                **{f"block.moment.{a}": float(_DEFAULT.reference_moment[i]) for i, a in enumerate(_AXES)}}
 LOAD_INPUTS = INPUT_NAMES[:7]  # the values; INPUT_NAMES[7:] are their rates
 NAMES = suspension.output_names(_N_SPRINGS)
 UNITS = suspension.output_units(_N_SPRINGS)
@@ -100,7 +105,7 @@ class Suspension(SimulatorFacade):
             for a in _AXES:
                 d(f"{group}.{a}", "parameter", 0.0, unit, f"{desc}, {a} (start value of the state; default 0)")
         for name, unit, desc in INPUTS:
-            d(name, "input", 0.0, unit, desc)
+            d(name, "input", INPUT_STARTS.get(name, 0.0), unit, desc)
         for name, unit, desc in zip(NAMES, UNITS, DESCRIPTIONS):
             d(name, "output", 0.0, unit, desc, depends_on=FEEDTHROUGH[name])
         for k in range(6):

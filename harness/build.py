@@ -107,10 +107,11 @@ centre (x, y for the journal bearings, y, z for the piston supports).
   start of each communication step), so a motor in a loop causes no algebraic loop.
 * **Torque-driven** (`drive = torque`): a motor model sets `torque`; `crank.speed`
   is the resulting speed.
-* **Cylinder pressure**: with `pressure_source = input` (default) a thermodynamic model
-  sets `pressure` each step, typically from `crank.angle` or `cylinder.volume`; the value
-  is held over the step. `cycle` uses the ideal refrigeration cycle of the `cycle.*`
-  parameters; `table` reads `pressure_table` (CSV `crank_angle_deg,pressure_Pa`, one
+* **Cylinder pressure**: `pressure_source = cycle` (default) uses the ideal refrigeration
+  cycle of the `cycle.*` parameters, so the FMU run with nothing set is the paper's case
+  (3261 rpm, the kurka2012 ideal cycle). With `pressure_source = input` a thermodynamic
+  model (e.g. the GasCycle FMU) sets `pressure` each step, typically from `crank.angle` or
+  `cylinder.volume`; the value is held over the step. `table` reads `pressure_table` (CSV `crank_angle_deg,pressure_Pa`, one
   cycle, periodic linear interpolation; a relative path is resolved against the
   importer's working directory; empty = the shipped kurka2012 ideal-cycle table).
 * **Suspension**: a block (housing) model sets `block.acceleration.*`,

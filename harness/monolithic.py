@@ -57,6 +57,8 @@ def _gas_of(system: System):
     comp = system.component("gas")
     vals = dict(comp.parameters)
     model = vals.pop("model", "valves")
+    if vals.pop("volume_source", "input") != "input":
+        raise RunError("monolithic reference: the gas model's volume_source must be 'input' (the compressor's volume)")
     base = valves.GasCycleParams()
     cp_keys = {k: float(v) for k, v in vals.items() if k.startswith("cycle.") or k == "cylinder.bore"}
     rest = set(vals) - set(cp_keys)

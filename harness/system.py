@@ -262,7 +262,7 @@ def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
                        ("motor.load_torque", "motor.speed"))]
     comps = [motor]
     if gas:
-        gas_params = {"model": gas_model, "cylinder.bore": float(p.cylinder.bore)}
+        gas_params = {"model": gas_model, "volume_source": "input", "cylinder.bore": float(p.cylinder.bore)}
         flat = p.to_flat()
         for name in ("cycle.suction_pressure", "cycle.discharge_pressure", "cycle.polytropic_exponent",
                      "cycle.clearance_fraction"):

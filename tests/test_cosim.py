@@ -250,6 +250,8 @@ def test_outputs_in_initialization_mode_are_those_of_the_initial_state(full_fmus
         inst.instantiate()
         inst.setupExperiment(startTime=0.0)
         inst.enterInitializationMode()
+        if name == "suspension":  # a load off the static equilibrium's (at rest, the FMU's default, it is 0)
+            inst.setReal([vr["block.force.z"]], [0.0])
         during = inst.getReal([vr[o] for o in outs])
         inst.exitInitializationMode()
         after = inst.getReal([vr[o] for o in outs])

@@ -54,10 +54,22 @@ def toy_fmu(tmp_path_factory) -> Path:
     return build_fmu(REPO / "fmu_src" / "ToyOscillator.py", tmp_path_factory.mktemp("toy"), [], ["numpy"])
 
 
+# The FMU's defaults these tests were written for (before issue 16 made the internal ideal
+# cycle the default): set explicitly by Instance.enter unless a test sets its own.
+PORT_DEFAULTS = {"pressure_source": "input"}
+
+
 class Instance(_Instance):
-    """The shared driver; outputs() = simulation.OUTPUT_NAMES (none for the toy FMU)."""
+    """The shared driver; outputs() = simulation.OUTPUT_NAMES (none for the toy FMU).
+    ``enter``/``init`` set :data:`PORT_DEFAULTS` first (``port_defaults = False``: the FMU's own)."""
 
     output_names = NAMES
+    port_defaults = True
+
+    def enter(self, **values):
+        if self.port_defaults and "pressure_source" in self.vr:  # (not the toy FMU)
+            values = {**PORT_DEFAULTS, **values}
+        return super().enter(**values)
 
     def run(self, n, pressure=None, h=H) -> np.ndarray:
         """n steps; rows = outputs after each step. ``pressure(phi)`` feeds the input port."""
@@ -70,10 +82,10 @@ class Instance(_Instance):
         return np.array(rows)
 
 
-def library_run(n, model="flexible", pressure="cycle", params=P0, speed=OMEGA, h=H, feed=None):
+def library_run(n, model="flexible", pressure="cycle", params=P0, speed=OMEGA, h=H, feed=None, solver="radau"):
     """The Simulator driven directly: outputs at t0 and after each of n steps of h."""
     src = gas.IdealCycle(params) if pressure == "cycle" else pressure
-    sim = simulation.Simulator(params, model=model, pressure=src)
+    sim = simulation.Simulator(params, model=model, pressure=src, solver=solver)
     inputs = simulation.Inputs(speed=speed, pressure=None if src is not None else feed(0.0))
     state = sim.initial_state(inputs)
     rows = [sim.outputs(state, inputs)]
@@ -167,7 +179,7 @@ def test_model_description_units_descriptions_bounds(fmu):
     for name in ("rotor.mass", "rod.mass", "piston.mass", "bearing.eccentric.clearance", "cylinder.bore"):
         real = svs[name].find("Real")
         assert real.get("min") and real.get("max"), name
-    for name, start in (("model", "flexible"), ("drive", "speed"), ("pressure_source", "input"),
+    for name, start in (("model", "flexible"), ("drive", "speed"), ("pressure_source", "cycle"),
                         ("pressure_table", "")):
         assert svs[name].find("String").get("start") == start
 
@@ -238,6 +250,24 @@ def test_outputs_valid_after_initialization(fmu):
     inst = Instance(fmu).init(pressure_source="cycle", speed=OMEGA)
     assert np.array_equal(inst.outputs(), library_run(0)[0])
     inst.close()
+
+
+def test_defaults_run_the_papers_case_on_the_internal_cycle(fmu, flexible_reference):
+    """Nothing set (fmpy simulate of the FMU as shipped, issue 16): the flexible model at the
+    paper's 3261 rpm on its internal ideal cycle -- the library's run of the kurka2012 preset
+    with gas.IdealCycle, bit for bit; the cylinder pressure spans suction to discharge."""
+    inst = Instance(fmu)
+    inst.port_defaults = False
+    inst.init()
+    assert inst.get("nominal_speed", "speed") == [P0.speed, P0.speed] and P0.speed == pytest.approx(OMEGA, rel=1e-4)
+    rows = np.vstack([inst.outputs(), inst.run(N_REV)])
+    inst.close()
+    ref = library_run(N_REV, speed=P0.speed)
+    assert np.array_equal(rows, ref)
+    p = rows[:, OUT["cylinder.pressure"]]
+    assert p.min() == pytest.approx(P0.cycle.suction_pressure, rel=1e-9)
+    assert p.max() == pytest.approx(P0.cycle.discharge_pressure, rel=1e-9)
+    assert_close(rows, flexible_reference, rtol=2e-3)  # (3261 rpm vs the preset's 341.49 rad/s)
 
 
 def test_cycle_source_reproduces_library_over_one_revolution(fmu, flexible_reference):
@@ -338,7 +368,7 @@ def test_libcosim_gives_the_same_outputs_as_fmpy(fmu, n, settings):
     def pressure(t):
         return CYCLE.pressure(OMEGA * t)
 
-    lib = run_with_libcosim(fmu, H, n * H, {"speed": OMEGA, "pressure": pressure(0.0), **settings},
+    lib = run_with_libcosim(fmu, H, n * H, {"speed": OMEGA, "pressure": pressure(0.0), **PORT_DEFAULTS, **settings},
                             {"pressure": pressure})
     inst = Instance(fmu).init(speed=OMEGA, pressure=pressure(0.0), **settings)
     rows = []

@@ -274,11 +274,19 @@ def fmu(tmp_path_factory) -> Path:
 
 
 class Instance(_Instance):
-    """The shared driver; messages are texts, get() returns an array, outputs() = valves.OUTPUT_NAMES."""
+    """The shared driver; messages are texts, get() returns an array, outputs() = valves.OUTPUT_NAMES.
+    ``enter``/``init`` set ``volume_source = input`` (the volume inputs drive it, as these tests
+    were written for) unless ``port_defaults`` is False or a test sets its own."""
 
     text_messages = True
     output_names = valves.OUTPUT_NAMES
     default_name = "g"
+    port_defaults = True
+
+    def enter(self, **values):
+        if self.port_defaults:
+            values = {"volume_source": "input", **values}
+        return super().enter(**values)
 
     def get(self, *names):
         return np.array(super().get(*names))
@@ -308,6 +316,46 @@ def test_fmu_validates_with_units_and_descriptions(fmu):
     deps = {u.variable.name: {d.name for d in u.dependencies} for u in md.outputs}
     assert deps["cylinder.pressure"] == {"cylinder.volume", "cylinder.volume_rate"}
     assert deps["suction.lift"] == set()
+
+
+def test_fmu_defaults_run_the_gas_on_the_slider_crank(fmu):
+    """Nothing set (issue 16): volume_source = crank moves the piston of the kurka2012 slider-crank
+    at crank.speed (default the paper's speed) -- the run a master gives by feeding the rigid
+    slider-crank's volume and rate at each step's start, bit for bit; a real cycle (the
+    pressure spans suction to above discharge, the valves open, positive indicated work)."""
+    a = Instance(fmu, "crank")
+    a.port_defaults = False
+    a.enter(**{"crank.speed": OMEGA})
+    assert a.get("crank.speed", "initial_crank_angle").tolist() == [OMEGA, 0.0]
+    a.fmu.exitInitializationMode()
+    n = int(round(2 * PERIOD / 1e-4))
+    rows = [a.outputs()]
+    for _ in range(n):
+        a.step(1e-4)
+        rows.append(a.outputs())
+    a.close()
+    b = Instance(fmu, "fed").init(**{"cylinder.volume": float(volume(0.0)), "cylinder.volume_rate": float(volume_rate(0.0))})
+    fed = np.vstack([b.outputs(), b.run(n)])
+    b.close()
+    assert np.array_equal(np.array(rows), fed)
+    p = fed[:, O["cylinder.pressure"]]
+    assert p.min() < P0.cycle.suction_pressure < P0.cycle.discharge_pressure < p.max()
+    assert fed[:, O["suction.lift"]].max() > 0 and fed[:, O["discharge.lift"]].max() > 0
+    assert fed[-1, O["work_total"]] > 2.0  # two revolutions of ~3.1 J (docs/gascycle.md)
+    md = read_model_description(str(fmu))
+    starts = {v.name: v.start for v in md.modelVariables}
+    assert starts["volume_source"] == "crank" and float(starts["crank.speed"]) == P0.speed
+
+
+def test_fmu_crank_source_refuses_bad_values(fmu):
+    for values, message in (({"volume_source": "piston"}, "volume_source must be one of 'crank', 'input'"),
+                            ({"volume_source": "crank", "crank.speed": 0.0}, "crank.speed must be")):
+        inst = Instance(fmu)
+        inst.port_defaults = False
+        inst.enter(**values)
+        with pytest.raises(FMICallException):
+            inst.fmu.exitInitializationMode()
+        assert any(message in m for m in inst.messages), inst.messages
 
 
 def test_fmu_ideal_model_gives_the_ideal_cycle(fmu):

@@ -256,6 +256,33 @@ def test_fmu_validates_with_units_and_descriptions(fmu):
     assert deps["block.displacement.x"] == set() and deps["spring1.force.z"] == set()
 
 
+def test_fmu_defaults_stay_at_rest_in_the_static_equilibrium(fmu):
+    """Nothing set (issue 16): the load inputs start at the wrench the static equilibrium
+    includes (reference_force: the moving parts' weight), so the block stays where it starts,
+    at rest, and each spring carries its static preload (a 0 start once dropped the weight: a
+    1 mm jump)."""
+    md = read_model_description(str(fmu))
+    starts = {v.name: float(v.start) for v in md.modelVariables if v.causality == "input"}
+    assert [starts[f"block.force.{a}"] for a in "xyz"] == P.reference_force.tolist()
+    assert [starts[f"block.moment.{a}"] for a in "xyz"] == P.reference_moment.tolist()
+    assert P.reference_force[2] < -1.0  # (the weight of the moving parts: a real load)
+    inst = Instance(fmu).init()
+    rows = []
+    for _ in range(2000):  # 0.2 s
+        inst.step(1e-4)
+        rows.append(inst.get(*inst.outs))
+    rows = np.array(rows)
+    motion = [i for i, n in enumerate(inst.outs) if n.startswith(("block.displacement.", "block.rotation.",
+                                                                  "block.velocity.", "block.angular_velocity.",
+                                                                  "block.acceleration.", "block.angular_acceleration."))]
+    assert len(motion) == 18 and np.max(np.abs(rows[:, motion])) <= 1e-15
+    for k in range(1, 5):
+        for a in "xyz":
+            force = rows[:, inst.outs.index(f"spring{k}.force.{a}")]
+            assert np.allclose(force, inst.get(f"spring{k}.preload.{a}")[0], rtol=1e-12, atol=1e-12)
+    inst.close()
+
+
 def test_fmu_agrees_with_the_library(fmu):
     inst = Instance(fmu).init()
     rows = inst.run(50)
@@ -409,7 +436,7 @@ def test_fmu_rate_inputs_declared_and_match_the_library(fmu):
         assert svs[n].unit == ("N/s" if "force" in n else "N.m/s"), n
     deps = {u.variable.name: {d.name for d in u.dependencies} for u in md.outputs}
     assert not deps["block.acceleration.x"] & set(_RATES)  # a rate acts over the coming step only
-    inst = Instance(fmu).init()
+    inst = Instance(fmu).init(**{"block.force.z": 0.0})  # (the load the library run below is given)
     rows = _run_with_rates(inst, 30)
     inst.close()
     s = sus.Suspension(P)
