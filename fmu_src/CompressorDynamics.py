@@ -136,8 +136,10 @@ class CompressorDynamics(SimulatorFacade):
         d("initial_crank_angle", "parameter", 0.0, "rad", "crank angle at the start time (0 = top dead centre)")
         for name, _, start, unit, desc, lo, hi in SOLVER:
             d(name, "parameter", start, unit, desc, min=lo, max=hi, strict=True)
-        d("solver.method", "parameter", _SIM_DEFAULTS["solver"], None,
-          "'radau': adaptive Radau IIA (every case); 'periodic' (flexible model, speed drive): at a "
+        d("solver.method", "parameter", "auto", None,
+          "'auto' (default): 'periodic' where it applies (flexible model, speed drive, numba), its grid or "
+          "tables at a speed held for a third of a revolution (or the start speed), the adaptive Radau "
+          "elsewhere, each switch logged; 'radau': adaptive Radau IIA (every case); 'periodic' (flexible model, speed drive): at a "
           "constant speed, with pressure_source cycle or table a crank-angle grid with the periodic "
           "orbit (~20-40x faster), with the pressure input the response linearised around the ideal "
           "cycle's orbit, checked against the exact model every 32 to 128 steps and where the deviation grows "
@@ -199,6 +201,17 @@ class CompressorDynamics(SimulatorFacade):
         return simulation.Inputs(speed=speed, torque=torque, pressure=pressure, frame=frame, speed_rate=speed_rate,
                                  pressure_rate=pressure_rate, torque_rate=torque_rate, frame_rate=frame_rate)
 
+    def _log_notes(self) -> None:
+        notes = self.sim.notes
+        while notes:
+            self.log(notes.popleft())
+
+    def advance(self, state, t_end: float, inputs: simulation.Inputs):
+        new = self.sim.advance(state, t_end, inputs)
+        if self.sim.notes:  # solver auto: a switch between the periodic solver and the adaptive Radau
+            self._log_notes()
+        return new
+
     def lane_advance(self):
         sim = self.sim
         if sim.steps_pressure_in_place:  # the pressure input's steady step
@@ -208,6 +221,8 @@ class CompressorDynamics(SimulatorFacade):
         return None
 
     def initial_state(self, inputs: simulation.Inputs) -> simulation.SimState:
+        if self.sim.notes:  # (the solver's choice, where auto cannot take the periodic solver)
+            self._log_notes()
         try:
             return self.sim.initial_state(inputs, t0=self.time, crank_angle=self.values["initial_crank_angle"],
                                           start=self.values["initial_state"])

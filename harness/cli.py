@@ -42,6 +42,14 @@ def add_build_command(subparsers) -> None:
 
 
 # ---------------------------------------------------------------------- run
+def _add_solver_argument(p) -> None:
+    p.add_argument("--solver", choices=("auto", "radau", "periodic"),
+                   help="the compressor FMU's solver.method (over a --set or spec value): auto (the FMU's default: "
+                        "the periodic solver where it "
+                        "applies -- flexible model, speed drive, a speed held -- the adaptive Radau elsewhere, "
+                        "each switch logged), radau (every case), periodic (docs/performance.md)")
+
+
 def _progress_factory(quiet: bool):
     """A tqdm bar per model (stderr), shown only once a run lasts more than 2 s."""
     if quiet:
@@ -78,7 +86,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                                 params_file=args.params, settings=settings, rpm=args.rpm,
                                 cycles=args.cycles, step=args.step, drive=args.drive,
                                 pressure_csv=args.pressure, plots=not args.no_plots,
-                                progress_factory=progress, log=None if args.quiet else print)
+                                progress_factory=progress, log=None if args.quiet else print,
+                                solver=args.solver)
         except RunError as exc:
             error = exc
     if error is not None:
@@ -122,6 +131,7 @@ def add_run_command(subparsers) -> None:
     p.add_argument("--drive", choices=("speed", "torque"), default="speed",
                    help="speed: impose the speed; torque: feed the pinned model's torque at the current "
                         "crank angle through the torque input (default: speed)")
+    _add_solver_argument(p)
     p.add_argument("-o", "--out", type=Path, default=Path("results"),
                    help="output folder (default: results); replaced as a whole on success")
     p.add_argument("--build-dir", type=Path, default=Path("build"),
@@ -177,11 +187,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
     try:
         if args.dry_run:
-            print(dry_run_text(args.spec, fmu=args.fmu, build_dir=args.build_dir))
+            print(dry_run_text(args.spec, fmu=args.fmu, build_dir=args.build_dir, solver=args.solver))
             return 0
         res = run_sweep(args.spec, args.out, fmu=args.fmu, build_dir=args.build_dir, scheduler=args.scheduler,
                         workers=args.workers, fresh=args.fresh, retry_failed=args.retry_failed,
-                        plots=not args.no_plots, progress=not args.quiet, log=log)
+                        plots=not args.no_plots, progress=not args.quiet, log=log, solver=args.solver)
     except RunError as exc:
         return _fail("sweep", exc)
     if res.interrupted:
@@ -215,6 +225,7 @@ def add_sweep_command(subparsers) -> None:
     p.add_argument("--fmu", type=Path, metavar="FILE.fmu", help="use this FMU (default: build it into --build-dir)")
     p.add_argument("--build-dir", type=Path, default=Path("build"),
                    help="where the FMU is built/found (default: build)")
+    _add_solver_argument(p)
     p.add_argument("--dry-run", action="store_true", help="validate SPEC and list its points; run nothing")
     p.add_argument("--no-plots", action="store_true", help="do not draw the PNG plots")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary; errors only")
@@ -238,6 +249,8 @@ def cmd_cosim(args: argparse.Namespace) -> int:
             system = compressor_system(args.preset, gas=gas, suspension=susp, gas_model=args.gas_model,
                                        suspension_start=args.suspension_start, ramped_block_motion=ramped,
                                        suspension_rates=suspension_rates)
+            if args.solver is not None:
+                system.component("compressor").parameters["solver.method"] = args.solver
             options = CosimOptions(step=args.step, stop=args.stop, scheme=args.scheme, order=args.order,
                                    rates=not args.no_rates, reject_tol=args.reject_tol,
                                    iterations=iterations,
@@ -304,6 +317,7 @@ def add_cosim_command(subparsers) -> None:
     p.add_argument("--scheme", choices=SCHEMES, default="gauss-seidel", help="default: gauss-seidel")
     p.add_argument("--order", type=int, choices=ORDERS, default=2, help="input extrapolation order (default: 2)")
     p.add_argument("--no-rates", action="store_true", help="do not pass the extrapolated slope through *_rate inputs")
+    _add_solver_argument(p)
     p.add_argument("--step", type=float, default=1e-4, help="communication step [s] (default: 1e-4)")
     p.add_argument("--stop", type=float, default=0.1, help="stop time [s] (default: 0.1)")
     p.add_argument("--reject-tol", type=float, metavar="REL",

@@ -49,6 +49,7 @@ TORQUE_DRIVE_CYCLES = 4  # torque drive without --cycles: no periodic steady sta
 STEPS_PER_DEGREE = 1  # default communication step: one crank degree at the nominal speed
 # FMU parameters the harness sets itself (from --model/--drive/--pressure), not via --set
 RESERVED = {"model": "--model", "drive": "--drive"}
+SOLVERS = ("auto", "radau", "periodic")  # the FMU's solver.method (docs/harness.md)
 # library flat names whose FMI name differs (CompressorDynamics.py: _RENAMED)
 LIB_TO_FMI = {"speed": "nominal_speed"}
 
@@ -326,6 +327,7 @@ class ModelRun:
     simulated_time_s: float
     csv_path: Optional[Path] = None
     fmu_messages: list = field(default_factory=list)
+    setup_time_s: float = 0.0  # of wall_time_s: instantiation and the initial state, before the first step
 
 
 def communication_step(omega: float, step: Optional[float] = None) -> tuple[float, int]:
@@ -479,12 +481,16 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
             writer = csv.writer(fh)
             writer.writerow(csv_header())
 
+        # one % format per row (the csv writer's bytes: same digits, \r\n): a tenth of the cost of
+        # formatting each of the ~50 values on its own, which was a third of a 1e-3 s run's time
+        line = "%.9g,%.6f," + ",".join(["%.9g"] * len(OUTPUT_NAMES)) + "\r\n"
+
         def record(t, row):
             if writer is not None:
-                writer.writerow([f"{t:.9g}", f"{math.degrees(row[i_phi]) % 360.0:.6f}",
-                                 *(f"{v:.9g}" for v in row)])
+                fh.write(line % (t, math.degrees(row[i_phi]) % 360.0, *row))
 
         state_io = inst.reals(["crank.angle", "crank.speed"])
+        fed = drive == "torque" or pressure is not None  # (else feed() sets nothing: no read for it)
 
         def feed(phi, speed):
             """Inputs held over the coming step, from the crank angle and speed at its start."""
@@ -493,10 +499,11 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
             if pressure is not None:
                 pressure_io.set([pressure(phi + pressure_lead * h * speed)])
 
-        if refresh_outputs:
+        if refresh_outputs and fed:
             feed(*state_io.get())
         row = out_io.get()
         record(0.0, row)
+        setup_s = time.perf_counter() - t_wall  # instantiation (a process's first: the kernels load) + initial state
         prev = summary = None
         change = None
         converged = False
@@ -507,10 +514,10 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
             cycle_y.clear()
             for k in range(n):
                 t = (c * n + k) * h
-                if not refresh_outputs:
+                if not refresh_outputs and fed:
                     feed(row[i_phi], row[i_speed])
                 inst.do_step(t, h)
-                if refresh_outputs:  # inputs of the next step first: outputs then reflect them
+                if refresh_outputs and fed:  # inputs of the next step first: outputs then reflect them
                     feed(*state_io.get())
                 row = out_io.get()
                 t1 = (c * n + k + 1) * h
@@ -549,6 +556,7 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
                         converged=converged if cycles is None else None, summary=summary,
                         last_time=np.array(cycle_t), last_outputs=np.array(cycle_y),
                         wall_time_s=time.perf_counter() - t_wall, simulated_time_s=used * n * h,
+                        setup_time_s=setup_s,
                         csv_path=Path(csv_path) if csv_path is not None else None,
                         fmu_messages=list(inst.messages))
     finally:
@@ -634,8 +642,11 @@ def model_summary(run: ModelRun) -> dict:
         "step_s": run.step_s,
         "samples_per_cycle": run.samples_per_cycle,
         "wall_time_s": run.wall_time_s,
+        "setup_wall_time_s": run.setup_time_s,  # (of wall_time_s) instantiation + initial state
         "simulated_time_s": run.simulated_time_s,
         "csv": run.csv_path.name if run.csv_path else None,
+        # the FMU's solver messages (solver auto: each switch between the periodic solver and Radau)
+        "solver_notes": [m for _, m in run.fmu_messages if "solver auto" in m],
     })
     return entry
 
@@ -665,8 +676,13 @@ def write_results(out_dir, runs: dict, meta: dict, plots: bool = True) -> dict:
 # ---------------------------------------------------------------------- the main job
 def run_paper(out="results", models=MODELS, *, build_dir="build", preset=parameters.DEFAULT_PRESET,
               params_file=None, settings=(), rpm=None, cycles=None, step=None, drive="speed",
-              pressure_csv=None, plots=True, progress_factory=None, log=None, fmu=None) -> dict:
+              pressure_csv=None, plots=True, progress_factory=None, log=None, fmu=None,
+              solver: Optional[str] = None) -> dict:
     """Build if needed, run ``models`` through the FMU, write ``out`` atomically.
+
+    ``solver``: the FMU's ``solver.method`` (:data:`SOLVERS`; None: a ``solver.method`` of
+    ``settings``, else the FMU's default auto -- the periodic solver for the flexible model at
+    its constant speed).
 
     ``progress_factory(model, total_steps)`` returns a progress callable (see
     :func:`run_model`) with a ``close()``; ``log(str)`` receives status lines.
@@ -676,6 +692,8 @@ def run_paper(out="results", models=MODELS, *, build_dir="build", preset=paramet
 
     from .build import build_one
 
+    if solver is not None and solver not in SOLVERS:
+        raise RunError(f"--solver {solver!r}: must be one of {', '.join(SOLVERS)}")
     if fmu is None:
         try:
             fmu = build_one("CompressorDynamics", build_dir, log=log)
@@ -684,6 +702,9 @@ def run_paper(out="results", models=MODELS, *, build_dir="build", preset=paramet
     fmu = Path(fmu)
     md = read_model_description(str(fmu))
     values = start_values(md, preset, params_file, settings, rpm, pressure_csv)
+    if solver is not None:
+        values["solver.method"] = solver
+    values.setdefault("solver.method", "auto")  # (the FMU's default, recorded)
     pressure = None
     if values.get("pressure_source") == "input":  # the harness plays the gas model
         from compressor_dynamics import gas
@@ -718,6 +739,7 @@ def run_paper(out="results", models=MODELS, *, build_dir="build", preset=paramet
             "preset": preset,
             "params_file": str(Path(params_file).resolve()) if params_file else None,
             "settings": {k: v for k, v in settings},
+            "solver": values["solver.method"],
             "pressure_source": values["pressure_source"],
             "pressure_table": values.get("pressure_table") or None,
             "parameters": {k: v for k, v in values.items()},

@@ -472,15 +472,17 @@ def point_values(spec: Spec, md, point: Point) -> dict:
         raise SpecError(f"{spec.path}: point {point.index} {point.values}: {exc}") from None
 
 
-def fingerprint(spec: Spec, md) -> str:
+def fingerprint(spec: Spec, md, solver: Optional[str] = None) -> str:
     """Hash of everything but the varied values and the figures: results with another
-    fingerprint are not the same sweep (they cannot be resumed)."""
+    fingerprint are not the same sweep (they cannot be resumed). ``solver``: the command's
+    --solver (None: not given, the spec's or the FMU's solver.method)."""
     pf = spec.params_file
     d = {
         "model": spec.model, "preset": spec.preset, "fixed": spec.fixed,
         "params_file": [str(pf), hashlib.sha256(pf.read_bytes()).hexdigest()] if pf else None,
         "cycles": spec.cycles, "max_cycles": spec.max_cycles, "tol": spec.tol, "step": spec.step,
         "varied": sorted(spec.varied),
+        **({"solver": solver} if solver is not None else {}),
     }
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -705,9 +707,11 @@ class SweepResult:
     records: list = field(default_factory=list)  # the records of the points run now
 
 
-def prepare(spec_path, fmu=None, build_dir="build"):
+def prepare(spec_path, fmu=None, build_dir="build", solver: Optional[str] = None):
     """(fmu, md, spec, points, {key: start values}): the FMU (built if ``fmu`` is None), the
-    validated spec and its points; every point's start values are checked before any runs."""
+    validated spec and its points; every point's start values are checked before any runs.
+    ``solver``: the FMU's solver.method for every point (over the spec's; None: the spec's or
+    the FMU's default, auto)."""
     from fmpy import read_model_description
 
     if fmu is None:
@@ -723,13 +727,18 @@ def prepare(spec_path, fmu=None, build_dir="build"):
     md = read_model_description(str(fmu))
     spec = load_spec(spec_path, md)
     points = plan(spec)
+    if solver is not None and solver not in hrun.SOLVERS:
+        raise RunError(f"--solver {solver!r}: must be one of {', '.join(hrun.SOLVERS)}")
     values = {p.key: point_values(spec, md, p) for p in points}
+    if solver is not None:
+        for v in values.values():
+            v["solver.method"] = solver
     return fmu, md, spec, points, values
 
 
-def dry_run_text(spec_path, fmu=None, build_dir="build", limit: int = 20) -> str:
+def dry_run_text(spec_path, fmu=None, build_dir="build", limit: int = 20, solver: Optional[str] = None) -> str:
     """What ``sweep --dry-run`` prints: the validated spec and its first points."""
-    _, md, spec, points, _ = prepare(spec_path, fmu, build_dir)
+    _, md, spec, points, _ = prepare(spec_path, fmu, build_dir, solver)
     lines = [f"{spec.path}: valid; {len(points)} points ({spec.method}, model {spec.model}, preset {spec.preset})",
              f"fixed: {spec.fixed or '-'}", f"figures: {', '.join(spec.figures)}",
              "point  key               " + "  ".join(spec.varied)]
@@ -742,7 +751,7 @@ def dry_run_text(spec_path, fmu=None, build_dir="build", limit: int = 20) -> str
 
 def run_sweep(spec_path, out=None, *, fmu=None, build_dir="build", scheduler=None, workers=None,
               client=None, fresh=False, retry_failed=False, plots=True, progress=True,
-              log: Optional[Callable[[str], None]] = None) -> SweepResult:
+              log: Optional[Callable[[str], None]] = None, solver: Optional[str] = None) -> SweepResult:
     """Run the sweep of ``spec_path`` into ``out`` (default ``sweep_<spec stem>``).
 
     ``client``: an existing distributed Client (else one from :func:`dask_client`).
@@ -751,8 +760,8 @@ def run_sweep(spec_path, out=None, *, fmu=None, build_dir="build", scheduler=Non
     table is written, and the result says ``interrupted``.
     """
     log = log or (lambda m: None)
-    fmu, md, spec, points, tasks_values = prepare(spec_path, fmu, build_dir)
-    fp = fingerprint(spec, md)
+    fmu, md, spec, points, tasks_values = prepare(spec_path, fmu, build_dir, solver)
+    fp = fingerprint(spec, md, solver)
     folder = SweepFolder(out if out is not None else Path(f"sweep_{Path(spec_path).stem}"), spec, fp, fresh)
     meta = {"fingerprint": fp, "spec_file": str(Path(spec_path).resolve()), "spec": _spec_meta(spec),
             "fmu": str(fmu), "guid": md.guid, "points": len(points), "columns": csv_columns(spec)}

@@ -55,20 +55,20 @@ def toy_fmu(tmp_path_factory) -> Path:
 
 
 # The FMU's defaults these tests were written for (before issue 16 made the internal ideal
-# cycle the default): set explicitly by Instance.enter unless a test sets its own.
-PORT_DEFAULTS = {"pressure_source": "input"}
+# cycle and solver auto the defaults): set explicitly by Instance.enter unless a test sets its own.
+OLD_DEFAULTS = {"pressure_source": "input", "solver.method": "radau"}
 
 
 class Instance(_Instance):
     """The shared driver; outputs() = simulation.OUTPUT_NAMES (none for the toy FMU).
-    ``enter``/``init`` set :data:`PORT_DEFAULTS` first (``port_defaults = False``: the FMU's own)."""
+    ``enter``/``init`` set :data:`OLD_DEFAULTS` first (``old_defaults = False``: the FMU's own)."""
 
     output_names = NAMES
-    port_defaults = True
+    old_defaults = True
 
     def enter(self, **values):
-        if self.port_defaults and "pressure_source" in self.vr:  # (not the toy FMU)
-            values = {**PORT_DEFAULTS, **values}
+        if self.old_defaults and "pressure_source" in self.vr:  # (not the toy FMU)
+            values = {**OLD_DEFAULTS, **values}
         return super().enter(**values)
 
     def run(self, n, pressure=None, h=H) -> np.ndarray:
@@ -165,7 +165,7 @@ def test_model_description_units_descriptions_bounds(fmu):
     assert len(causality["parameter"]) == len(parameters.PARAMETER_INFO) + len(extra)
     assert extra <= set(causality["parameter"])
     assert svs["solver.grid_steps"].find("Integer").get("start") == "48"
-    assert svs["solver.method"].find("String").get("start") == "radau"
+    assert svs["solver.method"].find("String").get("start") == "auto"
     for info in parameters.PARAMETER_INFO:
         name = "nominal_speed" if info.name == "speed" else info.name
         real = svs[name].find("Real")
@@ -252,22 +252,26 @@ def test_outputs_valid_after_initialization(fmu):
     inst.close()
 
 
-def test_defaults_run_the_papers_case_on_the_internal_cycle(fmu, flexible_reference):
+def test_defaults_run_the_papers_case_on_the_internal_cycle(fmu):
     """Nothing set (fmpy simulate of the FMU as shipped, issue 16): the flexible model at the
-    paper's 3261 rpm on its internal ideal cycle -- the library's run of the kurka2012 preset
-    with gas.IdealCycle, bit for bit; the cylinder pressure spans suction to discharge."""
+    paper's 3261 rpm on its internal ideal cycle with solver auto (the periodic solver) -- the
+    library's run of the kurka2012 preset with gas.IdealCycle, bit for bit, within the periodic
+    solver's accuracy of the adaptive Radau's (tests/test_periodic.py: 1e-3 of the largest
+    primary-bearing force); the cylinder pressure spans suction to discharge."""
     inst = Instance(fmu)
-    inst.port_defaults = False
+    inst.old_defaults = False
     inst.init()
     assert inst.get("nominal_speed", "speed") == [P0.speed, P0.speed] and P0.speed == pytest.approx(OMEGA, rel=1e-4)
     rows = np.vstack([inst.outputs(), inst.run(N_REV)])
     inst.close()
-    ref = library_run(N_REV, speed=P0.speed)
+    ref = library_run(N_REV, speed=P0.speed, solver="auto")
     assert np.array_equal(rows, ref)
+    forces = slice(OUT["bearing.primary.force.x"], OUT["pin.force.z"] + 1)
+    radau = library_run(N_REV, speed=P0.speed)
+    assert np.max(np.abs(rows[:, forces] - radau[:, forces])) < 1e-3 * np.max(np.abs(radau[:, :3]))
     p = rows[:, OUT["cylinder.pressure"]]
     assert p.min() == pytest.approx(P0.cycle.suction_pressure, rel=1e-9)
     assert p.max() == pytest.approx(P0.cycle.discharge_pressure, rel=1e-9)
-    assert_close(rows, flexible_reference, rtol=2e-3)  # (3261 rpm vs the preset's 341.49 rad/s)
 
 
 def test_cycle_source_reproduces_library_over_one_revolution(fmu, flexible_reference):
@@ -368,7 +372,7 @@ def test_libcosim_gives_the_same_outputs_as_fmpy(fmu, n, settings):
     def pressure(t):
         return CYCLE.pressure(OMEGA * t)
 
-    lib = run_with_libcosim(fmu, H, n * H, {"speed": OMEGA, "pressure": pressure(0.0), **PORT_DEFAULTS, **settings},
+    lib = run_with_libcosim(fmu, H, n * H, {"speed": OMEGA, "pressure": pressure(0.0), **OLD_DEFAULTS, **settings},
                             {"pressure": pressure})
     inst = Instance(fmu).init(speed=OMEGA, pressure=pressure(0.0), **settings)
     rows = []
@@ -597,7 +601,7 @@ def bad_tables(tmp_path):
     ({"drive": "power"}, "drive must be one of"),
     ({"pressure_source": "file"}, "pressure_source must be one of 'input', 'table', 'cycle', got 'file'"),
     ({"solver.rtol": 0.0}, "solver.rtol must be > 0"),
-    ({"solver.method": "euler"}, "solver.method must be 'radau' or 'periodic', got 'euler'"),
+    ({"solver.method": "euler"}, "solver.method must be 'auto', 'radau' or 'periodic', got 'euler'"),
     ({"solver.input_response": "fast"}, "solver.input_response must be 'linear' or 'exact', got 'fast'"),
     ({"pressure_source": "cycle", "solver.method": "periodic", "solver.grid_steps": 2},
      "solver.grid_steps must be an integer within [8, 4096], got 2"),

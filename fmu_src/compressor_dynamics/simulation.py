@@ -13,7 +13,9 @@ Outputs are one flat float array in the order of :data:`OUTPUT_NAMES` (SI units,
 from __future__ import annotations
 
 import copy
+import logging
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,6 +30,8 @@ from .stepping import Radau5, StepFailure, SteppedState, StepperState
 
 MODELS = ("pinned", "flexible")
 DRIVES = ("speed", "torque")
+SOLVERS = ("auto", "radau", "periodic")
+_log = logging.getLogger(__name__)
 
 
 def _output_table():
@@ -186,7 +190,10 @@ class Simulator:
         ~100x faster) or "auto" (numba where it is installed and the case is supported:
         flexible model, linear bearings, a pressure source with a compiled form or the
         input, the torque from the input).
-    solver : "radau" (adaptive Radau IIA, every case) or "periodic" (the flexible model,
+    solver : "auto" (the periodic solver where it applies -- the flexible model, speed-driven,
+        compiled backend -- and on its grid only at a speed held for a third of a revolution,
+        the adaptive Radau elsewhere; each switch logged, see :meth:`_auto_switches`),
+        "radau" (adaptive Radau IIA, every case) or "periodic" (the flexible model,
         speed-driven, compiled backend; :mod:`.periodic`): with a pressure source of the crank
         angle a crank-angle grid with the periodic orbit and tabulated Newton matrices
         (~20-40x faster at a constant speed); with the pressure input fixed-size steps with
@@ -256,10 +263,29 @@ class Simulator:
         # the pressure input / with an internal pressure source
         self.steps_pressure_in_place = self.source is None and self.solver == "periodic"
         self.steps_held_in_place = self.source is not None and self.solver == "periodic"
+        if self.auto:  # (an instance attribute: trajectory() and the facades call it too)
+            self.advance = self._advance_auto
+
+    def _note(self, msg: str) -> None:
+        """A solver message: Python logging (INFO) and ``notes`` (an FMU facade logs them)."""
+        _log.info(msg)
+        self.notes.append(msg)
 
     def _choose_solver(self, solver, n_grid):
-        if solver not in ("radau", "periodic"):
-            raise ValueError(f"solver must be 'radau' or 'periodic', got {solver!r}")
+        if solver not in SOLVERS:
+            raise ValueError(f"solver must be 'auto', 'radau' or 'periodic', got {solver!r}")
+        self.notes = deque(maxlen=64)  # the solver's messages, oldest dropped
+        self.auto = False
+        if solver == "auto":
+            why = [w for w, ok in (("the flexible model", self.model == "flexible"),
+                                   ("the speed drive", self.drive == "speed"),
+                                   ("the compiled backend (numba)", self.backend == "numba")) if not ok]
+            if why and not (self.model == "pinned" and self.drive == "speed"):  # (that one: closed form)
+                self._note("solver auto: the adaptive Radau throughout (the periodic solver needs "
+                           + ", ".join(why) + ")")
+            solver = "radau" if why else "periodic"
+            self.auto = not why
+            self._auto_case = "periodic"  # the case last noted (a start on the grid's case)
         if solver == "periodic" and self.model == "pinned" and self.drive == "speed":
             return "radau"  # the speed-driven pinned model is solved in closed form: nothing to choose
         if solver == "periodic":
@@ -642,6 +668,8 @@ class Simulator:
 
         speed = float(inputs.speed)
         on_grid_case = inputs.speed_rate == 0.0 and inputs.fixed_housing
+        if self.auto:  # a speed that changes at every step must not compute an orbit per step
+            on_grid_case = self._speed_held(st, speed, t_end) and on_grid_case
         orb = self._orbit_or_none(speed) if on_grid_case else None
         on_grid_case = orb is not None  # (no orbit at this speed: the adaptive Radau throughout)
         if st.radau is None and (speed != st.omega or not on_grid_case):
@@ -693,6 +721,39 @@ class Simulator:
             self._advance_compiled(st.radau, min(t_next, t_end), inputs, t_k)
             if t_next >= t_end:
                 return
+
+    def _speed_held(self, st, speed: float, t_end: float) -> bool:
+        """solver auto, the grid: whether ``speed`` will have held for a third of a revolution at
+        ``t_end`` (or is the start speed), as the pressure input's tables wait (_advance_table).
+        The time it started is kept in the state (``t_speed``: a restored state decides alike)."""
+        if speed != st.omega or "t_speed" not in st.__dict__:
+            st.t_speed = st.t if speed != st.omega else -math.inf
+        return speed == st.omega_start or (t_end - st.t_speed) * speed >= 2 * math.pi / 3
+
+    def _advance_auto(self, state: SimState, t_end: float, inputs: Inputs) -> SimState:
+        """solver auto: :meth:`advance`, then a note where the step's case changed (the periodic
+        solver, or the adaptive Radau and why) -- not for a transient's Radau steps."""
+        new = Simulator.advance(self, state, t_end, inputs)
+        st = new.stepper
+        speed = float(inputs.speed)
+        case, why = "periodic", ""
+        if st.radau is not None:
+            if inputs.speed_rate != 0.0:
+                case = why = "a speed ramp, speed_rate != 0"
+            elif not inputs.fixed_housing:
+                case = why = "block motion"
+            elif self.source is not None and isinstance(self._orbits.get(speed), tuple):
+                case, why = "no orbit", f"no periodic orbit at {speed:g} rad/s"
+            elif speed != st.omega_start and (
+                    (t_end - st.__dict__.get("t_speed", -math.inf)) * speed < 2 * math.pi / 3 if self.source is not None
+                    else st.lin[_compiled.LN_HELD] * st.hsub * speed < 2 * math.pi / 3):
+                case, why = "new speed", f"the speed {speed:g} rad/s, new, not yet held for a third of a revolution"
+        if case != self._auto_case:  # (a speed changing at every step: one note)
+            self._auto_case = case
+            self._note(f"t = {state.t:.9g} s: solver auto: " + (
+                f"the periodic solver (speed {speed:g} rad/s held)" if case == "periodic"
+                else f"the adaptive Radau ({why})"))
+        return new
 
     def _advance_table(self, state: SimState, t_end: float, inputs: Inputs) -> SimState:
         """The periodic solver with the pressure input (derivation §6.6): the step cut into
