@@ -28,6 +28,16 @@ def cmd_build(args: argparse.Namespace) -> int:
         for fmu in fmus:
             if fmu.stem == "CompressorDynamics":
                 print(f"wrote: {write_interface_doc(fmu, args.docs)}")
+    if not args.no_ssp:
+        from .run import RunError, quiet_stderr
+        from .ssp import write_system_ssps
+
+        try:
+            with quiet_stderr(not args.debug):  # (the FMUs' own stderr while the initial exchange runs)
+                write_system_ssps(args.out_dir, force=args.force, log=print)
+        except (RunError, RuntimeError, OSError, ValueError) as exc:
+            print(f"compressor-fmu build: the SSP files: {exc}", file=sys.stderr)
+            return 1
     return 0
 
 
@@ -38,6 +48,10 @@ def add_build_command(subparsers) -> None:
     p.add_argument("-f", "--force", action="store_true", help="rebuild even if up to date")
     p.add_argument("--docs", type=Path, metavar="MD",
                    help="also write the CompressorDynamics interface document (e.g. docs/fmu_interface.md)")
+    p.add_argument("--no-ssp", action="store_true",
+                   help="do not write OUT_DIR/CompressorSystem.ssp and OUT_DIR/MotorCompressor.ssp (the coupled "
+                        "systems, SSP 1.0: docs/cosim.md)")
+    p.add_argument("--debug", action="store_true", help="the FMUs' own stderr while the SSP files are written")
     p.set_defaults(handler=cmd_build)
 
 

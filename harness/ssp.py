@@ -1,9 +1,14 @@
 """SSP 1.0 export of the compressor system (``build/CompressorSystem.ssp``) and runners.
 
 :func:`export_ssp` writes ``SystemStructure.ssd`` (one system, one ssd:Component per
-harness/system.py component, component-to-component ssd:Connections -- libcosim needs
-them -- with an ssc:LinearTransformation where the gain is not 1, each component's
-parameter values inline as ssd:ParameterBindings) and the FMUs in ``resources/``.
+harness/system.py component, its connectors with the FMU's units (ssd:Units defines them
+from the modelDescriptions' unit definitions), component-to-component ssd:Connections --
+libcosim needs them -- with an ssc:LinearTransformation where the gain is not 1, each
+component's parameter values and the start values of its connected inputs (the
+consistent initial exchange of :func:`initial_exchange`) inline as ssd:ParameterBindings)
+and the FMUs in ``resources/``. :func:`write_system_ssps` (``compressor-fmu build``)
+writes the product systems: ``CompressorSystem.ssp`` (motor, gas, compressor,
+suspension) and ``MotorCompressor.ssp``.
 
 Runners: :func:`run_libcosim` (libcosimpy, ``CosimExecution.from_ssp_file``; its
 fixed-step algorithm is Jacobi with the outputs held) and :func:`run_fmpy`
@@ -57,11 +62,31 @@ def _value_xml(var, value) -> str:
     return f"<ssv:String value={quoteattr(str(value))}/>"
 
 
+def _units_xml(mds) -> list:
+    """ssd:Units: every unit of the FMUs' unitDefinitions (the first definition of a name)."""
+    seen = {}
+    for md in mds:
+        for u in md.unitDefinitions:
+            seen.setdefault(u.name, u)
+    lines = []
+    for name, u in sorted(seen.items()):
+        b = u.baseUnit
+        attrs = ""
+        if b is not None:
+            attrs = "".join(f' {k}="{int(getattr(b, k))}"' for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+                            if getattr(b, k, 0))
+            attrs += "".join(f' {k}="{float(getattr(b, k))!r}"' for k, neutral in (("factor", 1.0), ("offset", 0.0))
+                             if float(getattr(b, k, neutral)) != neutral)
+        lines.append(f"    <ssc:Unit name={quoteattr(name)}><ssc:BaseUnit{attrs}/></ssc:Unit>")
+    return ["  <ssd:Units>", *lines, "  </ssd:Units>"] if lines else []
+
+
 def ssd_text(system: System, fmus: dict, start_values: dict | None = None) -> str:
     """SystemStructure.ssd of ``system`` (FMUs at resources/<file>).
 
     ``start_values``: extra {component: {variable: value}} (e.g. initial inputs)."""
     start_values = start_values or {}
+    mds = {c.name: _md(fmus[c.name]) for c in system.components}
     used = {c.name: set() for c in system.components}
     for k in system.connections:
         used[k.src_component].add(split(k.src)[1])
@@ -72,14 +97,16 @@ def ssd_text(system: System, fmus: dict, start_values: dict | None = None) -> st
              f'  <ssd:System name="{system.name}" description={quoteattr(system.description)}>',
              "    <ssd:Elements>"]
     for c in system.components:
-        md = _md(fmus[c.name])
+        md = mds[c.name]
         vars_ = {v.name: v for v in md.modelVariables}
         lines.append(f'      <ssd:Component name="{c.name}" type="application/x-fmu-sharedlibrary" '
                      f'source="resources/{Path(fmus[c.name]).name}">')
         lines.append("        <ssd:Connectors>")
         for v in md.modelVariables:
             if v.name in used[c.name] and v.causality in ("input", "output"):
-                lines.append(f'          <ssd:Connector name="{v.name}" kind="{v.causality}"><ssc:Real/></ssd:Connector>')
+                unit = f" unit={quoteattr(v.unit)}" if v.unit else ""
+                lines.append(f'          <ssd:Connector name="{v.name}" kind="{v.causality}"><ssc:Real{unit}/>'
+                             "</ssd:Connector>")
         lines.append("        </ssd:Connectors>")
         values = {**c.parameters, **start_values.get(c.name, {})}
         if values:
@@ -102,22 +129,91 @@ def ssd_text(system: System, fmus: dict, start_values: dict | None = None) -> st
             lines.append(head + f'><ssc:LinearTransformation factor="{k.gain!r}" offset="0"/></ssd:Connection>')
         else:
             lines.append(head + "/>")
-    lines += ["    </ssd:Connections>", "  </ssd:System>",
+    lines += ["    </ssd:Connections>", "  </ssd:System>", *_units_xml(mds.values()),
               '  <ssd:DefaultExperiment startTime="0"/>', "</ssd:SystemStructureDescription>", ""]
     return "\n".join(lines)
 
 
-def export_ssp(system: System, fmus: dict, path="build/CompressorSystem.ssp", start_values=None) -> Path:
-    """Write the SSP archive (atomically) and return its path."""
+def export_ssp(system: System, fmus: dict, path="build/CompressorSystem.ssp", start_values=None,
+               comment: bytes = b"") -> Path:
+    """Write the SSP archive (atomically) and return its path (``comment``: the zip comment)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        z.comment = comment
         z.writestr("SystemStructure.ssd", ssd_text(system, fmus, start_values))
         for c in system.components:
             z.write(fmus[c.name], f"resources/{Path(fmus[c.name]).name}")
     tmp.replace(path)
     return path
+
+
+def initial_exchange(system: System, fmus: dict) -> dict:
+    """{component: {input: value}}: the connected inputs' start values of the master's
+    consistent initial exchange (harness.cosim._instantiate: every FMU initialized with its
+    sources' initial outputs, iterated), so that a tool that applies the parameter bindings
+    starts each FMU where the master does."""
+    from .cosim import _instantiate
+
+    slaves, _, init = _instantiate(system, fmus)
+    for sl in slaves.values():
+        sl.close()
+    start: dict = {}
+    for k, v in init.items():
+        c, n = split(k)
+        start.setdefault(c, {})[n] = float(v)
+    return start
+
+
+def product_systems() -> dict:
+    """The systems ``compressor-fmu build`` writes as SSP: {file stem: System}."""
+    import dataclasses
+
+    from .system import compressor_system
+
+    return {"CompressorSystem": compressor_system(),
+            "MotorCompressor": dataclasses.replace(compressor_system(gas=False, suspension=False),
+                                                   name="MotorCompressor",
+                                                   description="hermetic compressor: induction motor, mechanism")}
+
+
+def write_system_ssps(build_dir="build", force: bool = False, log=None) -> list:
+    """<build_dir>/<name>.ssp of every :func:`product_systems` system from the FMUs in
+    ``build_dir``; one written from the same FMUs and code (a digest of them, the archive's
+    comment) is kept (``force``: rewritten)."""
+    import hashlib
+
+    build_dir = Path(build_dir)
+    out = []
+    for name, system in product_systems().items():
+        fmus = {c.name: build_dir / f"{c.fmu}.fmu" for c in system.components}
+        missing = [str(f) for f in fmus.values() if not f.is_file()]
+        if missing:
+            raise RuntimeError(f"{name}.ssp: no FMU {missing[0]} (build the FMUs first)")
+        path = build_dir / f"{name}.ssp"
+        digest = hashlib.sha256()
+        for f in [*sorted(fmus.values()), Path(__file__), Path(__file__).with_name("system.py"),
+                  Path(__file__).with_name("cosim.py")]:
+            digest.update(f.read_bytes())
+        stamp = f"compressor-fmu build {digest.hexdigest()[:32]}".encode()
+        if not force and path.is_file() and _comment(path) == stamp:
+            if log:
+                log(f"up to date: {path}")
+        else:
+            export_ssp(system, fmus, path, initial_exchange(system, fmus), comment=stamp)
+            if log:
+                log(f"wrote: {path}")
+        out.append(path)
+    return out
+
+
+def _comment(path) -> bytes:
+    try:
+        with zipfile.ZipFile(path) as z:
+            return z.comment
+    except (OSError, zipfile.BadZipFile):
+        return b""
 
 
 def extract(path, to) -> Path:

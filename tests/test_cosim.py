@@ -88,19 +88,14 @@ def test_energy_balance_and_coupling_residual(system, fmus, best_runs):
 
 
 
-def _export_ssp(system, fmus):
-    """The system as build/CompressorSystem.ssp, with the master's initial exchange as start values."""
-    slaves, _, init = _instantiate(system, fmus)
-    for s in slaves.values():
-        s.close()
-    start = {}
-    for k, v in init.items():
-        c, n = k.split(".", 1)
-        start.setdefault(c, {})[n] = v
-    return ssp.export_ssp(system, fmus, "build/CompressorSystem.ssp", start), start
+def _export_ssp(system, fmus, folder):
+    """The system as <folder>/<name>.ssp, with the master's initial exchange as start values (as
+    ``compressor-fmu build`` writes build/CompressorSystem.ssp: tests/test_ssp.py)."""
+    start = ssp.initial_exchange(system, fmus)
+    return ssp.export_ssp(system, fmus, Path(folder) / f"{system.name}.ssp", start), start
 
 def test_ssp_fmpy_and_libcosim_match_the_master(system, fmus, tmp_path):
-    path, start = _export_ssp(system, fmus)
+    path, start = _export_ssp(system, fmus, tmp_path)
     h, T = 1e-4, 0.01
     master = run_cosim(system, fmus, CosimOptions(step=h, stop=T, scheme="jacobi", order=0))
     fm = ssp.run_fmpy(path, system, h, T, start)
@@ -219,8 +214,8 @@ def test_full_system_summary_json(full, tmp_path):
     assert len(saved["spring_forces_N"]) == 12
 
 
-def test_full_system_ssp_fmpy_matches_the_master(full, full_fmus):
-    path, start = _export_ssp(full, full_fmus)
+def test_full_system_ssp_fmpy_matches_the_master(full, full_fmus, tmp_path):
+    path, start = _export_ssp(full, full_fmus, tmp_path)
     h, T = 1e-4, 0.01
     master = run_cosim(full, full_fmus, CosimOptions(step=h, stop=T, scheme="jacobi", order=0))
     fm = ssp.run_fmpy(path, full, h, T, start)
@@ -228,7 +223,7 @@ def test_full_system_ssp_fmpy_matches_the_master(full, full_fmus):
               "suspension.block.acceleration.x", "suspension.block.angular_velocity.z"):
         np.testing.assert_allclose(fm[v], master.series(v)[1:], rtol=1e-6, atol=1e-6 * np.abs(fm[v]).max())
     variables = ["motor.speed", "compressor.shaft.load_torque", "gas.cylinder.pressure", "suspension.block.acceleration.x"]
-    lc = ssp.run_libcosim(ssp.extract(path, Path("build") / "ssp_full"), h, T, variables)
+    lc = ssp.run_libcosim(ssp.extract(path, tmp_path / "ssp_full"), h, T, variables)
     for v in variables:
         got = np.asarray(lc[v])
         np.testing.assert_allclose(got, master.series(v)[1:], rtol=1e-6, atol=1e-6 * np.abs(got).max())
