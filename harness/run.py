@@ -481,8 +481,8 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
             writer = csv.writer(fh)
             writer.writerow(csv_header())
 
-        # one % format per row (the csv writer's bytes: same digits, \r\n): a tenth of the cost of
-        # formatting each of the ~50 values on its own, which was a third of a 1e-3 s run's time
+        # one % format per row (the csv writer's bytes: same digits, \r\n): about half the cost of
+        # formatting each of the ~50 values on its own (docs/performance.md item 17)
         line = "%.9g,%.6f," + ",".join(["%.9g"] * len(OUTPUT_NAMES)) + "\r\n"
 
         def record(t, row):
