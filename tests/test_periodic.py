@@ -209,7 +209,7 @@ def test_newton_inverse_by_schur_complement_is_the_inverse(inverse):
     (dict(backend="numpy"), "the compiled backend"),
     (dict(n_grid=4), "n_grid must be an integer within [8, 4096], got 4"),
     (dict(n_grid=48.5), "n_grid must be an integer"),
-    (dict(solver="bdf"), "solver must be 'radau' or 'periodic', got 'bdf'"),
+    (dict(solver="bdf"), "solver must be 'auto', 'radau' or 'periodic', got 'bdf'"),
 ])
 def test_bad_solver_settings_are_named(kw, message):
     args = dict(model="flexible", drive="speed", pressure=CYCLE, solver="periodic")
