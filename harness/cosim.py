@@ -779,6 +779,9 @@ def run_system(out="results_cosim", system: Optional[System] = None, options: Op
             "step_s": options.step, "stop_s": options.stop, "reject_tol": options.reject_tol,
             "iterations": options.iterations, "iteration_tol": options.iteration_tol,
             "ramped_inputs": {c.name: sorted(c.rates) for c in system.components if c.rates},
+            # the compressor's solver.method (--solver; the FMU's default auto where not set)
+            "solver": {c.name: c.parameters.get("solver.method", "auto") for c in system.components
+                       if c.fmu == "CompressorDynamics"},
             "steps": result.steps, "rejected_steps": result.rejected,
             "coupling_iterations": result.iterations,
             "simulated_time_s": float(result.time[-1] - result.time[0]),

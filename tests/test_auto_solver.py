@@ -168,3 +168,27 @@ def test_run_takes_the_solver_and_auto_keeps_the_results(fmu, tmp_path):
     with pytest.raises(RunError, match="--solver 'fast': must be one of auto, radau, periodic"):
         run_paper(tmp_path / "bad", ("flexible",), fmu=fmu, cycles=1, solver="fast")
     assert not (tmp_path / "bad").exists()
+
+
+def test_sweep_and_cosim_take_the_solver(fmu, tmp_path):
+    """``sweep --solver`` sets every point's solver.method over the spec's and is part of the
+    fingerprint only when given (old sweeps resume); ``cosim --solver`` sets the compressor's and
+    records it in summary.json."""
+    import json
+
+    from harness import sweep
+    from harness.cli import main
+    from harness.run import RunError
+
+    spec = REPO / "examples" / "sweep_small.toml"
+    _, md, sp, _, values = sweep.prepare(spec, fmu)
+    _, _, _, _, forced = sweep.prepare(spec, fmu, solver="radau")
+    assert values.keys() == forced.keys() and all(v["solver.method"] == "radau" for v in forced.values())
+    assert all(forced[k] == {**values[k], "solver.method": "radau"} for k in values)
+    assert sweep.fingerprint(sp, md, None) == sweep.fingerprint(sp, md) != sweep.fingerprint(sp, md, "radau")
+    with pytest.raises(RunError, match="--solver 'fast': must be one of auto, radau, periodic"):
+        sweep.prepare(spec, fmu, solver="fast")
+    out = tmp_path / "cosim"
+    assert main(["cosim", "--system", "motor+compressor", "--stop", "0.002", "--solver", "radau", "-o", str(out),
+                 "--no-plots", "-q"]) == 0
+    assert json.loads((out / "summary.json").read_text())["solver"] == {"compressor": "radau"}
