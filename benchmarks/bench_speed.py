@@ -282,7 +282,7 @@ def main(argv=None) -> int:
     fmu = build_one("CompressorDynamics", tempfile.mkdtemp(prefix="bench_speed_"))
     print("FMU through fmpy: getReal/setReal through preallocated ctypes arrays (harness.run.RealIO) unless "
           "marked 'fmpy wrappers' (fmpy's getReal/setReal build the arrays on every call)")
-    wall_f, rows_f, t_init = fmu_run(fmu, 1.0, 1e-3, port=False)
+    wall_f, rows_f, t_init = fmu_run(fmu, 1.0, 1e-3, port=False, **{"solver.method": "radau"})  # (the default is auto)
     err_f = max_rel(last_cycle_summary(rows_f, 1e-3), ref)
     print(f"FMU, internal cycle, 1e-3 s steps, adaptive Radau: {wall_f:7.3f} s per simulated s (target <= 0.05); "
           f"summaries vs tight run {err_f * 100:.3f} %")
@@ -300,7 +300,7 @@ def main(argv=None) -> int:
                  for _ in range(3))
     print(f"  per-step cost of the FMU above the library (periodic solver, 1e-3 s, doStep + getReal): "
           f"{(w_fmu3 - w_lib3) / 1000 * 1e6:.1f} us")
-    wall_p, rows_p, _ = fmu_run(fmu, 1.0, 1e-4, port=True)
+    wall_p, rows_p, _ = fmu_run(fmu, 1.0, 1e-4, port=True, **{"solver.method": "radau"})
     _, rl4, _ = library_run(1.0, 1e-4)
     ref4 = last_cycle_summary(rl4, 1e-4)
     err_p = max_rel(last_cycle_summary(rows_p, 1e-4), ref4)
@@ -319,7 +319,7 @@ def main(argv=None) -> int:
               f"{wall_q:7.3f} s per simulated s (target <= 0.2; the second half {half_q * 1e6:.1f} us per step, "
               f"the once-only costs excluded); summaries vs the adaptive Radau fed the same input {err_q * 100:.4f} %")
     # an input 20 % above the reference cycle: more checks fail, those steps are exact
-    _, rl12, _ = fmu_run(fmu, 1.0, 1e-4, port=True, pressure_scale=1.2)
+    _, rl12, _ = fmu_run(fmu, 1.0, 1e-4, port=True, pressure_scale=1.2, **{"solver.method": "radau"})
     wall_12, rows_12, _ = min((fmu_run(fmu, 1.0, 1e-4, port=True, pressure_scale=1.2, **{"solver.method": "periodic"})
                                for _ in range(3)), key=lambda r: r[0])
     err_12 = max_rel(last_cycle_summary(rows_12, 1e-4), last_cycle_summary(rl12, 1e-4))
