@@ -21,7 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def wall(system: str, stop: float, build_dir: Path) -> float:
     with tempfile.TemporaryDirectory(prefix="bench_cosim_") as out:
-        cmd = [sys.executable, "-m", "harness", "cosim", "--system", system, "--stop", str(stop), "--no-plots", "-q",
+        cmd = [sys.executable, "-m", "compressor_dynamics_harness", "cosim", "--system", system, "--stop", str(stop), "--no-plots", "-q",
                "-o", str(Path(out) / "r"), "--build-dir", str(build_dir)]
         t0 = time.perf_counter()
         subprocess.run(cmd, cwd=REPO, check=True, capture_output=True)

@@ -29,7 +29,7 @@ ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO / "fmu_src"), str(R
 
 RUN = """
 import json, sys, tempfile
-from harness.run import run_paper
+from compressor_dynamics_harness.run import run_paper
 out = tempfile.mkdtemp()
 s = run_paper(out + "/r", ("flexible",), build_dir=sys.argv[1], cycles=54, step=1e-3, solver=sys.argv[2], plots=False)
 f = s["flexible"]
@@ -70,7 +70,7 @@ def main(argv=None) -> int:
     ap.add_argument("--build-dir", default=str(REPO / "build"))
     args = ap.parse_args(argv)
     sys.path[:0] = [str(REPO), str(REPO / "fmu_src")]
-    from harness.build import build_one
+    from compressor_dynamics_harness.build import build_one
 
     fmu = str(build_one("CompressorDynamics", args.build_dir))
     print(f"load average before: {os.getloadavg()[0]:.2f}")

@@ -24,8 +24,8 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
         sys.path.insert(0, _p)
 os.environ["PYTHONPATH"] = os.pathsep.join([str(REPO / "fmu_src"), str(REPO), os.environ.get("PYTHONPATH", "")])
 
-from harness import sweep  # noqa: E402
-from harness.build import build_all  # noqa: E402
+from compressor_dynamics_harness import sweep  # noqa: E402
+from compressor_dynamics_harness.build import build_all  # noqa: E402
 
 
 def spec_text(model: str, n: int, offset0: float = 0.0) -> str:

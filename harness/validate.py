@@ -25,7 +25,7 @@ from fmpy import read_model_description
 fmu, steps = sys.argv[1], int(sys.argv[2])
 de = read_model_description(fmu).defaultExperiment
 h = float(de.stepSize) if de is not None and de.stepSize else 1e-3
-from harness.cosim_libcosim import run_with_libcosim
+from compressor_dynamics_harness.cosim_libcosim import run_with_libcosim
 import numpy as np
 res = run_with_libcosim(fmu, h, steps * h, {})
 bad = [k for k, v in res.items() if not np.all(np.isfinite(v))]

@@ -117,7 +117,7 @@ def test_auto_takes_radau_where_the_periodic_solver_does_not_apply():
 # ---------------------------------------------------------------------- the FMU and the harness
 @pytest.fixture(scope="module")
 def fmu(tmp_path_factory) -> Path:
-    from harness.build import build_one
+    from compressor_dynamics_harness.build import build_one
 
     return build_one("CompressorDynamics", tmp_path_factory.mktemp("auto_build"))
 
@@ -153,7 +153,7 @@ def test_run_takes_the_solver_and_auto_keeps_the_results(fmu, tmp_path):
     """``compressor-fmu run --solver``: recorded in summary.json; auto (the periodic solver) gives
     the Radau run's Table 3 figures within 1e-4 (derivation §6: the orbit's summaries within
     1.7e-5 of the exact model's); a bad name is refused before anything runs."""
-    from harness.run import RunError, run_paper
+    from compressor_dynamics_harness.run import RunError, run_paper
 
     got = {}
     for solver in ("auto", "radau"):
@@ -176,9 +176,9 @@ def test_sweep_and_cosim_take_the_solver(fmu, tmp_path):
     records it in summary.json."""
     import json
 
-    from harness import sweep
-    from harness.cli import main
-    from harness.run import RunError
+    from compressor_dynamics_harness import sweep
+    from compressor_dynamics_harness.cli import main
+    from compressor_dynamics_harness.run import RunError
 
     spec = REPO / "examples" / "sweep_small.toml"
     _, md, sp, _, values = sweep.prepare(spec, fmu)

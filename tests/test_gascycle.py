@@ -22,7 +22,7 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
     if _p not in sys.path:
         sys.path.insert(0, _p)
 from compressor_dynamics import gas, kinematics, parameters, valves  # noqa: E402
-from harness.fmu_build import build_fmu  # noqa: E402
+from compressor_dynamics_harness.fmu_build import build_fmu  # noqa: E402
 from _fmi import Instance as _Instance  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
 
 P0 = parameters.preset("kurka2012")

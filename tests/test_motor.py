@@ -27,8 +27,8 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
         sys.path.insert(0, _p)
 from compressor_dynamics import motor, parameters  # noqa: E402
 from compressor_dynamics.stepping import StepFailure  # noqa: E402
-from harness.build import PRODUCT_FMUS  # noqa: E402
-from harness.fmu_build import build_fmu  # noqa: E402
+from compressor_dynamics_harness.build import PRODUCT_FMUS  # noqa: E402
+from compressor_dynamics_harness.fmu_build import build_fmu  # noqa: E402
 from _fmi import expect_failure  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
 from _fmi import Instance as _Instance  # noqa: E402
 

@@ -25,8 +25,8 @@ REPO = Path(__file__).resolve().parents[1]
 for _p in (str(REPO), str(REPO / "fmu_src")):
     if _p not in sys.path:
         sys.path.insert(0, _p)
-from harness import ssp  # noqa: E402
-from harness.cosim import CosimOptions, run_cosim  # noqa: E402
+from compressor_dynamics_harness import ssp  # noqa: E402
+from compressor_dynamics_harness.cosim import CosimOptions, run_cosim  # noqa: E402
 
 H, T = 1e-4, 0.01
 NS = {k: v for k, v in ssp.NS.items()}
@@ -35,7 +35,7 @@ NS = {k: v for k, v in ssp.NS.items()}
 @pytest.fixture(scope="module")
 def built():
     """``compressor-fmu build`` into build/ (the FMUs, then the SSP files)."""
-    from harness.cli import main
+    from compressor_dynamics_harness.cli import main
 
     assert main(["build"]) == 0
     return {name: (system, Path("build") / f"{name}.ssp") for name, system in ssp.product_systems().items()}

@@ -25,7 +25,7 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
         sys.path.insert(0, _p)
 from compressor_dynamics import suspension as sus  # noqa: E402
 from compressor_dynamics.stepping import Radau5  # noqa: E402
-from harness.fmu_build import build_fmu  # noqa: E402
+from compressor_dynamics_harness.fmu_build import build_fmu  # noqa: E402
 from _fmi import Instance as _Instance  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
 
 P = sus.suspension_preset("hermetic")
