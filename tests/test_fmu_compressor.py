@@ -54,10 +54,22 @@ def toy_fmu(tmp_path_factory) -> Path:
     return build_fmu(REPO / "fmu_src" / "ToyOscillator.py", tmp_path_factory.mktemp("toy"), [], ["numpy"])
 
 
+# The FMU's defaults these tests were written for (before issue 16 made the internal ideal
+# cycle and solver auto the defaults): set explicitly by Instance.enter unless a test sets its own.
+OLD_DEFAULTS = {"pressure_source": "input", "solver.method": "radau"}
+
+
 class Instance(_Instance):
-    """The shared driver; outputs() = simulation.OUTPUT_NAMES (none for the toy FMU)."""
+    """The shared driver; outputs() = simulation.OUTPUT_NAMES (none for the toy FMU).
+    ``enter``/``init`` set :data:`OLD_DEFAULTS` first (``old_defaults = False``: the FMU's own)."""
 
     output_names = NAMES
+    old_defaults = True
+
+    def enter(self, **values):
+        if self.old_defaults and "pressure_source" in self.vr:  # (not the toy FMU)
+            values = {**OLD_DEFAULTS, **values}
+        return super().enter(**values)
 
     def run(self, n, pressure=None, h=H) -> np.ndarray:
         """n steps; rows = outputs after each step. ``pressure(phi)`` feeds the input port."""
@@ -70,10 +82,10 @@ class Instance(_Instance):
         return np.array(rows)
 
 
-def library_run(n, model="flexible", pressure="cycle", params=P0, speed=OMEGA, h=H, feed=None):
+def library_run(n, model="flexible", pressure="cycle", params=P0, speed=OMEGA, h=H, feed=None, solver="radau"):
     """The Simulator driven directly: outputs at t0 and after each of n steps of h."""
     src = gas.IdealCycle(params) if pressure == "cycle" else pressure
-    sim = simulation.Simulator(params, model=model, pressure=src)
+    sim = simulation.Simulator(params, model=model, pressure=src, solver=solver)
     inputs = simulation.Inputs(speed=speed, pressure=None if src is not None else feed(0.0))
     state = sim.initial_state(inputs)
     rows = [sim.outputs(state, inputs)]
@@ -154,7 +166,7 @@ def test_model_description_units_descriptions_bounds(fmu):
     assert len(causality["parameter"]) == len(parameters.PARAMETER_INFO) + len(extra)
     assert extra <= set(causality["parameter"])
     assert svs["solver.grid_steps"].find("Integer").get("start") == "48"
-    assert svs["solver.method"].find("String").get("start") == "radau"
+    assert svs["solver.method"].find("String").get("start") == "auto"
     for info in parameters.PARAMETER_INFO:
         name = "nominal_speed" if info.name == "speed" else info.name
         real = svs[name].find("Real")
@@ -168,7 +180,7 @@ def test_model_description_units_descriptions_bounds(fmu):
     for name in ("rotor.mass", "rod.mass", "piston.mass", "bearing.eccentric.clearance", "cylinder.bore"):
         real = svs[name].find("Real")
         assert real.get("min") and real.get("max"), name
-    for name, start in (("model", "flexible"), ("drive", "speed"), ("pressure_source", "input"),
+    for name, start in (("model", "flexible"), ("drive", "speed"), ("pressure_source", "cycle"),
                         ("pressure_table", "")):
         assert svs[name].find("String").get("start") == start
 
@@ -239,6 +251,28 @@ def test_outputs_valid_after_initialization(fmu):
     inst = Instance(fmu).init(pressure_source="cycle", speed=OMEGA)
     assert np.array_equal(inst.outputs(), library_run(0)[0])
     inst.close()
+
+
+def test_defaults_run_the_papers_case_on_the_internal_cycle(fmu):
+    """Nothing set (fmpy simulate of the FMU as shipped, issue 16): the flexible model at the
+    paper's 3261 rpm on its internal ideal cycle with solver auto (the periodic solver) -- the
+    library's run of the kurka2012 preset with gas.IdealCycle, bit for bit, within the periodic
+    solver's accuracy of the adaptive Radau's (tests/test_periodic.py: 1e-3 of the largest
+    primary-bearing force); the cylinder pressure spans suction to discharge."""
+    inst = Instance(fmu)
+    inst.old_defaults = False
+    inst.init()
+    assert inst.get("nominal_speed", "speed") == [P0.speed, P0.speed] and P0.speed == pytest.approx(OMEGA, rel=1e-4)
+    rows = np.vstack([inst.outputs(), inst.run(N_REV)])
+    inst.close()
+    ref = library_run(N_REV, speed=P0.speed, solver="auto")
+    assert np.array_equal(rows, ref)
+    forces = slice(OUT["bearing.primary.force.x"], OUT["pin.force.z"] + 1)
+    radau = library_run(N_REV, speed=P0.speed)
+    assert np.max(np.abs(rows[:, forces] - radau[:, forces])) < 1e-3 * np.max(np.abs(radau[:, :3]))
+    p = rows[:, OUT["cylinder.pressure"]]
+    assert p.min() == pytest.approx(P0.cycle.suction_pressure, rel=1e-9)
+    assert p.max() == pytest.approx(P0.cycle.discharge_pressure, rel=1e-9)
 
 
 def test_cycle_source_reproduces_library_over_one_revolution(fmu, flexible_reference):
@@ -339,7 +373,7 @@ def test_libcosim_gives_the_same_outputs_as_fmpy(fmu, n, settings):
     def pressure(t):
         return CYCLE.pressure(OMEGA * t)
 
-    lib = run_with_libcosim(fmu, H, n * H, {"speed": OMEGA, "pressure": pressure(0.0), **settings},
+    lib = run_with_libcosim(fmu, H, n * H, {"speed": OMEGA, "pressure": pressure(0.0), **OLD_DEFAULTS, **settings},
                             {"pressure": pressure})
     inst = Instance(fmu).init(speed=OMEGA, pressure=pressure(0.0), **settings)
     rows = []
@@ -415,7 +449,7 @@ def test_get_real_of_any_list_of_references(fmu):
 
 
 def test_the_harness_reader_into_rows_gives_what_get_gives(fmu):
-    """harness.run.RealIO.get_into (fmi2GetReal into a row of the caller's array, a lean
+    """compressor_dynamics_harness.run.RealIO.get_into (fmi2GetReal into a row of the caller's array, a lean
     master's storage: bench_speed) reads what get reads; row_views names what it needs."""
     from compressor_dynamics_harness.run import RealIO
 
@@ -568,7 +602,7 @@ def bad_tables(tmp_path):
     ({"drive": "power"}, "drive must be one of"),
     ({"pressure_source": "file"}, "pressure_source must be one of 'input', 'table', 'cycle', got 'file'"),
     ({"solver.rtol": 0.0}, "solver.rtol must be > 0"),
-    ({"solver.method": "euler"}, "solver.method must be 'radau' or 'periodic', got 'euler'"),
+    ({"solver.method": "euler"}, "solver.method must be 'auto', 'radau' or 'periodic', got 'euler'"),
     ({"solver.input_response": "fast"}, "solver.input_response must be 'linear' or 'exact', got 'fast'"),
     ({"pressure_source": "cycle", "solver.method": "periodic", "solver.grid_steps": 2},
      "solver.grid_steps must be an integer within [8, 4096], got 2"),
