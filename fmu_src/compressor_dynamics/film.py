@@ -219,3 +219,44 @@ def short_steady(eps, omega, R, L, c, mu):
     phi = math.atan2(math.pi * math.sqrt(1.0 - eps * eps), 4.0 * eps)
     S = mu * (omega / (2.0 * math.pi)) * L * 2.0 * R / W * (R / c) ** 2
     return W, phi, S
+
+
+from .reynolds import table_lookup as _table_lookup  # noqa: E402  (reynolds imports film lazily)
+
+
+def film_finite(ex, ey, vx, vy, omega_j, omega_s, R, L, c, mu, table):
+    """Finite-length bearing with Reynolds (Swift-Stieber) cavitation by the impedance method
+    (bearings.md §3-4): the short film's closed form at the same (eps, w) times the tabulated
+    ratios (finite / short) of ``table`` (reynolds.impedance_table(L/D)), interpolated bicubically.
+    Friction as for the short film: Couette over the whole circumference plus -(e/2) F_t.
+    Returns (fx, fy, tj, ts, h_min, p_max).
+    """
+    eps_raw, eps, cp, sp = _polar(ex, ey, c)
+    e = eps * c
+    wb = 0.5 * (omega_j + omega_s)
+    wx = vx + wb * ey
+    wy = vy - wb * ex
+    wr = wx * cp + wy * sp
+    wt = -wx * sp + wy * cp
+    fr = 0.0
+    ft = 0.0
+    p_max = 0.0
+    if wr != 0.0 or wt != 0.0:
+        beta = math.atan2(wt, wr)
+        ia, ib, ic = _half_sommerfeld_integrals(eps, beta)
+        scale = mu * R * L * L * L / (c * c * c)
+        fs = scale * math.hypot(wr * ia + wt * ib, wr * ib + wt * ic)
+        gr, gt, gp = _table_lookup(table, eps, beta)
+        fr = fs * gr
+        ft = fs * gt
+        p_max = 1.5 * mu * L * L / (c * c * c) * _short_peak(eps, wr, wt) * gp
+        if p_max < 0.0:
+            p_max = 0.0
+    fx = fr * cp - ft * sp
+    fy = fr * sp + ft * cp
+    tc = _couette_torque(eps, omega_j, omega_s, R, L, c, mu)
+    tp = -0.5 * e * ft
+    return fx, fy, tc + tp, -tc + tp, c * (1.0 - eps_raw), p_max
+
+
+film_finite = _jit(film_finite)

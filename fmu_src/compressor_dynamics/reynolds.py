@@ -1,0 +1,380 @@
+"""Finite-length Reynolds equation with Reynolds (Swift-Stieber) cavitation, and impedance tables.
+
+docs/bearings.md §3-4. In the frame rotating at omega_bar = (omega_j + omega_s)/2 the film
+pressure depends only on the squeeze velocity w of the journal centre (§2): with
+psi the angle from the line of centres, H = h/c = 1 - eps cos psi, zeta = z/R and
+p = (mu |w| R^2 / c^3) P, the dimensionless Reynolds equation is
+
+    d/dpsi (H^3 dP/dpsi) + d/dzeta (H^3 dP/dzeta) = -12 cos(psi - beta),  |zeta| <= L/D,
+
+beta the direction of w from the line of centres, P = 0 at the bearing's ends, periodic
+in psi, and the cavitation condition P >= 0 with complementarity (a linear complementarity
+problem): solved by projected SOR (Christopherson) on a grid uniform in Sommerfeld's angle,
+which clusters the nodes at the thin film. The force on the journal is
+F = (mu |w| R^4 / c^3) (fr, ft) in the (line of centres, perpendicular) frame.
+
+The LCP is positively homogeneous in |w|: one dimensionless table over (eps, beta) per L/D
+gives the dynamic force of every state (the impedance method of Childs, Moes & van Leeuwen
+1977). Tables are built by :func:`build_table`, cached on disk and, for the default L/D 0.5,
+shipped in the package (compressor_dynamics/data/).
+
+Table layout (a float64 vector, read by :func:`table_lookup`):
+    [0] TABLE_VERSION, [1] L/D, [2] n_eps nodes, [3] n_beta nodes, [4] eps_max, [5..7] reserved,
+    then n_eps * n_beta * 3 values, row-major over (u_k, beta_m, q): the node u_k = k/(n_eps-1)
+    is eps = eps_max (1 - (1 - u)^2) (nodes clustered towards eps_max), beta_m = m pi/(n_beta-1)
+    in [0, pi] (beta < 0 by the reflection psi -> -psi), and q = (F_r, F_t, p_max) of the
+    finite film divided by the short film's |F| (force) and p_max at the same (eps, beta):
+    bounded, O(1) ratios; the short film's closed form carries the singular growth towards
+    contact.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover
+    njit = None
+
+TABLE_VERSION = 1.0
+HEADER = 8
+# default table grid (bearings.md §4): nodes in eps and beta, eps range, and the solver grid
+TABLE_N_EPS = 28
+TABLE_N_BETA = 37
+TABLE_EPS_MAX = 0.98
+GRID_THETA = 96
+GRID_Z = 12
+L_OVER_D_RANGE = (0.05, 2.0)
+
+
+def _jit(fn):
+    if njit is None:  # pragma: no cover
+        fn.py_func = fn
+        return fn
+    return njit(cache=True, nogil=True)(fn)
+
+
+# -- the solver ----------------------------------------------------------------------------
+
+
+def _psor(P, aE, az, diag, b, omega, tol, maxit, i0):
+    """Projected SOR on P (n_theta, n_z + 1); P[:, n_z] = 0 is the bearing's end, j = 0 the
+    mid-plane (mirror). Returns the sweeps done (maxit + 1 if it did not converge)."""
+    nt = P.shape[0]
+    nz = P.shape[1] - 1
+    for it in range(maxit):
+        dmax = 0.0
+        pmax = 0.0
+        for i in range(i0, nt):
+            ip = i + 1 if i + 1 < nt else 0
+            im = i - 1 if i > 0 else nt - 1
+            ae = aE[i]
+            aw = aE[im]
+            a = az[i]
+            d = diag[i]
+            bi = b[i]
+            for j in range(nz):
+                if j == 0:
+                    s = ae * P[ip, 0] + aw * P[im, 0] + 2.0 * a * P[i, 1] + bi
+                else:
+                    s = ae * P[ip, j] + aw * P[im, j] + a * (P[i, j + 1] + P[i, j - 1]) + bi
+                old = P[i, j]
+                new = old + omega * (s / d - old)
+                if new < 0.0:
+                    new = 0.0
+                P[i, j] = new
+                dd = abs(new - old)
+                if dd > dmax:
+                    dmax = dd
+                if new > pmax:
+                    pmax = new
+        if dmax <= tol * pmax:
+            return it + 1
+    return maxit + 1
+
+
+_psor = _jit(_psor)
+
+
+class Grid:
+    """The finite-difference grid of one (eps, L/D): uniform in Sommerfeld's angle gamma of
+    eps_grid (psi(gamma): tan(psi/2) = tan(gamma/2) / k), uniform in zeta on the half length."""
+
+    def __init__(self, eps: float, l_over_d: float, n_theta: int = GRID_THETA, n_z: int = GRID_Z):
+        if not (0.0 <= eps < 1.0):
+            raise ValueError(f"eccentricity ratio {eps!r} must be in [0, 1)")
+        if not (L_OVER_D_RANGE[0] <= l_over_d <= L_OVER_D_RANGE[1]):
+            raise ValueError(f"L/D {l_over_d!r} outside the solver's range {L_OVER_D_RANGE}")
+        if n_theta < 8 or n_z < 2:
+            raise ValueError(f"grid {n_theta} x {n_z} too coarse (need n_theta >= 8, n_z >= 2)")
+        self.eps, self.l_over_d, self.n_theta, self.n_z = eps, l_over_d, n_theta, n_z
+        eg = 0.9 * eps  # milder clustering than the film's own angle: the thick side keeps nodes
+        k = math.sqrt((1.0 + eg) / (1.0 - eg))
+        dg = 2.0 * math.pi / n_theta
+        g = -math.pi + dg * np.arange(n_theta)
+        gm = g + 0.5 * dg
+
+        def psi_of(gam):
+            return 2.0 * np.arctan2(np.sin(0.5 * gam), k * np.cos(0.5 * gam))
+
+        def jac(gam):
+            return math.sqrt(1.0 - eg * eg) / (1.0 + eg * np.cos(gam))
+
+        self.psi = psi_of(g)
+        self.J = jac(g)
+        H = 1.0 - eps * np.cos(self.psi)
+        Hm = 1.0 - eps * np.cos(psi_of(gm))
+        self.H = H
+        dz = l_over_d / n_z  # half length zeta_L = (L/2)/R = L/D
+        self.dz, self.dg = dz, dg
+        self.aE = Hm**3 / jac(gm) / dg**2
+        self.az = self.J * H**3 / dz**2
+        self.diag = self.aE + np.roll(self.aE, 1) + 2.0 * self.az
+        # weights of int int P dpsi dzeta over the whole length (trapezoid, mirror at zeta = 0)
+        wz = np.full(n_z + 1, dz)
+        wz[0] = 0.5 * dz
+        wz[-1] = 0.5 * dz
+        self.w = np.outer(self.J * dg, 2.0 * wz)
+
+
+def solve(eps, beta, l_over_d, n_theta=GRID_THETA, n_z=GRID_Z, P0=None, tol=1e-10, maxit=200000, grid=None, feed=False):
+    """Solve the dimensionless LCP for squeeze direction beta [rad] from the line of centres.
+
+    Returns (fr, ft, pmax, P): the force on the journal F / (mu |w| R^4 / c^3) along the line
+    of centres (fr) and perpendicular to it (ft, towards +psi), the peak of P, and the field
+    P (n_theta, n_z + 1) on ``grid`` (use it as P0 of a neighbouring solve).
+    """
+    gr = grid if grid is not None else Grid(eps, l_over_d, n_theta, n_z)
+    b = 12.0 * gr.J * np.cos(gr.psi - beta)
+    if P0 is None:
+        # the short-bearing field as the first guess
+        z = np.linspace(0.0, l_over_d, gr.n_z + 1)
+        P = np.maximum(np.outer(b / gr.J, 0.5 * (l_over_d**2 - z**2)) / gr.H[:, None] ** 3, 0.0)
+        P[:, -1] = 0.0
+    else:
+        P = np.array(P0, dtype=float, copy=True)
+    # SOR factor close to the optimum of the Laplacian on this grid (measured: bearings.md §3)
+    n = max(gr.n_theta / 2, gr.n_z * 2)
+    omega = 2.0 / (1.0 + math.sin(math.pi / n))
+    if feed:
+        P[0, :] = 0.0
+    it = _psor(P, gr.aE, gr.az, gr.diag, b, omega, tol, maxit, 1 if feed else 0)
+    if it > maxit:
+        raise RuntimeError(f"Reynolds PSOR did not converge in {maxit} sweeps (eps {eps}, beta {beta}, L/D {l_over_d})")
+    fr = -float(np.sum(gr.w * P * np.cos(gr.psi)[:, None]))
+    ft = -float(np.sum(gr.w * P * np.sin(gr.psi)[:, None]))
+    return fr, ft, float(P.max()), P
+
+
+def steady(eps, l_over_d, n_theta=GRID_THETA, n_z=GRID_Z, feed=False):
+    """Steadily loaded bearing (journal rotating, sleeve at rest; Raimondi & Boyd's case).
+
+    Returns (Sommerfeld number S = mu N L D / W (R/c)^2, attitude angle [deg]) computed from
+    the squeeze-frame solve: w = -omega/2 z x e, i.e. beta = -pi/2, |w| = omega e / 2.
+    """
+    fr, ft, _, _ = solve(eps, -0.5 * math.pi, l_over_d, n_theta, n_z, feed=feed)
+    W = math.hypot(fr, ft)  # in units of mu (omega e / 2) R^4 / c^3
+    S = 4.0 * l_over_d / (math.pi * eps * W)
+    phi = math.degrees(math.atan2(ft, -fr))
+    return S, phi
+
+
+# -- impedance tables -----------------------------------------------------------------------
+
+
+def eps_nodes(n_eps, eps_max):
+    u = np.linspace(0.0, 1.0, n_eps)
+    return eps_max * (1.0 - (1.0 - u) ** 2)
+
+
+def build_table(l_over_d, n_eps=TABLE_N_EPS, n_beta=TABLE_N_BETA, eps_max=TABLE_EPS_MAX, n_theta=GRID_THETA, n_z=GRID_Z):
+    """Solve the LCP at every (eps, beta) node and return the table vector (layout above)."""
+    from . import film
+
+    _check_ld(l_over_d)
+    eps_k = eps_nodes(n_eps, eps_max)
+    betas = np.linspace(0.0, math.pi, n_beta)
+    data = np.empty((n_eps, n_beta, 3))
+    ratio = (1.0 / l_over_d / 2.0) ** 3  # (R/L)^3: finite force unit mu |w| R^4/c^3 over the short's mu |w| R L^3/c^3
+    pr = 1.0 / (1.5 * (2.0 * l_over_d) ** 2)  # p unit mu |w| R^2/c^3 over the short's 1.5 mu L^2 |w|/c^3
+    for k, eps in enumerate(eps_k):
+        grid = Grid(float(eps), l_over_d, n_theta, n_z)
+        P = None
+        for m, beta in enumerate(betas):
+            fr, ft, pmax, P = solve(float(eps), float(beta), l_over_d, P0=P, grid=grid)
+            ia, ib, ic = film._half_sommerfeld_integrals.py_func(float(eps), float(beta))
+            sr = -(math.cos(beta) * ia + math.sin(beta) * ib)
+            st = -(math.cos(beta) * ib + math.sin(beta) * ic)
+            fs = math.hypot(sr, st)
+            ps = film._short_peak.py_func(float(eps), math.cos(beta), math.sin(beta))
+            data[k, m] = (ratio * fr / fs, ratio * ft / fs, pr * pmax / ps)
+    head = np.zeros(HEADER)
+    head[:5] = (TABLE_VERSION, l_over_d, n_eps, n_beta, eps_max)
+    return np.concatenate([head, data.ravel()])
+
+
+def _cubic(p0, p1, p2, p3, t):
+    """Catmull-Rom interpolation between p1 (t = 0) and p2 (t = 1)."""
+    return p1 + 0.5 * t * (p2 - p0 + t * (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3 + t * (3.0 * (p1 - p2) + p3 - p0)))
+
+
+_cubic = _jit(_cubic)
+
+
+def _node(table, ne, nb, k, m, q):
+    """Value q at node (k, m), extended beyond the grid: beta by the reflection symmetry
+    (F_t odd, F_r and p_max even about beta = 0 and beta = pi), eps linearly."""
+    sign = 1.0
+    if m < 0:
+        m = -m
+        if q == 1:
+            sign = -1.0
+    elif m > nb - 1:
+        m = 2 * (nb - 1) - m
+        if q == 1:
+            sign = -1.0
+    base = HEADER + m * 3 + q
+    if k < 0:
+        return sign * (2.0 * table[base] - table[base + nb * 3])
+    if k > ne - 1:
+        return sign * (2.0 * table[base + (ne - 1) * nb * 3] - table[base + (ne - 2) * nb * 3])
+    return sign * table[base + k * nb * 3]
+
+
+_node = _jit(_node)
+
+
+def table_lookup(table, eps, beta):
+    """(F_r, F_t, p_max) ratios at (eps, beta in [-pi, pi]); eps beyond the table's eps_max
+    takes the ratios at eps_max (bicubic Catmull-Rom inside)."""
+    ne = int(table[2])
+    nb = int(table[3])
+    emax = table[4]
+    sgn = 1.0
+    if beta < 0.0:
+        beta = -beta
+        sgn = -1.0
+    e = eps if eps < emax else emax
+    u = 1.0 - math.sqrt(1.0 - e / emax)
+    x = u * (ne - 1)
+    k = int(x)
+    if k > ne - 2:
+        k = ne - 2
+    tx = x - k
+    y = beta / math.pi * (nb - 1)
+    m = int(y)
+    if m > nb - 2:
+        m = nb - 2
+    ty = y - m
+    r0 = 0.0
+    r1 = 0.0
+    r2 = 0.0
+    for q in range(3):
+        col0 = _cubic(_node(table, ne, nb, k - 1, m - 1, q), _node(table, ne, nb, k, m - 1, q), _node(table, ne, nb, k + 1, m - 1, q), _node(table, ne, nb, k + 2, m - 1, q), tx)
+        col1 = _cubic(_node(table, ne, nb, k - 1, m, q), _node(table, ne, nb, k, m, q), _node(table, ne, nb, k + 1, m, q), _node(table, ne, nb, k + 2, m, q), tx)
+        col2 = _cubic(_node(table, ne, nb, k - 1, m + 1, q), _node(table, ne, nb, k, m + 1, q), _node(table, ne, nb, k + 1, m + 1, q), _node(table, ne, nb, k + 2, m + 1, q), tx)
+        col3 = _cubic(_node(table, ne, nb, k - 1, m + 2, q), _node(table, ne, nb, k, m + 2, q), _node(table, ne, nb, k + 1, m + 2, q), _node(table, ne, nb, k + 2, m + 2, q), tx)
+        v = _cubic(col0, col1, col2, col3, ty)
+        if q == 0:
+            r0 = v
+        elif q == 1:
+            r1 = v * sgn
+        else:
+            r2 = v
+    return r0, r1, r2
+
+
+table_lookup = _jit(table_lookup)
+
+
+# -- the table on disk ----------------------------------------------------------------------
+
+
+def _check_ld(l_over_d):
+    if not (isinstance(l_over_d, (int, float)) and math.isfinite(l_over_d)):
+        raise ValueError(f"L/D {l_over_d!r} must be a finite number")
+    if not (L_OVER_D_RANGE[0] <= l_over_d <= L_OVER_D_RANGE[1]):
+        raise ValueError(f"L/D {l_over_d!r} outside the impedance tables' range [{L_OVER_D_RANGE[0]}, {L_OVER_D_RANGE[1]}]")
+
+
+def _table_name(l_over_d):
+    return f"impedance_LD{l_over_d:.6g}_v{int(TABLE_VERSION)}_{TABLE_N_EPS}x{TABLE_N_BETA}_e{TABLE_EPS_MAX:g}_g{GRID_THETA}x{GRID_Z}.csv"
+
+
+def cache_dir():
+    """$COMPRESSOR_DYNAMICS_CACHE/bearing_tables, else the user cache folder."""
+    d = os.environ.get("COMPRESSOR_DYNAMICS_CACHE")
+    if not d:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        d = os.path.join(base, "compressor_dynamics")
+    return os.path.join(d, "bearing_tables")
+
+
+def packaged_path(l_over_d):
+    return os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", _table_name(l_over_d))
+
+
+def save_table(table, path):
+    """Write the table as text (full precision), atomically: a temporary file in the same
+    folder renamed over the target, so concurrent writers and readers never see half a file."""
+    import tempfile
+
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".csv", dir=folder)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(f"# compressor_dynamics impedance table (reynolds.py layout v{int(TABLE_VERSION)}): header then values\n")
+            for v in table:
+                fh.write(repr(float(v)) + "\n")
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def load_table(path):
+    t = np.loadtxt(path, comments="#", dtype=float)
+    if t.ndim != 1 or t.size < HEADER or t[0] != TABLE_VERSION:
+        raise ValueError(f"{path}: not an impedance table of layout v{int(TABLE_VERSION)}")
+    ne, nb = int(t[2]), int(t[3])
+    if t.size != HEADER + ne * nb * 3 or not np.all(np.isfinite(t)):
+        raise ValueError(f"{path}: truncated or corrupt impedance table")
+    return t
+
+
+_memo: dict = {}
+
+
+def impedance_table(l_over_d: float, cache: bool = True) -> np.ndarray:
+    """The impedance table of ``l_over_d``: from memory, the package, the user cache, or built
+    (a few seconds, bench_bearing_table.py) and cached."""
+    _check_ld(float(l_over_d))
+    key = round(float(l_over_d), 9)
+    if key in _memo:
+        return _memo[key]
+    name = _table_name(key)
+    for path in (packaged_path(key), os.path.join(cache_dir(), name)) if cache else ():
+        if os.path.exists(path):
+            try:
+                t = load_table(path)
+            except ValueError:
+                continue  # a damaged cache entry is rebuilt below
+            _memo[key] = t
+            return t
+    t = build_table(key)
+    if cache:
+        try:
+            save_table(t, os.path.join(cache_dir(), name))
+        except OSError:  # pragma: no cover - a read-only cache only costs a rebuild next time
+            pass
+    _memo[key] = t
+    return t
