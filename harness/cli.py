@@ -348,7 +348,28 @@ def add_cosim_command(subparsers) -> None:
     p.set_defaults(handler=cmd_cosim)
 
 
-COMMANDS = (add_build_command, add_run_command, add_validate_command, add_sweep_command, add_cosim_command)
+
+# ---------------------------------------------------------------------- bearings
+def add_bearings_command(subparsers) -> None:
+    p = subparsers.add_parser(
+        "bearings", help="journal bearings at static load: film equilibrium, friction, K and C beside Table 2",
+        description=("For each journal bearing at a static load (default: its RMS load from the pinned model), "
+                     "the film law's equilibrium, Sommerfeld number, minimum film, friction, peak pressure and "
+                     "linearised K, C in the bearing's x-y frame beside Table 2. See docs/bearings.md."))
+    p.add_argument("--law", choices=("short", "finite"), help="film law (default: finite)")
+    p.add_argument("--preset", default="kurka2012", help="parameter preset (default: kurka2012)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="set a library parameter (repeatable), e.g. --set bearing.primary.clearance=10e-6")
+    p.add_argument("--load", action="append", default=[], metavar="NAME=NEWTONS",
+                   help="static load of a journal bearing instead of its pinned-model RMS load (repeatable)")
+    p.add_argument("--json", metavar="FILE", help="write the results as JSON")
+    p.add_argument("--write-params", metavar="FILE.toml", help="write the K and C as a linear-law parameter file")
+    p.add_argument("--debug", action="store_true", help="tracebacks on errors")
+    p.set_defaults(handler=lambda args: __import__("harness.bearings", fromlist=["main"]).main(args))
+
+
+COMMANDS = (add_build_command, add_run_command, add_validate_command, add_sweep_command, add_cosim_command,
+            add_bearings_command)
 
 
 # ---------------------------------------------------------------------- errors
