@@ -104,7 +104,10 @@ def resolve(preset: str = parameters.DEFAULT_PRESET, settings=(), law: str | Non
                 return local[n]
             return getattr(bp, key, default)
 
-        jl = law or get("law", "finite")
+        own = get("law", "finite")
+        if own not in ("linear",) + LAWS:
+            raise BearingsError(f"bearing.{b}.law must be one of 'linear', 'short', 'finite', got {own!r}")
+        jl = law or own
         if jl not in LAWS:
             jl = "finite"  # the bearing's own law is linear: the command computes a film law anyway
         j = Journal(

@@ -148,6 +148,7 @@ def test_load_and_settings(short_result):
     (["--set", "bearing.primary.viscosity=0"], "bearing.primary.viscosity must be a finite number > 0"),
     (["--set", "bearing.primary.length=0.1"], "L/D"),
     (["--set", "rotor.mas=1"], "unknown parameter"),
+    (["--set", "bearing.eccentric.law=long"], "bearing.eccentric.law must be one of"),
     (["--write-params", "x.json"], "must end in .toml"),
 ])
 def test_bad_inputs_are_named(argv, message, capsys, tmp_path, monkeypatch):
