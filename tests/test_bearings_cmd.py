@@ -145,7 +145,7 @@ def test_load_and_settings(short_result):
     (["--load", "primary=-5"], "--load primary must be a finite number > 0"),
     (["--load", "crank=100"], "unknown journal bearing"),
     (["--load", "primary"], "expected NAME=NEWTONS"),
-    (["--set", "bearing.primary.viscosity=0"], "bearing.primary.viscosity must be a finite number > 0"),
+    (["--set", "bearing.primary.viscosity=0"], "bearing.primary.viscosity must be"),  # ours or the library's once it has the parameter
     (["--set", "bearing.primary.length=0.1"], "L/D"),
     (["--set", "rotor.mas=1"], "unknown parameter"),
     (["--set", "bearing.eccentric.law=long"], "bearing.eccentric.law must be one of"),
