@@ -125,16 +125,23 @@ def test_angular_momentum_of_the_massless_film(law):
 
 @pytest.mark.parametrize("law", LAWS)
 def test_peak_pressure_against_a_dense_scan(law):
-    z = 0.0  # the peak is at mid-plane
-    for ex, ey, vx, vy, oj, os_ in random_states(20, 3, eps_max=0.9):
+    # random states, and squeeze towards the thick side at high eps, where the pressure has
+    # two maxima either side of the thickest film
+    rng = np.random.default_rng(3)
+    states = list(random_states(20, 3, eps_max=0.99))
+    for _ in range(20):
+        eps = rng.uniform(0.8, 0.995)
+        beta = math.pi + rng.uniform(-0.3, 0.3)
+        states.append((eps * C, 0.0, 1e-3 * math.cos(beta), 1e-3 * math.sin(beta), 0.0, 0.0))
+    t = np.linspace(-math.pi, math.pi, 200001)
+    for ex, ey, vx, vy, oj, os_ in states:
         pmax = law(ex, ey, vx, vy, oj, os_, R, L, C, MU)[5]
         wb = 0.5 * (oj + os_)
         wx, wy = vx + wb * ey, vy - wb * ex
-        t = np.linspace(-math.pi, math.pi, 200001)
         h = C - ex * np.cos(t) - ey * np.sin(t)
-        p = 6 * MU / h**3 * (L**2 / 4 - z**2) * np.maximum(wx * np.cos(t) + wy * np.sin(t), 0.0)
-        assert pmax == pytest.approx(p.max(), rel=1e-6)
-        assert pmax >= p.max() * (1 - 1e-12)
+        p = 6 * MU / h**3 * (L**2 / 4) * np.maximum(wx * np.cos(t) + wy * np.sin(t), 0.0)  # mid-plane
+        assert pmax >= p.max() * (1 - 1e-9), (ex, ey, vx, vy, pmax / p.max() - 1)
+        assert pmax <= p.max() * (1 + 1e-6)
 
 
 @pytest.mark.parametrize("law", LAWS)

@@ -67,19 +67,19 @@ def _gamma(psi, k):
 _gamma = _jit(_gamma)
 
 
-def _half_sommerfeld_integrals(eps, beta):
-    """(A, B, C) = integrals of (cos^2, sin cos, sin^2)(psi) / (1 - eps cos psi)^3 over the
-    positive-pressure half circle psi in (beta - pi/2, beta + pi/2) (bearings.md eq. 2.6).
+def _half_limits(eps, beta):
+    """Sommerfeld's angles (g1, g2) of the loaded half circle's ends psi = beta -/+ pi/2."""
+    k = math.sqrt((1.0 + eps) / (1.0 - eps))
+    return _gamma(beta - 0.5 * math.pi, k), _gamma(beta + 0.5 * math.pi, k)
 
-    Sommerfeld's substitution 1 - eps cos psi = (1 - eps^2)/(1 + eps cos gamma) turns each
-    integrand into a trigonometric polynomial in gamma: the antiderivatives are elementary
-    and well conditioned for every eps in [0, 1).
-    """
+
+_half_limits = _jit(_half_limits)
+
+
+def _integrals_between(eps, g1, g2):
+    """(A, B, C) of :func:`_half_sommerfeld_integrals` between Sommerfeld's angles g1 and g2."""
     s2 = 1.0 - eps * eps
     s = math.sqrt(s2)
-    k = math.sqrt((1.0 + eps) / (1.0 - eps))
-    g1 = _gamma(beta - 0.5 * math.pi, k)
-    g2 = _gamma(beta + 0.5 * math.pi, k)
     sg1, cg1 = math.sin(g1), math.cos(g1)
     sg2, cg2 = math.sin(g2), math.cos(g2)
     s2g1 = 2.0 * sg1 * cg1
@@ -94,54 +94,133 @@ def _half_sommerfeld_integrals(eps, beta):
     return ia / (s2 * s2 * s), ib / (s2 * s2), ic / (s2 * s)
 
 
+_integrals_between = _jit(_integrals_between)
+
+
+def _half_sommerfeld_integrals(eps, beta):
+    """(A, B, C) = integrals of (cos^2, sin cos, sin^2)(psi) / (1 - eps cos psi)^3 over the
+    positive-pressure half circle psi in (beta - pi/2, beta + pi/2) (bearings.md eq. 2.6).
+
+    Sommerfeld's substitution 1 - eps cos psi = (1 - eps^2)/(1 + eps cos gamma) turns each
+    integrand into a trigonometric polynomial in gamma: the antiderivatives are elementary
+    and well conditioned for every eps in [0, 1).
+    """
+    g1, g2 = _half_limits(eps, beta)
+    return _integrals_between(eps, g1, g2)
+
+
 _half_sommerfeld_integrals = _jit(_half_sommerfeld_integrals)
 
 
-def _short_peak(eps, wr, wt):
-    """max over psi of (wr cos psi + wt sin psi)/(1 - eps cos psi)^3, >= 0 (bearings.md eq. 2.8).
+def _peak_slope_cs(cg, sg, wr, a, eps):
+    """(d, d') at the angle g of cosine cg and sine sg, d(g) = f'(g) / (1 + eps cos g),
+    f = (wr (cos g + eps) + a sin g)(1 + eps cos g)^2."""
+    u = wr * (cg + eps) + a * sg
+    du = -wr * sg + a * cg
+    q = 1.0 + eps * cg
+    d = du * q - 2.0 * eps * sg * u
+    dd = -(u - wr * eps) * q - 3.0 * eps * sg * du - 2.0 * eps * cg * u
+    return d, dd
 
-    In Sommerfeld's angle the function is f(g) = (wr (cos g + eps) + wt s sin g)(1 + eps cos g)^2 / s^6
-    (s = sqrt(1 - eps^2)), positive on (g1, g2) and zero at both ends: a coarse scan brackets
-    the maximum, bisection on the sign of f' refines it.
-    """
-    if wr == 0.0 and wt == 0.0:
-        return 0.0
-    s2 = 1.0 - eps * eps
-    s = math.sqrt(s2)
-    k = math.sqrt((1.0 + eps) / (1.0 - eps))
-    beta = math.atan2(wt, wr)
-    g1 = _gamma(beta - 0.5 * math.pi, k)
-    g2 = _gamma(beta + 0.5 * math.pi, k)
-    n = 16
-    best = -1.0
-    ib = 0
-    for i in range(1, n):
-        g = g1 + (g2 - g1) * i / n
-        cg = math.cos(g)
-        f = (wr * (cg + eps) + wt * s * math.sin(g)) * (1.0 + eps * cg) ** 2
-        if f > best:
-            best = f
-            ib = i
-    lo = g1 + (g2 - g1) * (ib - 1) / n
-    hi = g1 + (g2 - g1) * (ib + 1) / n
-    for _ in range(22):  # f is flat at its peak: a bracket of 1e-6 rad gives f to ~1e-12
-        g = 0.5 * (lo + hi)
-        cg = math.cos(g)
-        sg = math.sin(g)
-        # f'(g) / (1 + eps cos g)
-        d = (-wr * sg + wt * s * cg) * (1.0 + eps * cg) - 2.0 * eps * sg * (wr * (cg + eps) + wt * s * sg)
+
+_peak_slope_cs = _jit(_peak_slope_cs)
+
+
+def _peak_slope(g, wr, a, eps):
+    return _peak_slope_cs(math.cos(g), math.sin(g), wr, a, eps)
+
+
+_peak_slope = _jit(_peak_slope)
+
+
+def _peak_refine(g, lo, hi, wr, a, eps):
+    """The stationary point of f in (lo, hi), given d(lo) > 0 > d(hi): Newton's method kept
+    inside the shrinking bracket (bisection where a step would leave it)."""
+    for _ in range(60):
+        d, dd = _peak_slope(g, wr, a, eps)
+        if d == 0.0:
+            return g
         if d > 0.0:
             lo = g
         else:
             hi = g
-    g = 0.5 * (lo + hi)
-    cg = math.cos(g)
-    f = (wr * (cg + eps) + wt * s * math.sin(g)) * (1.0 + eps * cg) ** 2
-    if best > f:
-        f = best
-    if f < 0.0:
-        f = 0.0
-    return f / (s2 * s2 * s2)
+        gn = g - d / dd if dd != 0.0 else 0.5 * (lo + hi)
+        if not (lo < gn < hi):
+            gn = 0.5 * (lo + hi)
+        if abs(gn - g) < 1e-12 * (1.0 + abs(g)) or hi - lo < 1e-13:
+            return gn
+        g = gn
+    return g
+
+
+_peak_refine = _jit(_peak_refine)
+
+
+def _peak_between(eps, wr, wt, g1, g2):
+    """max over psi of (wr cos psi + wt sin psi)/(1 - eps cos psi)^3, >= 0 (bearings.md eq. 2.8).
+
+    In Sommerfeld's angle the function is f(g) = (wr (cos g + eps) + wt s sin g)(1 + eps cos g)^2 / s^6
+    (s = sqrt(1 - eps^2)), a smooth trigonometric polynomial, positive on (g1, g2) and zero at
+    both ends. It can have two maxima there (squeeze towards the thick side: the pressure
+    peaks either side of it), so a 12-point scan brackets every local maximum of the samples,
+    Newton's method on f' refines each, and the largest is kept.
+    """
+    s2 = 1.0 - eps * eps
+    s = math.sqrt(s2)
+    a = wt * s
+    n = 12
+    dg = (g2 - g1) / n
+    cd = math.cos(dg)
+    sd = math.sin(dg)
+    # the samples' cosines and sines by the rotation recurrence (no trigonometric calls)
+    cp = math.cos(g1)
+    sp = math.sin(g1)
+    fprev = 0.0  # f(g1) = 0
+    cc = cp * cd - sp * sd
+    sc = sp * cd + cp * sd
+    qc = 1.0 + eps * cc
+    fcur = (wr * (cc + eps) + a * sc) * qc * qc
+    best = 0.0
+    for i in range(1, n):
+        cn = cc * cd - sc * sd
+        sn = sc * cd + cc * sd
+        qn = 1.0 + eps * cn
+        fnext = (wr * (cn + eps) + a * sn) * qn * qn if i + 1 < n else 0.0  # f(g2) = 0
+        if fcur >= fprev and fcur >= fnext and fcur > 0.0:
+            gi = g1 + dg * i
+            dlo = _peak_slope_cs(cp, sp, wr, a, eps)[0]
+            dmid = _peak_slope_cs(cc, sc, wr, a, eps)[0]
+            dhi = _peak_slope_cs(cn, sn, wr, a, eps)[0]
+            f = fcur
+            gr = gi
+            if dlo > 0.0 and dhi < 0.0:
+                gr = _peak_refine(gi, gi - dg, gi + dg, wr, a, eps)
+            elif dlo > 0.0 and dmid <= 0.0:
+                gr = _peak_refine(gi - 0.5 * dg, gi - dg, gi, wr, a, eps)
+            elif dmid > 0.0 and dhi < 0.0:
+                gr = _peak_refine(gi + 0.5 * dg, gi, gi + dg, wr, a, eps)
+            if gr != gi:
+                cr = math.cos(gr)
+                qr = 1.0 + eps * cr
+                fr = (wr * (cr + eps) + a * math.sin(gr)) * qr * qr
+                if fr > f:
+                    f = fr
+            if f > best:
+                best = f
+        cp, sp, fprev = cc, sc, fcur
+        cc, sc, fcur = cn, sn, fnext
+    return best / (s2 * s2 * s2)
+
+
+_peak_between = _jit(_peak_between)
+
+
+def _short_peak(eps, wr, wt):
+    """max over psi of (wr cos psi + wt sin psi)/(1 - eps cos psi)^3 (see :func:`_peak_between`)."""
+    if wr == 0.0 and wt == 0.0:
+        return 0.0
+    g1, g2 = _half_limits(eps, math.atan2(wt, wr))
+    return _peak_between(eps, wr, wt, g1, g2)
 
 
 _short_peak = _jit(_short_peak)
@@ -171,20 +250,21 @@ def film_short(ex, ey, vx, vy, omega_j, omega_s, R, L, c, mu):
     wr = wx * cp + wy * sp
     wt = -wx * sp + wy * cp
     scale = mu * R * L * L * L / (c * c * c)
-    if wr == 0.0 and wt == 0.0:
-        fr = 0.0
-        ft = 0.0
-    else:
-        ia, ib, ic = _half_sommerfeld_integrals(eps, math.atan2(wt, wr))
+    fr = 0.0
+    ft = 0.0
+    p_max = 0.0
+    if wr != 0.0 or wt != 0.0:
+        g1, g2 = _half_limits(eps, math.atan2(wt, wr))
+        ia, ib, ic = _integrals_between(eps, g1, g2)
         fr = -scale * (wr * ia + wt * ib)
         ft = -scale * (wr * ib + wt * ic)
+        p_max = 1.5 * mu * L * L / (c * c * c) * _peak_between(eps, wr, wt, g1, g2)
     fx = fr * cp - ft * sp
     fy = fr * sp + ft * cp
     tc = _couette_torque(eps, omega_j, omega_s, R, L, c, mu)
     tp = -0.5 * e * ft
     tj = tc + tp
     ts = -tc + tp
-    p_max = 1.5 * mu * L * L / (c * c * c) * _short_peak(eps, wr, wt)
     return fx, fy, tj, ts, c * (1.0 - eps_raw), p_max
 
 
@@ -243,13 +323,14 @@ def film_finite(ex, ey, vx, vy, omega_j, omega_s, R, L, c, mu, table):
     p_max = 0.0
     if wr != 0.0 or wt != 0.0:
         beta = math.atan2(wt, wr)
-        ia, ib, ic = _half_sommerfeld_integrals(eps, beta)
+        g1, g2 = _half_limits(eps, beta)
+        ia, ib, ic = _integrals_between(eps, g1, g2)
         scale = mu * R * L * L * L / (c * c * c)
         fs = scale * math.hypot(wr * ia + wt * ib, wr * ib + wt * ic)
         gr, gt, gp = _table_lookup(table, eps, beta)
         fr = fs * gr
         ft = fs * gt
-        p_max = 1.5 * mu * L * L / (c * c * c) * _short_peak(eps, wr, wt) * gp
+        p_max = 1.5 * mu * L * L / (c * c * c) * _peak_between(eps, wr, wt, g1, g2) * gp
         if p_max < 0.0:
             p_max = 0.0
     fx = fr * cp - ft * sp
