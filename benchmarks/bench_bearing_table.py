@@ -3,8 +3,8 @@
     PYTHONPATH=fmu_src:. python benchmarks/bench_bearing_table.py [--ld 0.5]
 
 Builds the table of L/D (the default grid of reynolds.py; no cache is read or written), after
-one small warm-up solve so that numba's compilation is not counted, and prints the wall time
-(target <= 10 s). Then times film_short and film_finite called from a numba loop (the way the
+one small warm-up solve so that numba's compilation is not counted, and prints the wall and
+the process CPU time (target <= 10 s; on a shared machine the CPU time is the fair figure). Then times film_short and film_finite called from a numba loop (the way the
 compiled kernels call them) and from Python.
 """
 from __future__ import annotations
@@ -27,11 +27,11 @@ def main() -> int:
     ap.add_argument("--ld", type=float, default=0.5)
     a = ap.parse_args()
     reynolds.solve(0.5, 0.3, a.ld, 16, 4)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     table = reynolds.build_table(a.ld)
-    t_build = time.perf_counter() - t0
+    t_build, c_build = time.perf_counter() - t0, time.process_time() - c0
     print(f"table L/D {a.ld}: {reynolds.TABLE_N_EPS} x {reynolds.TABLE_N_BETA} nodes on a "
-          f"{reynolds.GRID_THETA} x {reynolds.GRID_Z} grid, built in {t_build:.2f} s")
+          f"{reynolds.GRID_THETA} x {reynolds.GRID_Z} grid, built in {t_build:.2f} s wall, {c_build:.2f} s CPU")
     try:
         import numba
     except ImportError:  # pragma: no cover

@@ -141,7 +141,7 @@ def test_packaged_table_matches_the_solver(table05):
     # the shipped table is the solver's at this version: header and a few nodes recomputed
     assert table05[0] == reynolds.TABLE_VERSION and table05[1] == 0.5
     ne, nb = int(table05[2]), int(table05[3])
-    assert (ne, nb, table05[4]) == (reynolds.TABLE_N_EPS, reynolds.TABLE_N_BETA, reynolds.TABLE_EPS_MAX)
+    assert (ne, nb, table05[4], table05[5]) == (reynolds.TABLE_N_EPS, reynolds.TABLE_N_BETA, reynolds.TABLE_EPS_MAX, reynolds.TABLE_KAPPA)
     assert os.path.exists(reynolds.packaged_path(0.5))
     eps_k = reynolds.eps_nodes(ne, table05[4])
     for k, m in [(3, 5), (20, 30), (ne - 1, 18)]:
@@ -159,7 +159,7 @@ def test_packaged_table_matches_the_solver(table05):
 def test_table_cache_is_atomic_and_rebuilds_damaged_files(tmp_path, monkeypatch):
     monkeypatch.setenv("COMPRESSOR_DYNAMICS_CACHE", str(tmp_path))
     calls = []
-    fake = np.concatenate([[reynolds.TABLE_VERSION, 0.7, 2, 2, 0.9, 0, 0, 0], np.arange(12.0)])
+    fake = np.concatenate([[reynolds.TABLE_VERSION, 0.7, 2, 2, 0.9, 5.0, 0, 0], np.arange(12.0)])
 
     def build(ld):
         calls.append(ld)
@@ -187,3 +187,17 @@ def test_table_cache_is_atomic_and_rebuilds_damaged_files(tmp_path, monkeypatch)
 def test_bad_length_ratio_is_named(bad):
     with pytest.raises(ValueError, match="L/D"):
         reynolds.impedance_table(bad)
+
+
+def test_beyond_the_table_the_ratios_follow_their_power_of_one_minus_eps(table05):
+    emax = table05[4]
+    for beta in (0.0, -1.2, 2.5):
+        below = film.table_lookup(table05, emax * (1 - 1e-12), beta)
+        above = film.table_lookup(table05, emax + 1e-12, beta)
+        np.testing.assert_allclose(above, below, rtol=1e-6, atol=1e-12)  # continuous at eps_max
+    for eps in (0.999, 0.9995):
+        for beta in (0.0, -math.pi / 2, 2.5):
+            fr, ft, _, _ = reynolds.solve(eps, beta, 0.5)
+            out = film.film_finite(eps * C, 0.0, 1e-3 * math.cos(beta), 1e-3 * math.sin(beta), 0.0, 0.0, R, L, C, MU, table05)
+            unit = MU * 1e-3 * R**4 / C**3
+            assert math.hypot(out[0] - fr * unit, out[1] - ft * unit) < 0.05 * math.hypot(fr, ft) * unit, (eps, beta)

@@ -301,7 +301,123 @@ def short_steady(eps, omega, R, L, c, mu):
     return W, phi, S
 
 
-from .reynolds import table_lookup as _table_lookup  # noqa: E402  (reynolds imports film lazily)
+# -- impedance tables: the lookup (layout and builder in reynolds.py) --------------------------
+
+TABLE_HEADER = 8
+
+
+def _cubic(p0, p1, p2, p3, t):
+    """Catmull-Rom interpolation between p1 (t = 0) and p2 (t = 1)."""
+    return p1 + 0.5 * t * (p2 - p0 + t * (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3 + t * (3.0 * (p1 - p2) + p3 - p0)))
+
+
+_cubic = _jit(_cubic)
+
+
+def _node(table, ne, nb, k, m, q):
+    """Value q at node (k, m), extended beyond the grid: beta by the reflection symmetry
+    (F_t odd, F_r and p_max even about beta = 0 and beta = pi), eps linearly."""
+    sign = 1.0
+    if m < 0:
+        m = -m
+        if q == 1:
+            sign = -1.0
+    elif m > nb - 1:
+        m = 2 * (nb - 1) - m
+        if q == 1:
+            sign = -1.0
+    base = TABLE_HEADER + m * 3 + q
+    if k < 0:
+        return sign * (2.0 * table[base] - table[base + nb * 3])
+    if k > ne - 1:
+        return sign * (2.0 * table[base + (ne - 1) * nb * 3] - table[base + (ne - 2) * nb * 3])
+    return sign * table[base + k * nb * 3]
+
+
+_node = _jit(_node)
+
+
+def _lookup_at(table, e, beta):
+    """The three ratios at e <= eps_max and beta in [0, pi] (bicubic Catmull-Rom)."""
+    ne = int(table[2])
+    nb = int(table[3])
+    emax = table[4]
+    kap = table[5]
+    u = math.log1p(kap * e / (1.0 - e)) / math.log1p(kap * emax / (1.0 - emax))
+    x = u * (ne - 1)
+    k = int(x)
+    if k > ne - 2:
+        k = ne - 2
+    tx = x - k
+    y = beta / math.pi * (nb - 1)
+    m = int(y)
+    if m > nb - 2:
+        m = nb - 2
+    ty = y - m
+    r0 = 0.0
+    r1 = 0.0
+    r2 = 0.0
+    for q in range(3):
+        col0 = _cubic(_node(table, ne, nb, k - 1, m - 1, q), _node(table, ne, nb, k, m - 1, q), _node(table, ne, nb, k + 1, m - 1, q), _node(table, ne, nb, k + 2, m - 1, q), tx)
+        col1 = _cubic(_node(table, ne, nb, k - 1, m, q), _node(table, ne, nb, k, m, q), _node(table, ne, nb, k + 1, m, q), _node(table, ne, nb, k + 2, m, q), tx)
+        col2 = _cubic(_node(table, ne, nb, k - 1, m + 1, q), _node(table, ne, nb, k, m + 1, q), _node(table, ne, nb, k + 1, m + 1, q), _node(table, ne, nb, k + 2, m + 1, q), tx)
+        col3 = _cubic(_node(table, ne, nb, k - 1, m + 2, q), _node(table, ne, nb, k, m + 2, q), _node(table, ne, nb, k + 1, m + 2, q), _node(table, ne, nb, k + 2, m + 2, q), tx)
+        v = _cubic(col0, col1, col2, col3, ty)
+        if q == 0:
+            r0 = v
+        elif q == 1:
+            r1 = v
+        else:
+            r2 = v
+    return r0, r1, r2
+
+
+_lookup_at = _jit(_lookup_at)
+
+
+def _power_between(a, b, ld):
+    """Exponent p of a / b = ((1 - eps_a)/(1 - eps_b))^p, log of that ratio ld < 0; in [0, 2]."""
+    if a <= 0.0 or b <= 0.0:
+        return 0.0
+    p = math.log(a / b) / ld
+    if p < 0.0:
+        return 0.0
+    if p > 2.0:
+        return 2.0
+    return p
+
+
+_power_between = _jit(_power_between)
+
+
+def table_lookup(table, eps, beta):
+    """(F_r, F_t, p_max) ratios at (eps, beta in [-pi, pi]) (bicubic Catmull-Rom inside).
+
+    Beyond the table's eps_max (contact: h_min < 0.002 c for the default table) the ratios
+    follow the power of (1 - eps) that the last two eps nodes show (bearings.md §4).
+    """
+    sgn = 1.0
+    if beta < 0.0:
+        beta = -beta
+        sgn = -1.0
+    emax = table[4]
+    if eps <= emax:
+        r0, r1, r2 = _lookup_at(table, eps, beta)
+        return r0, r1 * sgn, r2
+    a0, a1, a2 = _lookup_at(table, emax, beta)
+    ne = int(table[2])
+    kap = table[5]
+    x = math.expm1(math.log1p(kap * emax / (1.0 - emax)) * (ne - 2) / (ne - 1))
+    eprev = x / (x + kap)
+    b0, b1, b2 = _lookup_at(table, eprev, beta)
+    ld = math.log((1.0 - emax) / (1.0 - eprev))
+    lr = math.log((1.0 - eps) / (1.0 - emax)) if eps < 1.0 else math.log(1e-6 / (1.0 - emax))
+    ff = math.exp(_power_between(math.hypot(a0, a1), math.hypot(b0, b1), ld) * lr)
+    fp = math.exp(_power_between(a2, b2, ld) * lr)
+    return a0 * ff, a1 * ff * sgn, a2 * fp
+
+
+table_lookup = _jit(table_lookup)
 
 
 def film_finite(ex, ey, vx, vy, omega_j, omega_s, R, L, c, mu, table):
@@ -327,7 +443,7 @@ def film_finite(ex, ey, vx, vy, omega_j, omega_s, R, L, c, mu, table):
         ia, ib, ic = _integrals_between(eps, g1, g2)
         scale = mu * R * L * L * L / (c * c * c)
         fs = scale * math.hypot(wr * ia + wt * ib, wr * ib + wt * ic)
-        gr, gt, gp = _table_lookup(table, eps, beta)
+        gr, gt, gp = table_lookup(table, eps, beta)
         fr = fs * gr
         ft = fs * gt
         p_max = 1.5 * mu * L * L / (c * c * c) * _peak_between(eps, wr, wt, g1, g2) * gp

@@ -19,13 +19,14 @@ gives the dynamic force of every state (the impedance method of Childs, Moes & v
 shipped in the package (compressor_dynamics/data/).
 
 Table layout (a float64 vector, read by :func:`table_lookup`):
-    [0] TABLE_VERSION, [1] L/D, [2] n_eps nodes, [3] n_beta nodes, [4] eps_max, [5..7] reserved,
-    then n_eps * n_beta * 3 values, row-major over (u_k, beta_m, q): the node u_k = k/(n_eps-1)
-    is eps = eps_max (1 - (1 - u)^2) (nodes clustered towards eps_max), beta_m = m pi/(n_beta-1)
-    in [0, pi] (beta < 0 by the reflection psi -> -psi), and q = (F_r, F_t, p_max) of the
-    finite film divided by the short film's |F| (force) and p_max at the same (eps, beta):
-    bounded, O(1) ratios; the short film's closed form carries the singular growth towards
-    contact.
+    [0] TABLE_VERSION, [1] L/D, [2] n_eps nodes, [3] n_beta nodes, [4] eps_max, [5] kappa,
+    [6..7] reserved, then n_eps * n_beta * 3 values, row-major over (u_k, beta_m, q): the node
+    u_k = k/(n_eps-1) is z(eps)/z(eps_max) with z = log(1 + kappa eps/(1 - eps)) (uniform in eps
+    at small eps, in log(1 - eps) near contact, where the finite/short ratio falls roughly like
+    1 - eps), beta_m = m pi/(n_beta-1) in [0, pi] (beta < 0 by the
+    reflection psi -> -psi), and q = (F_r, F_t, p_max) of the finite film divided by the short
+    film's |F| (force) and p_max at the same (eps, beta): bounded ratios; the short film's
+    closed form carries the singular growth towards contact.
 """
 
 from __future__ import annotations
@@ -40,12 +41,15 @@ try:
 except ImportError:  # pragma: no cover
     njit = None
 
-TABLE_VERSION = 1.0
-HEADER = 8
+from .film import TABLE_HEADER as HEADER  # noqa: E402
+
+TABLE_VERSION = 2.0
 # default table grid (bearings.md §4): nodes in eps and beta, eps range, and the solver grid
-TABLE_N_EPS = 28
+TABLE_N_EPS = 32
+TABLE_TOL = 1e-9  # PSOR stopping tolerance of the table's solves (their error ~1e-7 of the force)
+TABLE_KAPPA = 5.0  # node map z = log(1 + kappa eps/(1 - eps)): uniform in eps at small eps, in log(1 - eps) near contact
 TABLE_N_BETA = 37
-TABLE_EPS_MAX = 0.98
+TABLE_EPS_MAX = 0.998
 GRID_THETA = 96
 GRID_Z = 12
 L_OVER_D_RANGE = (0.05, 2.0)
@@ -72,21 +76,24 @@ def _psor(P, aE, az, diag, b, omega, tol, maxit, i0):
         for i in range(i0, nt):
             ip = i + 1 if i + 1 < nt else 0
             im = i - 1 if i > 0 else nt - 1
-            ae = aE[i]
-            aw = aE[im]
-            a = az[i]
-            d = diag[i]
-            bi = b[i]
+            rd = 1.0 / diag[i]
+            ce = aE[i] * rd
+            cw = aE[im] * rd
+            cz = az[i] * rd
+            cb = b[i] * rd
+            row = P[i]
+            rp = P[ip]
+            rm = P[im]
             for j in range(nz):
                 if j == 0:
-                    s = ae * P[ip, 0] + aw * P[im, 0] + 2.0 * a * P[i, 1] + bi
+                    s = ce * rp[0] + cw * rm[0] + 2.0 * cz * row[1] + cb
                 else:
-                    s = ae * P[ip, j] + aw * P[im, j] + a * (P[i, j + 1] + P[i, j - 1]) + bi
-                old = P[i, j]
-                new = old + omega * (s / d - old)
+                    s = ce * rp[j] + cw * rm[j] + cz * (row[j + 1] + row[j - 1]) + cb
+                old = row[j]
+                new = old + omega * (s - old)
                 if new < 0.0:
                     new = 0.0
-                P[i, j] = new
+                row[j] = new
                 dd = abs(new - old)
                 if dd > dmax:
                     dmax = dd
@@ -186,9 +193,10 @@ def steady(eps, l_over_d, n_theta=GRID_THETA, n_z=GRID_Z, feed=False):
 # -- impedance tables -----------------------------------------------------------------------
 
 
-def eps_nodes(n_eps, eps_max):
-    u = np.linspace(0.0, 1.0, n_eps)
-    return eps_max * (1.0 - (1.0 - u) ** 2)
+def eps_nodes(n_eps, eps_max, kappa=TABLE_KAPPA):
+    z = np.linspace(0.0, 1.0, n_eps) * math.log1p(kappa * eps_max / (1.0 - eps_max))
+    x = np.expm1(z)
+    return x / (x + kappa)
 
 
 def build_table(l_over_d, n_eps=TABLE_N_EPS, n_beta=TABLE_N_BETA, eps_max=TABLE_EPS_MAX, n_theta=GRID_THETA, n_z=GRID_Z):
@@ -205,7 +213,7 @@ def build_table(l_over_d, n_eps=TABLE_N_EPS, n_beta=TABLE_N_BETA, eps_max=TABLE_
         grid = Grid(float(eps), l_over_d, n_theta, n_z)
         P = None
         for m, beta in enumerate(betas):
-            fr, ft, pmax, P = solve(float(eps), float(beta), l_over_d, P0=P, grid=grid)
+            fr, ft, pmax, P = solve(float(eps), float(beta), l_over_d, P0=P, grid=grid, tol=TABLE_TOL)
             ia, ib, ic = film._half_sommerfeld_integrals.py_func(float(eps), float(beta))
             sr = -(math.cos(beta) * ia + math.sin(beta) * ib)
             st = -(math.cos(beta) * ib + math.sin(beta) * ic)
@@ -213,82 +221,15 @@ def build_table(l_over_d, n_eps=TABLE_N_EPS, n_beta=TABLE_N_BETA, eps_max=TABLE_
             ps = film._short_peak.py_func(float(eps), math.cos(beta), math.sin(beta))
             data[k, m] = (ratio * fr / fs, ratio * ft / fs, pr * pmax / ps)
     head = np.zeros(HEADER)
-    head[:5] = (TABLE_VERSION, l_over_d, n_eps, n_beta, eps_max)
+    head[:6] = (TABLE_VERSION, l_over_d, n_eps, n_beta, eps_max, TABLE_KAPPA)
     return np.concatenate([head, data.ravel()])
 
 
-def _cubic(p0, p1, p2, p3, t):
-    """Catmull-Rom interpolation between p1 (t = 0) and p2 (t = 1)."""
-    return p1 + 0.5 * t * (p2 - p0 + t * (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3 + t * (3.0 * (p1 - p2) + p3 - p0)))
+# the lookup lives in film.py next to the law that calls it, so that numba's cache of the law
+# (keyed by its source file) is rebuilt whenever the lookup changes
+from .film import table_lookup  # noqa: E402,F401
 
 
-_cubic = _jit(_cubic)
-
-
-def _node(table, ne, nb, k, m, q):
-    """Value q at node (k, m), extended beyond the grid: beta by the reflection symmetry
-    (F_t odd, F_r and p_max even about beta = 0 and beta = pi), eps linearly."""
-    sign = 1.0
-    if m < 0:
-        m = -m
-        if q == 1:
-            sign = -1.0
-    elif m > nb - 1:
-        m = 2 * (nb - 1) - m
-        if q == 1:
-            sign = -1.0
-    base = HEADER + m * 3 + q
-    if k < 0:
-        return sign * (2.0 * table[base] - table[base + nb * 3])
-    if k > ne - 1:
-        return sign * (2.0 * table[base + (ne - 1) * nb * 3] - table[base + (ne - 2) * nb * 3])
-    return sign * table[base + k * nb * 3]
-
-
-_node = _jit(_node)
-
-
-def table_lookup(table, eps, beta):
-    """(F_r, F_t, p_max) ratios at (eps, beta in [-pi, pi]); eps beyond the table's eps_max
-    takes the ratios at eps_max (bicubic Catmull-Rom inside)."""
-    ne = int(table[2])
-    nb = int(table[3])
-    emax = table[4]
-    sgn = 1.0
-    if beta < 0.0:
-        beta = -beta
-        sgn = -1.0
-    e = eps if eps < emax else emax
-    u = 1.0 - math.sqrt(1.0 - e / emax)
-    x = u * (ne - 1)
-    k = int(x)
-    if k > ne - 2:
-        k = ne - 2
-    tx = x - k
-    y = beta / math.pi * (nb - 1)
-    m = int(y)
-    if m > nb - 2:
-        m = nb - 2
-    ty = y - m
-    r0 = 0.0
-    r1 = 0.0
-    r2 = 0.0
-    for q in range(3):
-        col0 = _cubic(_node(table, ne, nb, k - 1, m - 1, q), _node(table, ne, nb, k, m - 1, q), _node(table, ne, nb, k + 1, m - 1, q), _node(table, ne, nb, k + 2, m - 1, q), tx)
-        col1 = _cubic(_node(table, ne, nb, k - 1, m, q), _node(table, ne, nb, k, m, q), _node(table, ne, nb, k + 1, m, q), _node(table, ne, nb, k + 2, m, q), tx)
-        col2 = _cubic(_node(table, ne, nb, k - 1, m + 1, q), _node(table, ne, nb, k, m + 1, q), _node(table, ne, nb, k + 1, m + 1, q), _node(table, ne, nb, k + 2, m + 1, q), tx)
-        col3 = _cubic(_node(table, ne, nb, k - 1, m + 2, q), _node(table, ne, nb, k, m + 2, q), _node(table, ne, nb, k + 1, m + 2, q), _node(table, ne, nb, k + 2, m + 2, q), tx)
-        v = _cubic(col0, col1, col2, col3, ty)
-        if q == 0:
-            r0 = v
-        elif q == 1:
-            r1 = v * sgn
-        else:
-            r2 = v
-    return r0, r1, r2
-
-
-table_lookup = _jit(table_lookup)
 
 
 # -- the table on disk ----------------------------------------------------------------------
@@ -302,7 +243,7 @@ def _check_ld(l_over_d):
 
 
 def _table_name(l_over_d):
-    return f"impedance_LD{l_over_d:.6g}_v{int(TABLE_VERSION)}_{TABLE_N_EPS}x{TABLE_N_BETA}_e{TABLE_EPS_MAX:g}_g{GRID_THETA}x{GRID_Z}.csv"
+    return f"impedance_LD{l_over_d:.6g}_v{int(TABLE_VERSION)}_{TABLE_N_EPS}x{TABLE_N_BETA}_e{TABLE_EPS_MAX:g}_k{TABLE_KAPPA:g}_g{GRID_THETA}x{GRID_Z}.csv"
 
 
 def cache_dir():
