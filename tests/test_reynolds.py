@@ -201,3 +201,9 @@ def test_beyond_the_table_the_ratios_follow_their_power_of_one_minus_eps(table05
             out = film.film_finite(eps * C, 0.0, 1e-3 * math.cos(beta), 1e-3 * math.sin(beta), 0.0, 0.0, R, L, C, MU, table05)
             unit = MU * 1e-3 * R**4 / C**3
             assert math.hypot(out[0] - fr * unit, out[1] - ft * unit) < 0.05 * math.hypot(fr, ft) * unit, (eps, beta)
+
+
+def test_a_table_of_another_length_ratio_is_refused(table05):
+    for law in (film.film_finite, film.film_finite.py_func):
+        with pytest.raises(ValueError, match="L/D"):
+            law(0.5 * C, 0.0, 0.0, 0.0, 300.0, 0.0, R, 0.6 * 2 * R, C, MU, table05)

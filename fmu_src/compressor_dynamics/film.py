@@ -427,6 +427,8 @@ def film_finite(ex, ey, vx, vy, omega_j, omega_s, R, L, c, mu, table):
     Friction as for the short film: Couette over the whole circumference plus -(e/2) F_t.
     Returns (fx, fy, tj, ts, h_min, p_max).
     """
+    if abs(table[1] - 0.5 * L / R) > 1e-8:
+        raise ValueError("film_finite: the impedance table is not that of this bearing's L/D")
     eps_raw, eps, cp, sp = _polar(ex, ey, c)
     e = eps * c
     wb = 0.5 * (omega_j + omega_s)
