@@ -57,6 +57,7 @@ def test_compiled_jacobian_matches_differences():
     assert np.linalg.norm(J - Jc) / np.linalg.norm(Jc) < 1e-5
 
 
+@pytest.mark.slow
 def test_compiled_run_reproduces_the_numpy_run():
     # The two paths integrate the same equations with different linear algebra (the
     # compiled Radau factorises m x m Schur complements, the reference the full n x n

@@ -5,6 +5,8 @@ Systems under test (harness/system.py): motor + compressor (ideal cycle, fixed h
 0-0.04 s; and the full system (motor + gas valves model + compressor + suspension), 0-0.04 s
 (the suspension modes at 5-17 Hz are slow: the window is the last revolution of a start-up,
 compared with the monolithic reference over the same window). See docs/cosim.md.
+The coupled references (several co-simulations against the monolithic solution each) are
+marked ``slow``: part of every full run, ``-m "not slow"`` leaves them out.
 """
 import json
 import math
@@ -27,8 +29,8 @@ def system():
 
 
 @pytest.fixture(scope="module")
-def fmus(system, tmp_path_factory):
-    return fmus_of(system, "build")
+def fmus(system, build_dir):
+    return fmus_of(system, build_dir)
 
 
 @pytest.fixture(scope="module")
@@ -53,12 +55,14 @@ def _assert_common_figures_agree(err, bound=5e-3):
     assert err["motor"]["power"]["mean"] < bound
 
 
+@pytest.mark.slow
 def test_agreement_with_monolithic_reference_at_1e_4(best_runs, reference):
     s, r = summarize(best_runs[1e-4]), summarize(reference)
     err = compare(s, r)
     _assert_common_figures_agree(err)
 
 
+@pytest.mark.slow
 def test_convergence_order_of_the_best_scheme(best_runs, reference):
     e = [monolithic.trajectory_error(best_runs[h], reference) for h in (4e-4, 2e-4, 1e-4)]
     orders = [math.log2(e[i] / e[i + 1]) for i in range(2)]
@@ -66,6 +70,7 @@ def test_convergence_order_of_the_best_scheme(best_runs, reference):
     assert min(orders) > 1.4, (e, orders)  # second order (ramped speed, mean-held torque)
 
 
+@pytest.mark.slow
 def test_order_zero_is_first_order(system, fmus, reference):
     e = [monolithic.trajectory_error(run_cosim(system, fmus, CosimOptions(step=h, stop=STOP, scheme="jacobi",
                                                                            order=0)), reference)
@@ -73,6 +78,7 @@ def test_order_zero_is_first_order(system, fmus, reference):
     assert 0.7 < math.log2(e[0] / e[1]) < 1.4
 
 
+@pytest.mark.slow
 def test_energy_balance_and_coupling_residual(system, fmus, best_runs):
     s = summarize(best_runs[1e-4])
     e = s["energy_J"]
@@ -88,8 +94,8 @@ def test_energy_balance_and_coupling_residual(system, fmus, best_runs):
 
 
 
-def _export_ssp(system, fmus):
-    """The system as build/CompressorSystem.ssp, with the master's initial exchange as start values."""
+def _export_ssp(system, fmus, folder):
+    """The system as <folder>/CompressorSystem.ssp, with the master's initial exchange as start values."""
     slaves, _, init = _instantiate(system, fmus)
     for s in slaves.values():
         s.close()
@@ -97,10 +103,10 @@ def _export_ssp(system, fmus):
     for k, v in init.items():
         c, n = k.split(".", 1)
         start.setdefault(c, {})[n] = v
-    return ssp.export_ssp(system, fmus, "build/CompressorSystem.ssp", start), start
+    return ssp.export_ssp(system, fmus, Path(folder) / "CompressorSystem.ssp", start), start
 
 def test_ssp_fmpy_and_libcosim_match_the_master(system, fmus, tmp_path):
-    path, start = _export_ssp(system, fmus)
+    path, start = _export_ssp(system, fmus, tmp_path)
     h, T = 1e-4, 0.01
     master = run_cosim(system, fmus, CosimOptions(step=h, stop=T, scheme="jacobi", order=0))
     fm = ssp.run_fmpy(path, system, h, T, start)
@@ -115,12 +121,12 @@ def test_ssp_fmpy_and_libcosim_match_the_master(system, fmus, tmp_path):
     assert err < 1e-9
 
 
-def test_fmu_error_stops_the_run_and_keeps_results(system, tmp_path):
+def test_fmu_error_stops_the_run_and_keeps_results(system, build_dir, tmp_path):
     bad = system.__class__(system.name, system.components,
                            tuple(Connection(k.src, k.dst, 150.0 if k.dst == "motor.load_torque" else k.gain)
                                  for k in system.connections), system.power_pairs)
     out = tmp_path / "res"
-    s = run_system(out, bad, CosimOptions(step=1e-4, stop=0.01), plots=False)
+    s = run_system(out, bad, CosimOptions(step=1e-4, stop=0.01), build_dir=build_dir, plots=False)
     assert s["complete"] is False
     assert "motor" in s["error"] and "fmi2DoStep" in s["error"] and "t = " in s["error"]
     saved = json.loads((out / "summary.json").read_text())
@@ -143,8 +149,8 @@ def full():
 
 
 @pytest.fixture(scope="module")
-def full_fmus(full):
-    return fmus_of(full, "build")
+def full_fmus(full, build_dir):
+    return fmus_of(full, build_dir)
 
 
 @pytest.fixture(scope="module")
@@ -170,6 +176,7 @@ def test_full_system_wiring_matches_the_fmus(full, full_fmus):
     assert init["compressor.pressure"] > 0  # the gas model's pressure, not a start value
 
 
+@pytest.mark.slow
 def test_full_system_agreement_with_monolithic_reference_at_1e_4(full_runs, full_reference):
     s, r = summarize(full_runs[1e-4]), summarize(full_reference)
     err = compare(s, r)
@@ -188,12 +195,14 @@ def test_full_system_agreement_with_monolithic_reference_at_1e_4(full_runs, full
     assert err["block"]["displacement"]["max_norm"] < 5e-3
 
 
+@pytest.mark.slow
 def test_full_system_convergence_of_the_best_scheme(full_runs, full_reference):
     e = [monolithic.trajectory_error(full_runs[h], full_reference) for h in (4e-4, 2e-4, 1e-4)]
     assert e[0] > e[1] > e[2]
     assert math.log2(e[0] / e[2]) / 2 > 1.0, e  # observed orders: docs/cosim.md
 
 
+@pytest.mark.slow
 def test_full_system_energy(full, full_fmus, full_runs):
     s = summarize(full_runs[1e-4])
     e = s["energy_J"]
@@ -208,9 +217,9 @@ def test_full_system_energy(full, full_fmus, full_runs):
         assert a1 < 0.7 * a0, name
 
 
-def test_full_system_summary_json(full, tmp_path):
+def test_full_system_summary_json(full, build_dir, tmp_path):
     out = tmp_path / "res"
-    s = run_system(out, full, CosimOptions(step=1e-4, stop=0.025), plots=False)
+    s = run_system(out, full, CosimOptions(step=1e-4, stop=0.025), build_dir=build_dir, plots=False)
     saved = json.loads((out / "summary.json").read_text())
     assert saved["complete"] and s["complete"]
     for key in ("mean_speed_rad_s", "speed_ripple_rad_s", "motor", "block", "spring_forces_N", "energy_J"):
@@ -219,8 +228,8 @@ def test_full_system_summary_json(full, tmp_path):
     assert len(saved["spring_forces_N"]) == 12
 
 
-def test_full_system_ssp_fmpy_matches_the_master(full, full_fmus):
-    path, start = _export_ssp(full, full_fmus)
+def test_full_system_ssp_fmpy_matches_the_master(full, full_fmus, tmp_path):
+    path, start = _export_ssp(full, full_fmus, tmp_path)
     h, T = 1e-4, 0.01
     master = run_cosim(full, full_fmus, CosimOptions(step=h, stop=T, scheme="jacobi", order=0))
     fm = ssp.run_fmpy(path, full, h, T, start)
@@ -228,7 +237,7 @@ def test_full_system_ssp_fmpy_matches_the_master(full, full_fmus):
               "suspension.block.acceleration.x", "suspension.block.angular_velocity.z"):
         np.testing.assert_allclose(fm[v], master.series(v)[1:], rtol=1e-6, atol=1e-6 * np.abs(fm[v]).max())
     variables = ["motor.speed", "compressor.shaft.load_torque", "gas.cylinder.pressure", "suspension.block.acceleration.x"]
-    lc = ssp.run_libcosim(ssp.extract(path, Path("build") / "ssp_full"), h, T, variables)
+    lc = ssp.run_libcosim(ssp.extract(path, tmp_path / "ssp_full"), h, T, variables)
     for v in variables:
         got = np.asarray(lc[v])
         np.testing.assert_allclose(got, master.series(v)[1:], rtol=1e-6, atol=1e-6 * np.abs(got).max())
@@ -259,7 +268,8 @@ def test_outputs_in_initialization_mode_are_those_of_the_initial_state(full_fmus
         assert any(x != 0.0 for x in during), name
 
 
-def test_periodic_suspension_start_same_for_master_and_reference_and_measured():
+@pytest.mark.slow
+def test_periodic_suspension_start_same_for_master_and_reference_and_measured(build_dir):
     """--suspension-start periodic: the Suspension FMU and the monolithic reference start
     from the same harmonic-balance state; it removes the reference's start transient (block x
     amplitude of the last revolution 35.5 vs 53.8 µm, 0-0.04 s) but not the co-simulation's
@@ -268,7 +278,7 @@ def test_periodic_suspension_start_same_for_master_and_reference_and_measured():
     errs, amps = {}, {}
     for start in ("rest", "periodic"):
         sysm = subsystem("+suspension", suspension_start=start)
-        fm = fmus_of(sysm, "build")
+        fm = fmus_of(sysm, build_dir)
         params = sysm.component("suspension").parameters
         slaves, y0, _ = _instantiate(sysm, fm)
         for s in slaves.values():
@@ -298,20 +308,21 @@ def susp_all_ramped():
 
 
 @pytest.fixture(scope="module")
-def susp_reference(susp_all_ramped):
-    fm = fmus_of(susp_all_ramped, "build")
+def susp_reference(susp_all_ramped, build_dir):
+    fm = fmus_of(susp_all_ramped, build_dir)
     r = run_cosim(susp_all_ramped, fm, CosimOptions(step=1e-4, stop=1e-3))
     times = np.arange(int(round(STOP / 1e-4)) + 1) * 1e-4
     return monolithic.solve(susp_all_ramped, times, initial_inputs=r.init_values)
 
 
-def test_coupling_iteration_makes_the_fully_ramped_block_motion_stable(susp_all_ramped, susp_reference):
+@pytest.mark.slow
+def test_coupling_iteration_makes_the_fully_ramped_block_motion_stable(susp_all_ramped, susp_reference, build_dir):
     """All nine block-motion inputs ramped (+suspension, GS 2, 1e-4 s, 0-0.04 s): explicit, the
     ramps end at the master's extrapolation and the block-acceleration loop oscillates (secondary
     bearing RMS error ~1 %); with one coupling iteration (the ramps end at the Suspension's own
     end-of-step outputs of the first pass) it is stable (measured 2e-4), and a second pass changes
     the coupled outputs ~10x less than the first (a contraction)."""
-    fm = fmus_of(susp_all_ramped, "build")
+    fm = fmus_of(susp_all_ramped, build_dir)
     errs, its = {}, {}
     for n in (0, 1, 2):
         r = run_cosim(susp_all_ramped, fm, CosimOptions(step=1e-4, stop=STOP, scheme="gauss-seidel", order=2,
@@ -324,10 +335,10 @@ def test_coupling_iteration_makes_the_fully_ramped_block_motion_stable(susp_all_
     assert its[2]["last_change"]["median"] < 0.3 * its[1]["last_change"]["median"], its
 
 
-def test_coupling_iteration_counts_in_summary_json(tmp_path):
+def test_coupling_iteration_counts_in_summary_json(build_dir, tmp_path):
     out = tmp_path / "res"
     s = run_system(out, subsystem("+suspension"), CosimOptions(step=1e-4, stop=0.002, iterations=3,
-                                                               iteration_tol=1e-3), plots=False)
+                                                               iteration_tol=1e-3), build_dir=build_dir, plots=False)
     saved = json.loads((out / "summary.json").read_text())
     assert saved["complete"] and saved["iterations"] == 3 and saved["iteration_tol"] == 1e-3
     it = saved["coupling_iterations"]
@@ -350,7 +361,9 @@ def _figures_beyond(err, bound):
 RECOMMENDED = dict(scheme="gauss-seidel", order=2, iterations=1)  # + subsystem(..., suspension_rates=True)
 
 
-def test_recommended_implicit_step_meets_half_a_percent_at_1e_4(full_fmus, full_reference, susp_reference):
+@pytest.mark.slow
+def test_recommended_implicit_step_meets_half_a_percent_at_1e_4(full_fmus, full_reference, susp_reference,
+                                                                build_dir):
     """The recommended setting (docs/cosim.md): GS order 2 with rates, one coupling iteration, the
     Suspension's wrench inputs ramped too (their ramps end at the compressor's end-of-step wrench;
     the compressor's angular-acceleration ramps at the Suspension's end values of the first pass).
@@ -359,7 +372,7 @@ def test_recommended_implicit_step_meets_half_a_percent_at_1e_4(full_fmus, full_
     iteration) the Suspension's ramps are unstable."""
     for name, ref in (("all", full_reference), ("+suspension", susp_reference)):
         sysm = subsystem(name, suspension_rates=True)
-        r = run_cosim(sysm, full_fmus if name == "all" else fmus_of(sysm, "build"),
+        r = run_cosim(sysm, full_fmus if name == "all" else fmus_of(sysm, build_dir),
                       CosimOptions(step=1e-4, stop=STOP_FULL, **RECOMMENDED))
         assert r.complete, r.error
         assert r.iterations["extra_passes"] == r.steps

@@ -1,6 +1,6 @@
 """Acceptance tests of the CompressorDynamics FMU (GitHub issue 3).
 
-The FMU is built once per session into a temporary folder (harness.build.build_one).
+The FMU is built once per session into a temporary folder (tests/conftest.py).
 pythonfmu FMUs run inside this process: never import fmu_support or the facade
 script here (the FMU would use that copy). The physics library itself is imported
 to drive a reference Simulator directly; the FMU then shares that module, which is
@@ -29,7 +29,6 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
 from compressor_dynamics import gas, parameters, simulation  # noqa: E402
 from compressor_dynamics.flexible import Frame  # noqa: E402
 from harness.build import build_one, interface_markdown  # noqa: E402
-from harness.fmu_build import build_fmu  # noqa: E402
 from _fmi import expect_failure  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
 from _fmi import Instance as _Instance  # noqa: E402
 
@@ -45,13 +44,8 @@ LOADS = {"primary": "xy", "secondary": "xy", "eccentric": "xy", "piston_skirt": 
 
 # ---------------------------------------------------------------------- fixtures and helpers
 @pytest.fixture(scope="session")
-def fmu(tmp_path_factory) -> Path:
-    return build_one("CompressorDynamics", tmp_path_factory.mktemp("build"))
-
-
-@pytest.fixture(scope="session")
-def toy_fmu(tmp_path_factory) -> Path:
-    return build_fmu(REPO / "fmu_src" / "ToyOscillator.py", tmp_path_factory.mktemp("toy"), [], ["numpy"])
+def fmu(compressor_fmu) -> Path:
+    return compressor_fmu  # tests/conftest.py: built once per session (the toy FMU too: toy_fmu)
 
 
 class Instance(_Instance):

@@ -51,11 +51,6 @@ TOY_GAIN_SRC = textwrap.dedent('''\
 
 
 @pytest.fixture(scope="session")
-def toy_fmu(tmp_path_factory) -> Path:
-    return build_fmu(TOY, tmp_path_factory.mktemp("toy"), [], ["numpy"])
-
-
-@pytest.fixture(scope="session")
 def gain_script(tmp_path_factory) -> Path:
     script = tmp_path_factory.mktemp("gain_src") / "ToyGain.py"
     script.write_text(TOY_GAIN_SRC)

@@ -22,7 +22,6 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
     if _p not in sys.path:
         sys.path.insert(0, _p)
 from compressor_dynamics import gas, kinematics, parameters, valves  # noqa: E402
-from harness.fmu_build import build_fmu  # noqa: E402
 from _fmi import Instance as _Instance  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
 
 P0 = parameters.preset("kurka2012")
@@ -268,9 +267,8 @@ def test_bad_parameters_are_named(change, message):
 
 # ---------------------------------------------------------------------- FMU
 @pytest.fixture(scope="module")
-def fmu(tmp_path_factory) -> Path:
-    return build_fmu(REPO / "fmu_src" / "GasCycle.py", tmp_path_factory.mktemp("gascycle"),
-                     [REPO / "fmu_src" / "compressor_dynamics"], ["numpy", "scipy"])
+def fmu(gascycle_fmu) -> Path:
+    return gascycle_fmu  # tests/conftest.py: built once per session
 
 
 class Instance(_Instance):

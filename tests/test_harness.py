@@ -33,15 +33,6 @@ def cli(*args, cwd=None, timeout=300):
 
 
 @pytest.fixture(scope="session")
-def build_dir(tmp_path_factory) -> Path:
-    d = tmp_path_factory.mktemp("build")
-    r = cli("build", "-o", d)
-    assert r.returncode == 0, r.stderr
-    assert (d / "CompressorDynamics.fmu").is_file()
-    return d
-
-
-@pytest.fixture(scope="session")
 def pinned_result(build_dir, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("runs") / "pinned"
     r = cli("run", "--model", "pinned", "--cycles", "1", "--out", out, "--build-dir", build_dir, "--quiet")
@@ -78,8 +69,8 @@ def test_help_of_every_subcommand():
 
 
 def test_build_is_up_to_date_the_second_time(build_dir):
-    r = cli("build", "-o", build_dir)
-    assert r.returncode == 0 and "up to date" in r.stdout
+    r = cli("build", "-o", build_dir)  # tests/conftest.py built them the first time
+    assert r.returncode == 0 and "up to date" in r.stdout and "built" not in r.stdout
 
 
 def test_validate(build_dir):

@@ -1,7 +1,6 @@
 """Tests of the induction motor: library (compressor_dynamics.motor) and FMU (InductionMotor).
 
-The FMUs are built once per session into a temporary folder from their harness.build
-PRODUCT_FMUS entries. pythonfmu FMUs run inside this process: never import fmu_support
+The FMUs are built once per session into a temporary folder (tests/conftest.py). pythonfmu FMUs run inside this process: never import fmu_support
 or the facade scripts here (the FMU would use that copy). The physics library itself is
 imported; the FMU shares that module, the same code it ships.
 """
@@ -27,8 +26,6 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
         sys.path.insert(0, _p)
 from compressor_dynamics import motor, parameters  # noqa: E402
 from compressor_dynamics.stepping import StepFailure  # noqa: E402
-from harness.build import PRODUCT_FMUS  # noqa: E402
-from harness.fmu_build import build_fmu  # noqa: E402
 from _fmi import expect_failure  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
 from _fmi import Instance as _Instance  # noqa: E402
 
@@ -242,19 +239,9 @@ def test_overload_stalls_the_motor():
 
 
 # ====================================================================== FMU
-def _product(stem):
-    (p,) = [x for x in PRODUCT_FMUS if x.script.stem == stem]
-    return p
-
-
 @pytest.fixture(scope="session")
-def fmus(tmp_path_factory) -> dict:
-    out = tmp_path_factory.mktemp("motor_build")
-    built = {}
-    for stem in ("InductionMotor", "CompressorDynamics"):
-        p = _product(stem)
-        built[stem] = build_fmu(p.script, out, list(p.resources), list(p.requirements))
-    return built
+def fmus(motor_fmu, compressor_fmu) -> dict:
+    return {"InductionMotor": motor_fmu, "CompressorDynamics": compressor_fmu}  # tests/conftest.py
 
 
 @pytest.fixture(scope="session")

@@ -25,7 +25,6 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
         sys.path.insert(0, _p)
 from compressor_dynamics import suspension as sus  # noqa: E402
 from compressor_dynamics.stepping import Radau5  # noqa: E402
-from harness.fmu_build import build_fmu  # noqa: E402
 from _fmi import Instance as _Instance  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
 
 P = sus.suspension_preset("hermetic")
@@ -204,9 +203,8 @@ def test_bad_inputs_are_named():
 
 # ---------------------------------------------------------------------- FMU
 @pytest.fixture(scope="module")
-def fmu(tmp_path_factory) -> Path:
-    return build_fmu(REPO / "fmu_src" / "Suspension.py", tmp_path_factory.mktemp("suspension"),
-                     [REPO / "fmu_src" / "compressor_dynamics"], ["numpy", "scipy"])
+def fmu(suspension_fmu) -> Path:
+    return suspension_fmu  # tests/conftest.py: built once per session
 
 
 class Instance(_Instance):

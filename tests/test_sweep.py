@@ -36,11 +36,8 @@ def cli(*args, timeout=120):
 
 
 @pytest.fixture(scope="module")
-def fmu(tmp_path_factory) -> Path:
-    from harness.build import build_all
-
-    (f,) = [f for f in build_all(tmp_path_factory.mktemp("build")) if f.stem == "CompressorDynamics"]
-    return f
+def fmu(compressor_fmu) -> Path:
+    return compressor_fmu  # tests/conftest.py: built once per session
 
 
 @pytest.fixture(scope="module")
