@@ -101,13 +101,13 @@ def fmu_instance(fmu, **start):
 def fmu_run(fmu, seconds, h, port, io="arrays", pressure_scale=1.0, **start):
     """Wall time of ``seconds`` through the FMU in fmpy: fmi2SetReal(pressure, rate) (``port``)
     + fmi2DoStep + fmi2GetReal(all outputs) per step of ``h``. ``io``: ``arrays`` through
-    preallocated ctypes arrays (harness.run.RealIO), the outputs read into the rows of one
+    preallocated ctypes arrays (harness.fmu.RealIO), the outputs read into the rows of one
     array (a lean master's storage: a list of 48 floats kept per step costs ~2 us, most of
     it allocating them), ``fmpy`` through fmpy's setReal/getReal (which build the arrays on
     every call; the lists kept). The input values are computed before the timing (the
     source's cost is not the FMU's); ``pressure_scale`` multiplies them (an input off the
     linear response's reference cycle)."""
-    from harness.run import RealIO
+    from harness.fmu import RealIO
 
     n = int(round(seconds / h))
     phi = OMEGA * h * np.arange(n + 1)  # (constant speed)
@@ -280,7 +280,7 @@ def main(argv=None) -> int:
     from harness.build import build_one
 
     fmu = build_one("CompressorDynamics", tempfile.mkdtemp(prefix="bench_speed_"))
-    print("FMU through fmpy: getReal/setReal through preallocated ctypes arrays (harness.run.RealIO) unless "
+    print("FMU through fmpy: getReal/setReal through preallocated ctypes arrays (harness.fmu.RealIO) unless "
           "marked 'fmpy wrappers' (fmpy's getReal/setReal build the arrays on every call)")
     wall_f, rows_f, t_init = fmu_run(fmu, 1.0, 1e-3, port=False)
     err_f = max_rel(last_cycle_summary(rows_f, 1e-3), ref)

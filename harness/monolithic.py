@@ -21,7 +21,7 @@ The same equations as the co-simulation, assembled from the library modules dire
 Solved with stepping.Radau5 (rtol 1e-9 by default) from the co-simulation's own initial
 state (the motor's steady start, the compressor's quasi-static start at the motor's
 initial speed) and sampled at the co-simulation's communication points, so that
-:func:`harness.cosim.summarize` computes the same figures from it.
+:func:`harness.coupled.summarize` computes the same figures from it.
 """
 from __future__ import annotations
 
@@ -31,14 +31,14 @@ import time as _time
 import numpy as np
 from scipy.linalg import lu_factor, lu_solve
 
-from compressor_dynamics import _compiled, gas, motor, simulation
+from compressor_dynamics import _compiled, gas, motor
 from compressor_dynamics.flexible import I_PHI, I_XP, NQ, Frame
 from compressor_dynamics.simulation import OUT, OUTPUT_NAMES, Inputs, Simulator
 from compressor_dynamics.stepping import Radau5
 
-from .cosim import CosimOptions, CosimResult, summarize
-from .run import RunError, library_params
-from .system import System
+from .coupled import CosimResult, summarize
+from .fmu import RunError, library_params
+from .system import SUSPENSION_START_NAMES, System, suspension_params
 
 
 def _motor_of(system: System):
@@ -66,22 +66,19 @@ def _gas_of(system: System):
     return valves.GasCycleModel(params, model=model)
 
 
-_SUSPENSION_START = tuple(f"{g}.{a}" for g in ("initial_displacement", "initial_rotation", "initial_velocity",
-                                                 "initial_angular_velocity") for a in "xyz")
-
-
 def _suspension_of(system: System):
-    """(the preset Suspension, its initial state y (12,)): the component's ``initial_*``
-    start values (the FMU's parameters; 0 = at rest), the same start as the co-simulation."""
+    """(the system's Suspension, its initial state y (12,)): the component's parameters
+    (harness.system.suspension_params: the FMU's defaults and the values it sets) and its
+    ``initial_*`` start values (0 = at rest), the same block and start as the co-simulation."""
     from compressor_dynamics import suspension
 
-    vals = system.component("suspension").parameters
-    rest = set(vals) - set(_SUSPENSION_START)
-    if rest:
-        raise RunError(f"monolithic reference: suspension parameters {sorted(rest)} (other than the preset's "
-                       "and the start values) are not supported")
-    y0 = np.array([float(vals.get(n, 0.0)) for n in _SUSPENSION_START])
-    return suspension.Suspension(suspension.suspension_preset()), y0
+    comp = system.component("suspension")
+    try:
+        params = suspension_params(comp)
+    except ValueError as exc:
+        raise RunError(f"monolithic reference: {exc}") from None
+    y0 = np.array([float(comp.parameters.get(n, 0.0)) for n in SUSPENSION_START_NAMES])
+    return suspension.Suspension(params), y0
 
 
 class _FrameLoop:
@@ -98,6 +95,7 @@ class _FrameLoop:
 
     def __init__(self, sus, wrench):
         self.sus, self.wrench = sus, wrench
+        self.M_lu = lu_factor(sus.M)
         self.a = np.zeros(6)
         self.lu = None
         self.evals = 0
@@ -107,7 +105,7 @@ class _FrameLoop:
         Q = W.copy()
         Q[5] += stator
         Q -= self.sus.q_ref
-        return lu_solve(self.sus._M_lu, Q - self.sus.C @ ys[6:] - self.sus.K @ ys[:6])
+        return lu_solve(self.M_lu, Q - self.sus.C @ ys[6:] - self.sus.K @ ys[:6])
 
     def _jacobian(self, ctx, a, W0):
         G = np.empty((6, 6))
@@ -117,7 +115,7 @@ class _FrameLoop:
             G[:, j] = self.wrench(ctx, aa) - W0
         self.evals += 6
         self.refresh += 1
-        P = lu_solve(self.sus._M_lu, G)
+        P = lu_solve(self.M_lu, G)
         self.lu = lu_factor(np.eye(6) - P)
 
     def solve(self, ctx, stator, ys):
@@ -210,9 +208,8 @@ def solve(system: System, times, rtol: float = 1e-8, atol: float = 1e-6, max_ste
 
     # one Inputs object: its model-data tuple is built once and updated in place
     inputs = Inputs(torque=0.0, pressure=p0 if has_gas else None, frame=Frame(omega=[1e-30, 0, 0]))
-    md = sim_t._model_data(inputs, 0.0)
+    md, vol, clear = sim_t.compiled_model(inputs, 0.0)
     drive, fr, consts = md[1], md[2], md[4]
-    vol, clear = sim_t._vol, sim_t._clear
     ws = np.empty(n_c)
     outbuf = np.empty(len(OUTPUT_NAMES))
     i_w = OUT["block.force.x"]
@@ -278,7 +275,7 @@ def solve(system: System, times, rtol: float = 1e-8, atol: float = 1e-6, max_ste
         return np.array([f1(float(tt[k]), y[k]) for k in range(y.shape[0])])
 
     # absolute tolerances on the natural scales (µm bearings, Wb fluxes, µm/mrad block, gas states)
-    at = [sim_s._atol(atol), np.abs(ym0[:n_e]).max(initial=1.0) * atol * np.ones(n_e)]
+    at = [sim_s.state_atol(atol), np.abs(ym0[:n_e]).max(initial=1.0) * atol * np.ones(n_e)]
     if has_sus:
         at.append(np.array([1e-6] * 6 + [1e-4] * 6) * atol)
     if has_gas:
@@ -335,7 +332,7 @@ def solve(system: System, times, rtol: float = 1e-8, atol: float = 1e-6, max_ste
     if loop is not None:
         msgs["frame_loop"] = {"wrench_evaluations": loop.evals, "jacobian_refreshes": loop.refresh}
     return CosimResult(
-        system=system, options=CosimOptions(step=float(times[1] - times[0]), stop=float(times[-1])),
+        system=system, options=None,
         time=np.asarray(times, dtype=float), outputs=outputs, output_names=onames,
         power={}, residual={}, energy={}, initial_inputs={}, complete=True, error=None,
         steps=len(times) - 1, rejected=0, wall_time_s=_time.perf_counter() - t_wall, messages=msgs)

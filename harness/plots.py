@@ -25,6 +25,8 @@ import numpy as np
 from compressor_dynamics.parameters import BEARINGS, JOURNALS
 from compressor_dynamics.simulation import OUT
 
+from .results import atomic_write
+
 DPI = 100
 PLOT_SIZES = {
     "pressure.png": (1200, 500),
@@ -56,10 +58,7 @@ def _figure(plt, name, **kw):
 
 
 def _save(fig, out_dir: Path, name: str) -> Path:
-    path = Path(out_dir) / name
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=DPI)
-    tmp.replace(path)
+    path = atomic_write(Path(out_dir) / name, lambda tmp: fig.savefig(tmp, dpi=DPI, format="png"))
     import matplotlib.pyplot as plt
 
     plt.close(fig)

@@ -8,9 +8,10 @@ Functions first, the command line (harness/cli.py) is a thin layer over them:
   steady state, streaming every sample to a CSV file, summarising the last cycle with
   ``compressor_dynamics.steady.summarize`` (the one definition of Table 3);
 * :func:`write_results` -- summary.json and the plots of finished runs;
-* :class:`ResultsFolder` -- atomic output: everything is written into a temporary folder
-  next to the target, which replaces the target only when the whole run succeeded;
-* :func:`run_paper` -- all of it at the paper's conditions, as the CLI does.
+* :func:`run_paper` -- all of it at the paper's conditions, as the CLI does, into a
+  :class:`~harness.results.ResultsFolder` (replaced only when the whole run succeeded).
+
+The FMU is driven through :mod:`harness.fmu` (shared by every command).
 
 The models are reached only through the FMU (what any FMI importer sees); the library
 is used for parameter files, the summary definition and the paper's Table 3, and as the
@@ -19,16 +20,10 @@ pythonfmu FMUs execute inside this Python process.
 """
 from __future__ import annotations
 
-import contextlib
 import csv
-import io
 import json
 import math
-import os
 import re
-import shutil
-import sys
-import tempfile
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -41,6 +36,10 @@ from compressor_dynamics import parameters, steady
 from compressor_dynamics.parameters import BEARINGS
 from compressor_dynamics.simulation import OUT, OUTPUT_NAMES, OUTPUT_UNITS
 
+from .fmu import LIB_TO_FMI, FmuInstance, RunError, library_params
+from .fmu import RealIO, quiet_stderr  # noqa: F401  (re-exported: harness.cli, benchmarks)
+from .results import ResultsFolder, atomic_write
+
 MODELS = ("pinned", "flexible")
 DRIVES = ("speed", "torque")
 TOL = 2e-4  # relative change of the cycle summary that ends a run (as steady.run_periodic)
@@ -49,14 +48,6 @@ TORQUE_DRIVE_CYCLES = 4  # torque drive without --cycles: no periodic steady sta
 STEPS_PER_DEGREE = 1  # default communication step: one crank degree at the nominal speed
 # FMU parameters the harness sets itself (from --model/--drive/--pressure), not via --set
 RESERVED = {"model": "--model", "drive": "--drive"}
-# library flat names whose FMI name differs (CompressorDynamics.py: _RENAMED)
-LIB_TO_FMI = {"speed": "nominal_speed"}
-
-
-class RunError(Exception):
-    """A run could not be done; the message is one line for the user."""
-
-
 # ---------------------------------------------------------------------- start values
 def parse_setting(text: str) -> tuple[str, str]:
     """``"NAME=VALUE"`` -> (NAME, VALUE) (strings; typed by :func:`start_values`)."""
@@ -142,169 +133,6 @@ def start_values(md, preset: str = parameters.DEFAULT_PRESET, params_file=None,
         values["pressure_source"] = "table"
         values["pressure_table"] = str(path)
     return values
-
-
-def library_params(values: dict):
-    """The library's CompressorParams of FMU start values (for feeding the pressure input)."""
-    fmi_to_lib = {v: k for k, v in LIB_TO_FMI.items()}
-    return parameters.from_flat({fmi_to_lib.get(n, n): values[n] for n in
-                                 (LIB_TO_FMI.get(k, k) for k in parameters.PARAMETER_NAMES)})
-
-
-# ---------------------------------------------------------------------- one FMU instance
-class FmuInstance:
-    """An fmpy FMU2Slave of an FMU, with its log messages recorded.
-
-    Errors the FMU logs become the message of the :class:`RunError` raised when a call
-    fails. The FMU also echoes its errors on stderr; :meth:`quiet_stderr` holds them back.
-    """
-
-    _extracted: dict = {}
-
-    def __init__(self, fmu: Path, name: str = "compressor"):
-        from fmpy import calloc, extract, free, read_model_description
-        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-
-        fmu = Path(fmu).resolve()
-        self.md = read_model_description(str(fmu))
-        key = (fmu, fmu.stat().st_mtime_ns)
-        if key not in self._extracted:
-            self._extracted[key] = extract(str(fmu))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.types = {v.name: v.type for v in self.md.modelVariables}
-        self.messages: list[tuple[int, str]] = []
-        self._cb = fmi2CallbackFunctions()  # must outlive the instance
-        self._cb.logger = fmi2CallbackLoggerTYPE(self._log)
-        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._extracted[key],
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self._call("fmi2Instantiate", self.fmu.instantiate, loggingOn=True, callbacks=self._cb)
-        self.live = True
-
-    def _log(self, env, instance, status, category, message):
-        self.messages.append((int(status), message.decode(errors="replace")))
-
-    def errors(self) -> list[str]:
-        return [m for s, m in self.messages if s >= 3]
-
-    def warnings(self) -> list[str]:
-        return [m for s, m in self.messages if s in (1, 2)]
-
-    def _call(self, what: str, fn, *args, **kwargs):
-        from fmpy.fmi1 import FMICallException
-
-        n_before = len(self.messages)
-        try:
-            return fn(*args, **kwargs)
-        except FMICallException as exc:
-            new = [m for s, m in self.messages[n_before:] if s >= 3] or self.errors()
-            # the facade's own message comes first; pythonfmu then adds a generic "Fatal py exception"
-            own = [m for m in new if not m.startswith("Fatal py exception")] or new
-            detail = own[0].splitlines()[0] if own else f"status {exc.status}"
-            detail = re.sub(r"^fmi2\w+: ", "", detail)
-            raise RunError(f"the FMU rejected {what}: {detail}") from None
-
-    def set(self, values: dict) -> None:
-        reals = {k: v for k, v in values.items() if self.types[k] == "Real"}
-        strings = {k: v for k, v in values.items() if self.types[k] == "String"}
-        ints = {k: v for k, v in values.items() if self.types[k] in ("Integer", "Enumeration")}
-        bools = {k: v for k, v in values.items() if self.types[k] == "Boolean"}
-        if reals:
-            self._call("fmi2SetReal", self.fmu.setReal, [self.vr[k] for k in reals], [float(v) for v in reals.values()])
-        if strings:
-            self._call("fmi2SetString", self.fmu.setString, [self.vr[k] for k in strings], [str(v) for v in strings.values()])
-        if ints:
-            self._call("fmi2SetInteger", self.fmu.setInteger, [self.vr[k] for k in ints], [int(v) for v in ints.values()])
-        if bools:
-            self._call("fmi2SetBoolean", self.fmu.setBoolean, [self.vr[k] for k in bools], [bool(v) for v in bools.values()])
-
-    def initialize(self, values: dict, start: float = 0.0) -> None:
-        self._call("fmi2SetupExperiment", self.fmu.setupExperiment, startTime=start)
-        self._call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode)
-        self.set(values)
-        self._call("the parameters", self.fmu.exitInitializationMode)
-
-    def get(self, vrs) -> list:
-        return self.fmu.getReal(vrs)
-
-    def reals(self, names) -> "RealIO":
-        """Per-step fmi2GetReal/fmi2SetReal of the Real variables ``names`` (see RealIO); a
-        rejected call raises RunError with the FMU's message, as the other calls do."""
-        names = list(names)
-        return RealIO(self.fmu, [self.vr[n] for n in names], call=self._call, what=", ".join(names))
-
-    def do_step(self, t: float, h: float) -> None:
-        self._call(f"the step at t = {t:.6g} s (fmi2DoStep)", self.fmu.doStep, t, h)
-
-    def close(self) -> None:
-        if self.live:
-            self.live = False
-            with contextlib.suppress(Exception):
-                self.fmu.terminate()
-            with contextlib.suppress(Exception):
-                self.fmu.freeInstance()
-
-
-class RealIO:
-    """fmi2GetReal / fmi2SetReal of one fixed list of Real value references through
-    preallocated ctypes arrays. fmpy's ``getReal``/``setReal`` build both arrays on every
-    call, ~14 µs per step on a trivial FMU (benchmarks/bench_fmu_overhead.py); these call
-    the same fmpy-wrapped FMI functions (a failing status still raises) without that."""
-
-    def __init__(self, fmu, vrs, call=None, what: str = ""):
-        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
-
-        self.n = len(vrs)
-        self._fmu = fmu
-        self._vr = (fmi2ValueReference * self.n)(*vrs)
-        self._val = (fmi2Real * self.n)()
-        self._get, self._set = fmu.fmi2GetReal, fmu.fmi2SetReal
-        # call(what, fn, *args): FmuInstance._call, which turns a failing status into RunError
-        self._call = call
-        self._what_get, self._what_set = f"fmi2GetReal({what})", f"fmi2SetReal({what})"
-
-    def get(self) -> list:
-        self.get_into(self._val)
-        return self._val[:]
-
-    def get_into(self, dest) -> None:
-        """fmi2GetReal into ``dest``, a ctypes array of n fmi2Real (a row of the caller's
-        array: :meth:`row_views`), without a Python float per value."""
-        if self._call is None:
-            self._get(self._fmu.component, self._vr, self.n, dest)
-        else:
-            self._call(self._what_get, self._get, self._fmu.component, self._vr, self.n, dest)
-
-    def row_views(self, array) -> list:
-        """Views of the rows of ``array`` (k, n), float64, C-contiguous, as :meth:`get_into`'s
-        destinations (the array must outlive them)."""
-        from fmpy.fmi2 import fmi2Real
-
-        if array.dtype != np.float64 or array.ndim != 2 or array.shape[1] != self.n or not array.flags.c_contiguous:
-            raise ValueError(f"row_views needs a C-contiguous float64 array of shape (k, {self.n})")
-        row = fmi2Real * self.n
-        return [row.from_buffer(array, i * 8 * self.n) for i in range(array.shape[0])]
-
-    def set(self, values) -> None:
-        self._val[:] = values  # (a sequence of exactly n numbers)
-        if self._call is None:
-            self._set(self._fmu.component, self._vr, self.n, self._val)
-        else:
-            self._call(self._what_set, self._set, self._fmu.component, self._vr, self.n, self._val)
-
-
-@contextlib.contextmanager
-def quiet_stderr(enabled: bool = True):
-    """Hold back what the FMU prints on sys.stderr (its error echo: the harness reports
-    the logged message itself); yields the buffer, whose text the caller may print."""
-    buf = io.StringIO()
-    if not enabled:
-        yield buf
-        return
-    with contextlib.redirect_stderr(buf):
-        yield buf
 
 
 # ---------------------------------------------------------------------- one model
@@ -557,64 +385,6 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
         inst.close()
 
 
-# ---------------------------------------------------------------------- results folder
-class ResultsFolder:
-    """Write into a temporary folder next to ``target``; on success it replaces ``target``.
-
-    ``with ResultsFolder(target) as tmp: ...`` -- if the block raises, the temporary folder
-    is removed and ``target`` is untouched. An existing ``target`` is replaced only if it
-    is empty or holds a summary.json (an earlier result), never an unrelated folder.
-    """
-
-    def __init__(self, target):
-        self.target = Path(target).expanduser()
-        self.tmp: Optional[Path] = None
-
-    def __enter__(self) -> Path:
-        t = self.target
-        if t.exists() and not t.is_dir():
-            raise RunError(f"--out {t}: exists and is not a folder")
-        if t.is_dir() and any(t.iterdir()) and not (t / "summary.json").is_file():
-            raise RunError(f"--out {t}: refusing to replace a folder that is not a compressor-fmu "
-                           "result (no summary.json); choose another --out")
-        parent = t.resolve().parent
-        try:
-            parent.mkdir(parents=True, exist_ok=True)
-            self.tmp = Path(tempfile.mkdtemp(prefix=f".{t.name}.tmp-", dir=parent))
-            umask = os.umask(0)
-            os.umask(umask)
-            self.tmp.chmod(0o777 & ~umask)  # mkdtemp makes it private; a result folder is not
-        except OSError as exc:
-            raise RunError(f"--out {t}: cannot write there ({exc.strerror or exc})") from None
-        return self.tmp
-
-    def __exit__(self, exc_type, exc, tb) -> bool:
-        if exc_type is not None:
-            shutil.rmtree(self.tmp, ignore_errors=True)
-            return False
-        t = self.target
-        old = None
-        try:
-            if t.exists():
-                old = t.with_name(f".{t.name}.old-{os.getpid()}")
-                t.rename(old)
-            self.tmp.rename(t)
-        except OSError as exc2:
-            if old is not None and not t.exists():
-                old.rename(t)
-            shutil.rmtree(self.tmp, ignore_errors=True)
-            raise RunError(f"--out {t}: cannot replace it ({exc2.strerror or exc2})") from None
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-        return False
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
-
-
 def model_summary(run: ModelRun) -> dict:
     """The summary.json entry of one model (schema: docs/harness.md)."""
     s = run.summary
@@ -658,7 +428,7 @@ def write_results(out_dir, runs: dict, meta: dict, plots: bool = True) -> dict:
         from .plots import make_plots
 
         summary["plots"] = [p.name for p in make_plots(out_dir, runs, meta.get("parameters", {}))]
-    _atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    atomic_write(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
 
 

@@ -32,6 +32,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from .results import atomic_write
 from .system import System, split
 
 NS = {
@@ -111,13 +112,14 @@ def export_ssp(system: System, fmus: dict, path="build/CompressorSystem.ssp", st
     """Write the SSP archive (atomically) and return its path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("SystemStructure.ssd", ssd_text(system, fmus, start_values))
-        for c in system.components:
-            z.write(fmus[c.name], f"resources/{Path(fmus[c.name]).name}")
-    tmp.replace(path)
-    return path
+
+    def write(tmp):
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("SystemStructure.ssd", ssd_text(system, fmus, start_values))
+            for c in system.components:
+                z.write(fmus[c.name], f"resources/{Path(fmus[c.name]).name}")
+
+    return atomic_write(path, write)
 
 
 def extract(path, to) -> Path:

@@ -13,8 +13,9 @@
   table rewritten in point order and the plots drawn.
 
 Each worker process receives the FMU once (a worker plugin writes it to the worker's local
-directory); :class:`harness.run.FmuInstance` extracts it once per process and every point
-instantiates it afresh (about 12 ms) -- pythonfmu runs the model inside the worker process.
+directory); :class:`harness.fmu.FmuInstance` extracts it once per process and every point
+instantiates it afresh (cheap next to a run: docs/sweep.md) -- pythonfmu runs the model
+inside the worker process.
 """
 from __future__ import annotations
 
@@ -43,7 +44,8 @@ from compressor_dynamics import parameters, steady
 from compressor_dynamics.simulation import OUTPUT_NAMES
 
 from . import run as hrun
-from .run import RunError
+from .fmu import RunError
+from .results import atomic_write
 
 METHODS = ("grid", "points", "random", "lhs")
 SECTIONS = {"sweep": "run settings", "fixed": "fixed parameter overrides", "vary": "what to vary"}
@@ -505,9 +507,7 @@ class FmuPlugin(WorkerPlugin):
         target = folder / self.filename
         if not target.is_file():  # same digest, same file: keep its mtime (FmuInstance's extract cache)
             folder.mkdir(parents=True, exist_ok=True)
-            tmp = target.with_name(target.name + f".tmp-{os.getpid()}")
-            tmp.write_bytes(self.data)
-            tmp.replace(target)
+            atomic_write(target, self.data)
         _WORKER_FMUS[self.digest] = target
 
     def teardown(self, worker):
@@ -575,12 +575,6 @@ def csv_row(spec: Spec, rec: dict) -> list:
     return [_fmt(v) for v in row]
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
-
-
 def write_table(spec: Spec, path: Path, records: list) -> None:
     """results.csv of ``records`` in point order (atomic)."""
     import io
@@ -590,7 +584,7 @@ def write_table(spec: Spec, path: Path, records: list) -> None:
     w.writerow(csv_columns(spec))
     for rec in sorted(records, key=lambda r: r["index"]):
         w.writerow(csv_row(spec, rec))
-    _atomic_write(path, buf.getvalue())
+    atomic_write(path, buf.getvalue())
 
 
 class SweepFolder:
@@ -639,7 +633,7 @@ class SweepFolder:
         return out
 
     def save(self, rec: dict) -> None:
-        _atomic_write(self.points / f"{rec['key']}.json", json.dumps(rec, indent=1) + "\n")
+        atomic_write(self.points / f"{rec['key']}.json", json.dumps(rec, indent=1) + "\n")
 
 
 def _spec_meta(spec: Spec) -> dict:
@@ -756,7 +750,7 @@ def run_sweep(spec_path, out=None, *, fmu=None, build_dir="build", scheduler=Non
     folder = SweepFolder(out if out is not None else Path(f"sweep_{Path(spec_path).stem}"), spec, fp, fresh)
     meta = {"fingerprint": fp, "spec_file": str(Path(spec_path).resolve()), "spec": _spec_meta(spec),
             "fmu": str(fmu), "guid": md.guid, "points": len(points), "columns": csv_columns(spec)}
-    _atomic_write(folder.out / "sweep.json", json.dumps(meta, indent=2) + "\n")
+    atomic_write(folder.out / "sweep.json", json.dumps(meta, indent=2) + "\n")
 
     keys = {p.key for p in points}
     done = {k: r for k, r in folder.done().items() if k in keys}
@@ -842,7 +836,7 @@ def run_sweep(spec_path, out=None, *, fmu=None, build_dir="build", scheduler=Non
         pngs = plot_sweep(spec, list(records.values()), folder.out / "plots", md)
     meta.update({"done": len(records), "ok": ok, "failed": len(records) - ok,
                  "plots": [str(p.relative_to(folder.out)) for p in pngs]})
-    _atomic_write(folder.out / "sweep.json", json.dumps(meta, indent=2) + "\n")
+    atomic_write(folder.out / "sweep.json", json.dumps(meta, indent=2) + "\n")
     return SweepResult(out=folder.out, total=len(points), skipped=len(done), ran=len(records) - len(done),
                        ok=ok, failed=len(records) - ok, missing=len(points) - len(records),
                        interrupted=interrupted, wall_time_s=wall, compute_s=compute, plots=pngs, workers=n_workers,
@@ -931,10 +925,8 @@ def plot_sweep(spec: Spec, records: list, folder, md=None) -> list:
         fig.suptitle(f"{spec.name}: {fig_path} ({spec.model}, {len(ok)} ok"
                      f"{f', {len(bad)} failed' if bad else ''})", fontsize=11)
         path = folder / f"{re.sub(r'[^A-Za-z0-9_.-]+', '_', fig_path)}.png"
-        tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}.png")
-        fig.savefig(tmp, dpi=100)
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
         plt.close(fig)
-        tmp.replace(path)
         paths.append(path)
     return paths
 

@@ -145,17 +145,60 @@ def piston_area(preset: str = parameters.DEFAULT_PRESET) -> float:
 
 BLOCK_MOTION = ("acceleration", "angular_velocity", "angular_acceleration")  # the Suspension -> compressor inputs
 # Those the master ramps (the compressor's block.*_rate inputs, the extrapolation's secant slope).
-# Measured (+suspension, GS order 2, 1e-4 s, 0-0.04 s; docs/cosim.md): the angular-acceleration
-# ramp halves the block x amplitude error (1.03 % -> 0.51 %); adding the linear-acceleration ramp
-# makes the block-acceleration loop unstable (a growing three-step oscillation: secondary bearing
-# load error 0.93 % RMS, 70 N peaks by 40 ms), adding the angular-velocity ramp gains nothing
-# (0.54 %). So only the angular acceleration is ramped; the others are held at the step mean.
+# The angular-acceleration ramp halves the block amplitude error; a linear-acceleration ramp
+# makes the block-acceleration loop unstable (a growing three-step oscillation); an
+# angular-velocity ramp gains nothing (measured, docs/cosim.md). So only the angular
+# acceleration is ramped; the others are held at the step mean.
 RAMPED_BLOCK_MOTION = ("angular_acceleration",)
 
 SUSPENSION_STARTS = ("periodic", "rest")  # the block's start: on its periodic response, or at rest
+# the Suspension FMU's start values of its states (not parameters of the block)
+SUSPENSION_START_NAMES = tuple(f"{g}.{a}" for g in ("initial_displacement", "initial_rotation", "initial_velocity",
+                                                     "initial_angular_velocity") for a in AXES)
+_INERTIA = {"xx": (0, 0), "yy": (1, 1), "zz": (2, 2), "xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 
 
-def suspension_periodic_start(compressor: Component, motor_component: Component, samples: int = 720) -> dict:
+def suspension_params(component: Component):
+    """The library's ``SuspensionParams`` of a Suspension component: the FMU's defaults (the
+    ``hermetic`` preset) with the component's parameter values, under the FMU's names
+    (``mass``, ``cg.x``, ``inertia.xy``, ``spring2.position.z``, ``axial_stiffness``,
+    ``reference_force.z``, ...; fmu_src/Suspension.py). Its ``initial_*`` start values are
+    not block parameters and are left out. Raises ValueError naming an unknown parameter or
+    the rule a value breaks."""
+    from compressor_dynamics import suspension
+
+    base = suspension.suspension_preset()
+    fields = {f: getattr(base, f) for f in base.__dataclass_fields__}
+    vectors = {"cg": "cg", "reference_force": "reference_force", "reference_moment": "reference_moment"}
+    changes = {}
+    for name, value in component.parameters.items():
+        if name in SUSPENSION_START_NAMES:
+            continue
+        head, _, tail = name.rpartition(".")
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"suspension parameter {name} = {value!r}: not a number") from None
+        if not head and name in fields and np.ndim(fields[name]) == 0:
+            changes[name] = value
+        elif head in vectors and tail in AXES:
+            v = changes.setdefault(head, np.array(fields[head], dtype=float))
+            v[AXES.index(tail)] = value
+        elif head == "inertia" and tail in _INERTIA:
+            m = changes.setdefault("inertia", np.array(fields["inertia"], dtype=float))
+            i, j = _INERTIA[tail]
+            m[i, j] = m[j, i] = value
+        elif (head.startswith("spring") and head.endswith(".position") and tail in AXES
+              and head[6:-9].isdigit() and 1 <= int(head[6:-9]) <= base.n_springs):
+            sp = changes.setdefault("springs", np.array(fields["springs"], dtype=float))
+            sp[int(head[6:-9]) - 1, AXES.index(tail)] = value
+        else:
+            raise ValueError(f"suspension parameter {name!r}: not a parameter of the Suspension FMU")
+    return base.replace(**changes) if changes else base
+
+
+def suspension_periodic_start(compressor: Component, motor_component: Component, samples: int = 720,
+                              suspension: Optional[dict] = None) -> dict:
     """Start values of the Suspension's states on the block's periodic response.
 
     Harmonic balance (``Suspension.periodic_response``) of the linear 6-DOF block under
@@ -168,12 +211,14 @@ def suspension_periodic_start(compressor: Component, motor_component: Component,
     ``initial_crank_angle``. An approximation of the coupled system's periodic motion
     (flexible bearings, speed ripple, valve pressures), so a small start transient is left;
     it removes the large one a start at rest excites in the lightly damped modes (5-17 Hz,
-    ζ ≈ 0.005). Returns {"initial_displacement.x": ..., ...} (the FMU's parameter names).
+    ζ ≈ 0.005). ``suspension``: the Suspension's parameter values (:func:`suspension_params`;
+    default: the FMU's). Returns {"initial_displacement.x": ..., ...} (the FMU's parameter names).
     """
-    from compressor_dynamics import gas, motor, suspension
+    from compressor_dynamics import gas, motor
     from compressor_dynamics.pinned import block_wrench, solve_pinned
+    from compressor_dynamics.suspension import Suspension
 
-    from .run import library_params
+    from .fmu import library_params
 
     params = library_params(compressor.parameters)
     mvals = dict(motor_component.parameters)
@@ -187,11 +232,9 @@ def suspension_periodic_start(compressor: Component, motor_component: Component,
     F, M = block_wrench(params, r)
     Q = np.hstack([F, M])
     Q[:, 5] -= float(np.mean(r.torque))  # the stator's reaction -T_em, T_em = mean shaft torque
-    sus = suspension.Suspension(suspension.suspension_preset())
+    sus = Suspension(suspension_params(Component("suspension", "Suspension", dict(suspension or {}))))
     st = sus.periodic_state(Q, 2 * math.pi / w0, t0=0.0)
-    names = [f"{g}.{a}" for g in ("initial_displacement", "initial_rotation", "initial_velocity",
-                                  "initial_angular_velocity") for a in AXES]
-    return dict(zip(names, (float(x) for x in st.y)))
+    return dict(zip(SUSPENSION_START_NAMES, (float(x) for x in st.y)))
 
 
 SUBSYSTEMS = {  # name -> (gas, suspension): the variants `compressor-fmu cosim --system` offers
@@ -206,7 +249,7 @@ def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
                       suspension: bool = True, gas_model: str = "valves",
                       suspension_start: str = "rest",
                       ramped_block_motion: Optional[tuple] = None,
-                      suspension_rates: bool = False) -> System:
+                      suspension_rates: bool = False, suspension_parameters: Optional[dict] = None) -> System:
     """Motor + compressor (+ suspension, + gas model): the product co-simulation.
 
     The motor carries the rotor's polar inertia (its J is the compressor's rotor I_zz) and
@@ -238,6 +281,8 @@ def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
     ``suspension_rates``: also ramp the Suspension's wrench inputs (its ``block.force_rate.*``,
     ``block.moment_rate.*``, ``motor.reaction_torque_rate``); off by default: unstable
     without the coupling iteration (docs/cosim.md).
+    ``suspension_parameters``: parameter values of the Suspension FMU (its names, e.g.
+    ``{"mass": 6.0, "axial_damping": 20.0}``; :func:`suspension_params`), default its own.
     """
     if suspension_start not in SUSPENSION_STARTS:
         raise ValueError(f"suspension_start must be one of {', '.join(SUSPENSION_STARTS)}, got {suspension_start!r}")
@@ -280,10 +325,13 @@ def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
                                ("gas.cylinder.pressure", "gas.cylinder.volume_rate"), scale_a=area, scale_b=-1.0))
     comps.append(comp)
     if suspension:
-        start = suspension_periodic_start(comp, motor) if suspension_start == "periodic" else {}
+        sus_params = dict(suspension_parameters or {})
+        suspension_params(Component("suspension", "Suspension", sus_params))  # a bad value fails here, by name
+        start = (suspension_periodic_start(comp, motor, suspension=sus_params) if suspension_start == "periodic"
+                 else {})
         sus_rates = ({**{f"block.{q}.{a}": f"block.{q}_rate.{a}" for q in ("force", "moment") for a in AXES},
                       "motor.reaction_torque": "motor.reaction_torque_rate"} if suspension_rates else {})
-        comps.append(Component("suspension", "Suspension", start, rates=sus_rates,
+        comps.append(Component("suspension", "Suspension", {**sus_params, **start}, rates=sus_rates,
                                description=f"6-DOF block on springs (start: {suspension_start})"))
         for a in AXES:
             conns.append(Connection(f"compressor.block.force.{a}", f"suspension.block.force.{a}"))
@@ -308,13 +356,14 @@ def compressor_system(preset: str = parameters.DEFAULT_PRESET, gas: bool = True,
 
 def subsystem(name: str, preset: str = parameters.DEFAULT_PRESET, gas_model: str = "valves",
               suspension_start: str = "rest", ramped_block_motion: Optional[tuple] = None,
-              suspension_rates: bool = False) -> System:
+              suspension_rates: bool = False, suspension_parameters: Optional[dict] = None) -> System:
     """One of :data:`SUBSYSTEMS` ("motor+compressor", "+gas", "+suspension", "all")."""
     if name not in SUBSYSTEMS:
         raise ValueError(f"subsystem must be one of {', '.join(SUBSYSTEMS)}, got {name!r}")
     g, s = SUBSYSTEMS[name]
     return compressor_system(preset, gas=g, suspension=s, gas_model=gas_model, suspension_start=suspension_start,
-                             ramped_block_motion=ramped_block_motion, suspension_rates=suspension_rates)
+                             ramped_block_motion=ramped_block_motion, suspension_rates=suspension_rates,
+                             suspension_parameters=suspension_parameters)
 
 
 def nominal_period(system: System) -> float:

@@ -301,6 +301,36 @@ def test_periodic_suspension_start_same_for_master_and_reference_and_measured(bu
     assert 0.8 < errs["periodic"] / errs["rest"] < 1.25, errs
 
 
+def test_a_changed_suspension_closes_the_energy_balance(build_dir):
+    """The energy balance of the block uses the system's own suspension, not the FMU's defaults:
+    with a heavier block on stiffer, more damped springs (+suspension, 0-0.04 s) it closes as
+    the default one does, and the same run summarised with the default block's matrices does
+    not (the default's damping and spring energy are not those of this block). The periodic
+    start and the monolithic reference read the changed block too."""
+    from dataclasses import replace
+
+    from harness.system import suspension_params, suspension_periodic_start
+
+    changed = {"mass": 7.0, "axial_stiffness": 9000.0, "lateral_stiffness": 4000.0,
+               "axial_damping": 15.0, "lateral_damping": 6.0}
+    sysm = subsystem("+suspension", suspension_parameters=changed)
+    comp = sysm.component("suspension")
+    assert comp.parameters == changed
+    assert suspension_params(comp).mass == 7.0 and monolithic._suspension_of(sysm)[0].params.mass == 7.0
+    r = run_cosim(sysm, fmus_of(sysm, build_dir), CosimOptions(step=1e-4, stop=STOP, scheme="gauss-seidel", order=2))
+    assert r.complete, r.error
+    e = summarize(r)["energy_J"]
+    assert abs(e["suspension_residual"]) < 1e-2 * abs(e["block_work_by_mechanism"]), e
+    e_default = summarize(replace(r, system=subsystem("+suspension")))["energy_J"]
+    assert abs(e_default["suspension_residual"]) > 10 * abs(e["suspension_residual"]), (e, e_default)
+    c, m = sysm.component("compressor"), sysm.component("motor")
+    assert suspension_periodic_start(c, m, suspension=changed) != suspension_periodic_start(c, m)
+    with pytest.raises(ValueError, match="'spring5.position.x': not a parameter of the Suspension FMU"):
+        subsystem("+suspension", suspension_parameters={"spring5.position.x": 0.1})
+    with pytest.raises(ValueError, match="mass"):
+        subsystem("+suspension", suspension_parameters={"mass": -1.0})
+
+
 # ---------------------------------------------------------------------- coupling iteration
 @pytest.fixture(scope="module")
 def susp_all_ramped():

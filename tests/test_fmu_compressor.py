@@ -408,9 +408,9 @@ def test_get_real_of_any_list_of_references(fmu):
 
 
 def test_the_harness_reader_into_rows_gives_what_get_gives(fmu):
-    """harness.run.RealIO.get_into (fmi2GetReal into a row of the caller's array, a lean
+    """harness.fmu.RealIO.get_into (fmi2GetReal into a row of the caller's array, a lean
     master's storage: bench_speed) reads what get reads; row_views names what it needs."""
-    from harness.run import RealIO
+    from harness.fmu import RealIO
 
     inst = Instance(fmu).enter(speed=OMEGA, pressure=2e5)
     inst.fmu.exitInitializationMode()

@@ -249,7 +249,7 @@ def test_a_run_the_fmu_aborts_keeps_the_earlier_result(build_dir, pinned_result,
 
 
 def test_results_folder_is_atomic(tmp_path):
-    from harness.run import ResultsFolder
+    from harness.results import ResultsFolder
 
     target = tmp_path / "out"
     with ResultsFolder(target) as tmp:

@@ -25,7 +25,7 @@ os.environ["PYTHONPATH"] = os.pathsep.join([str(REPO / "fmu_src"), str(REPO), os
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 from harness import sweep  # noqa: E402
-from harness.run import RunError  # noqa: E402
+from harness.fmu import RunError  # noqa: E402
 
 ENV = dict(os.environ)
 

@@ -1130,6 +1130,22 @@ class Simulator:
         out[:, OUT["block.moment.x"] : OUT["block.moment.x"] + 3] = Mo
         return out
 
+    # ------------------------------------------------------------------------------------
+    # For a caller that integrates the mechanism inside a larger system (harness/monolithic.py)
+    def compiled_model(self, inputs: Inputs, t_in: float = 0.0) -> tuple:
+        """(model data, dead-volume data, clearances): the arguments the compiled kernels take,
+        ``_compiled.flex_rhs(t, y, md, dy)`` and ``_compiled.flex_outputs(t, y, md, vol, clear,
+        out)``, for ``inputs`` held from ``t_in`` (numba backend). The model data is this
+        simulator's own buffer: its next call may change it."""
+        if self.backend != "numba":
+            raise ValueError("compiled_model needs the numba backend")
+        return self._model_data(inputs, t_in), self._vol, self._clear
+
+    def state_atol(self, atol: float) -> np.ndarray:
+        """The absolute tolerance of each state for a dimensionless ``atol`` (the scaling the
+        integrator uses: :meth:`_atol`)."""
+        return self._atol(atol)
+
 
 def _fd_jacobian(f, t, y, atol):
     """Forward-difference Jacobian in one vectorised call, steps scaled to each component."""
