@@ -193,3 +193,120 @@ def test_frame_rate_alone_is_a_moving_housing():
     # the ramp is felt: α_z = 1 rad/s² at the step's end (1e4 rad/s³ × 1e-4 s) moves the block moment z by
     # 1.25e-4 N m (the rod and piston; the rotor's I_zz α_z returns through the drive torque)
     assert abs(op[i] - oh[i]) > 5e-5
+
+
+# ---------------------------------------------------------------------- random states and parameters
+def _random_params(rng):
+    """A valid parameter set around the preset: each body's mass and inertia tensor scaled by
+    one factor, each bearing's K and C matrices and clearance by theirs, the crank radius,
+    offsets, speed and cycle pressures moved (sets the validation rejects are drawn again)."""
+    base = P.to_flat()
+    for _ in range(100):
+        flat = dict(base)
+        for body in ("rotor", "rod", "piston"):
+            k = rng.uniform(0.6, 1.6)
+            for n in base:
+                if n == f"{body}.mass" or n.startswith(f"{body}.inertia."):
+                    flat[n] = base[n] * k
+        for b in parameters.BEARINGS:
+            ks, kc = rng.uniform(0.4, 2.5, size=2)
+            for n in base:
+                if n.startswith(f"bearing.{b}.stiffness."):
+                    flat[n] = base[n] * ks
+                elif n.startswith(f"bearing.{b}.damping."):
+                    flat[n] = base[n] * kc
+            flat[f"bearing.{b}.clearance"] = base[f"bearing.{b}.clearance"] * rng.uniform(0.7, 1.5)
+        flat["rotor.eccentric.x"] = base["rotor.eccentric.x"] * rng.uniform(0.9, 1.1)
+        flat["cylinder.offset"] = base["cylinder.offset"] * rng.uniform(0.0, 2.0)
+        flat["rod.big_end.z"] = flat["rod.pin.z"] = rng.uniform(-1e-3, 1e-3)  # the rod axis stays its x
+        flat["speed"] = base["speed"] * rng.uniform(0.5, 1.5)
+        flat["cycle.discharge_pressure"] = base["cycle.discharge_pressure"] * rng.uniform(0.7, 1.3)
+        try:
+            return parameters.from_flat(flat)
+        except ValueError:
+            continue
+    raise AssertionError("no valid parameter set in 100 draws")
+
+
+def _random_states(sim, rng, n):
+    """``n`` states at random crank angles: the rigid mechanism there, every bearing
+    coordinate moved by up to its clearance, the tilts (rotor a, b; piston pitch, yaw) by
+    ~1e-2 rad (far into the trigonometric terms), velocities by up to the clearance times
+    the speed (the tilts' rates by 1e-2 rad times the speed)."""
+    p = sim.params
+    c = min(b.clearance for b in p.bearings.values())
+    w = p.speed
+    Y = []
+    for phi in rng.uniform(0.0, 2 * math.pi, size=n):
+        q, v, _ = sim.flex.rigid_state(float(phi), w)
+        q, v = np.array(q, dtype=float).ravel(), np.array(v, dtype=float).ravel()
+        dq = rng.uniform(-1.0, 1.0, size=q.size) * c
+        dq[[2, 3, 9, 10]] = rng.normal(0.0, 1e-2, size=4)
+        dq[4] = 0.0
+        dv = rng.uniform(-1.0, 1.0, size=v.size) * c * w
+        dv[[2, 3, 9, 10]] = rng.normal(0.0, 1e-2, size=4) * w
+        dv[4] = 0.0
+        Y.append(np.concatenate([q + dq, v + dv]))
+    return np.array(Y)
+
+
+def _random_inputs(p, rng):
+    return Inputs(speed=p.speed, torque=float(rng.uniform(-1.0, 3.0)),
+                  pressure=float(rng.uniform(p.cycle.suction_pressure, p.cycle.discharge_pressure)),
+                  frame=Frame(rng.normal(0.0, 2.0, 3), rng.normal(0.0, 3.0, 3), rng.normal(0.0, 50.0, 3)))
+
+
+def _close(got, ref, rtol, atol):
+    """Per component |got - ref| <= atol_j + rtol |ref|; atol_j = rtol times the component's
+    RMS over the samples (its own scale, not the largest component's). Returns the worst
+    ratio of error to allowance (<= 1 passes)."""
+    atol_j = atol * np.sqrt(np.mean(ref ** 2, axis=0)) + 1e-300
+    return float(np.max(np.abs(got - ref) / (atol_j + rtol * np.abs(ref))))
+
+
+@pytest.mark.parametrize("drive", ["speed", "torque"])
+@pytest.mark.parametrize("source", ["input", "cycle"])
+def test_compiled_kernels_equal_numpy_at_random_states_and_parameters(drive, source):
+    """flex_rhs and flex_outputs against the numpy reference (rhs, outputs_batch) at random
+    crank angles, tilts ~1e-2 rad, random valid parameter sets and random inputs with block
+    motion: every component within 1e-12 relative + 1e-12 of its own RMS (round-off of the
+    same equations evaluated in another order: measured ~1e-14)."""
+    rng = np.random.default_rng({"input": 11, "cycle": 17}[source] + (drive == "torque"))
+    worst_rhs = worst_out = 0.0
+    for _ in range(3):
+        p = _random_params(rng)
+        src = gas.IdealCycle(p) if source == "cycle" else None
+        a = Simulator(p, "flexible", drive, src, backend="numpy")
+        b = Simulator(p, "flexible", drive, src, backend="numba")
+        inputs = _random_inputs(p, rng)
+        Y = _random_states(a, rng, 12)
+        t_in = 0.0
+        f_ref = a.rhs(inputs, t_in)[0](0.0, Y)
+        o_ref = a.outputs_batch(Y, inputs, 0.0, t_in)
+        md, vol, clear = b.compiled_model(inputs, t_in)
+        f_got, o_got = np.empty_like(f_ref), np.empty_like(o_ref)
+        for k, y in enumerate(Y):
+            _compiled.flex_rhs(0.0, y, md, f_got[k])
+            _compiled.flex_outputs(0.0, y, md, vol, clear, o_got[k])
+        assert np.all(np.isfinite(f_ref)) and np.all(np.isfinite(o_ref))
+        worst_rhs = max(worst_rhs, _close(f_got, f_ref, 1e-12, 1e-12))
+        worst_out = max(worst_out, _close(o_got, o_ref, 1e-12, 1e-12))
+    assert worst_rhs <= 1.0 and worst_out <= 1.0, (worst_rhs, worst_out)
+
+
+def test_the_equivalence_check_sees_a_wrong_term():
+    """The same comparison fails when one term differs: the compiled kernels with the piston
+    mass 1e-9 off (parameters packed from another set) against the reference."""
+    rng = np.random.default_rng(5)
+    p = _random_params(rng)
+    q = p.replace(**{"piston.mass": p.piston.mass * (1 + 1e-9)})
+    a = Simulator(p, "flexible", "torque", None, backend="numpy")
+    b = Simulator(q, "flexible", "torque", None, backend="numba")
+    inputs = _random_inputs(p, rng)
+    Y = _random_states(a, rng, 12)
+    f_ref = a.rhs(inputs)[0](0.0, Y)
+    md, _, _ = b.compiled_model(inputs, 0.0)
+    f_got = np.empty_like(f_ref)
+    for k, y in enumerate(Y):
+        _compiled.flex_rhs(0.0, y, md, f_got[k])
+    assert _close(f_got, f_ref, 1e-12, 1e-12) > 10.0
