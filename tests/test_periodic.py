@@ -329,8 +329,8 @@ def test_pressure_input_table_steps_match_the_exact_model():
 
 def test_a_speed_that_changes_at_every_step_builds_no_tables():
     """A motor's speed held over each step, a new value at every step (a master without the
-    speed_rate input): the adaptive Radau's steps, no step table built (it cost ~8 ms per
-    step, 12 ms per step in all against 0.5 ms); then a speed that holds gets its table
+    speed_rate input): the adaptive Radau's steps, no step table built (a table costs many
+    steps' worth, wasted on a speed that does not hold); then a speed that holds gets its table
     after a third of a revolution, and the speed the state started at at its first held step."""
     h = 1e-4
     sim = Simulator(P, "flexible", "speed", None, solver="periodic")

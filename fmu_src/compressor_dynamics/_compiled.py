@@ -1,4 +1,4 @@
-"""Compiled (numba) kernels of the flexible and pinned models' right-hand sides and outputs.
+"""Compiled (numba) kernels: the flexible model's right-hand side and outputs, and the steppers on them.
 
 The same equations as :mod:`flexible` (derivation §4) written point by point for one state,
 so that numba compiles them into tight loops; the numpy path stays the reference and the

@@ -14,7 +14,7 @@ from .parameters import Bearing
 
 
 class BearingLaw:
-    """Interface of a bearing force law (derivation §4.3)."""
+    """Interface of a bearing force law (derivation §4.5)."""
 
     name: str
     clearance: float

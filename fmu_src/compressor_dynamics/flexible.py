@@ -17,8 +17,8 @@ Generalised coordinates q (derivation §4.1, indices ``I_*`` below):
 ====  ==================  ==========================================================
 
 The equations M(q) q'' = h(q, q', p, frame) + τ s(q) are assembled with Kane's method from
-each body's velocity Jacobians (derivation §4.2); the bearing forces enter as
-G_iᵀ F_i with G_i = ∂d_i/∂q (§4.3). Rotor z and the piston's roll are held by the axial
+each body's velocity Jacobians (derivation §4.2-4.4, §4.6); the bearing forces enter as
+G_iᵀ F_i with G_i = ∂d_i/∂q (§4.5). Rotor z and the piston's roll are held by the axial
 bearing and the bore; the pin is a revolute joint; those reactions never appear.
 """
 

@@ -15,8 +15,8 @@ from .parameters import CompressorParams
 
 
 def cross(a, b):
-    """Row-wise cross product of (..., 3) arrays (either may broadcast); np.cross's
-    axis handling costs 40 us a call, this a few."""
+    """Row-wise cross product of (..., 3) arrays (either may broadcast): plain arithmetic,
+    without np.cross's axis handling, which costs more than the products on such small arrays."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b)))

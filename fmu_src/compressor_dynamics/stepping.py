@@ -24,9 +24,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import lapack
 
-# LAPACK's LU directly: scipy.linalg.lu_factor / lu_solve cost ~8-10 µs per call in their
-# Python wrappers for these 10-20 unknowns, getrf / getrs ~1-2 µs (the same factors and
-# solutions, bit for bit). A singular matrix gives inf/nan solutions, as lu_factor's does
+# LAPACK's LU directly: for these 10-20 unknowns scipy.linalg.lu_factor / lu_solve spend most
+# of their time in their Python wrappers (docs/performance.md, item 12); getrf / getrs give
+# the same factors and solutions, bit for bit. A singular matrix gives inf/nan solutions, as lu_factor's does
 # after its warning, and the Newton iteration then fails on them.
 _GETRF = {k: lapack.get_lapack_funcs("getrf", (np.empty((1, 1), dtype=k),)) for k in (float, complex)}
 _GETRS = {k: lapack.get_lapack_funcs("getrs", (np.empty((1, 1), dtype=k),)) for k in (float, complex)}

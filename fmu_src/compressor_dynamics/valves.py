@@ -418,8 +418,8 @@ class GasCycleModel:
         self.scale = np.array(scale)
         self.integrator = Radau5(rtol=rtol, atol=atol_scale * self.scale, max_step=max_step, first_step=1e-6)
         self.n = self.scale.size
-        # the valve model's right-hand side compiled (9-15 µs per call for 1-12 states against
-        # 96-132 µs on the numpy path, which stays the reference and the fallback)
+        # the valve model's right-hand side compiled (the numpy path stays the reference and the
+        # fallback; the gain: docs/performance.md, item 12)
         if backend == "numba" and not _compiled.available():
             raise ValueError("backend 'numba' needs numba (pip install numba)")
         self.backend = "numba" if backend != "numpy" and _compiled.available() else "numpy"

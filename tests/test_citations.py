@@ -1,0 +1,69 @@
+"""Every reference to docs/derivation.md from the code and the other docs points at a section
+or an equation that exists there (a renumbered derivation shows up here, not in a reader's
+search for a §5.2 that is not there)."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+DERIVATION = REPO / "docs" / "derivation.md"
+SOURCES = [*sorted((REPO / "fmu_src").rglob("*.py")), *sorted((REPO / "harness").glob("*.py")),
+           *sorted(p for p in (REPO / "tests").glob("*.py") if p.name != "test_citations.py"),
+           *sorted((REPO / "benchmarks").glob("*.py")),
+           *sorted(p for p in (REPO / "docs").glob("*.md") if p != DERIVATION), REPO / "README.md"]
+
+# "derivation §4.5", "derivation.md §6", "docs/derivation.md, §6.7", "derivation eq. 4.17", "eqs. 2.1-2.4"
+SECTION_REF = re.compile(r"derivation(?:\.md)?`?,?\s+§\s?(\d+(?:\.\d+)?)")
+EQUATION_REF = re.compile(r"derivation(?:\.md)?`?,?\s+eqs?\.\s?(\d+\.\d+)(?:\s?[-–]\s?(\d+\.\d+))?")
+
+
+def derivation_numbers() -> tuple[set, set]:
+    """(section numbers, equation numbers) of docs/derivation.md: headings ("## 4.", "### 4.5"),
+    numbered paragraphs ("**6.1 Grid ...**", "**Quasi-static start (5.1).**") and equation
+    tags at the end of a line ("(4.17)")."""
+    sections, equations = set(), set()
+    for line in DERIVATION.read_text(encoding="utf-8").splitlines():
+        m = re.match(r"#{2,4}\s+(\d+(?:\.\d+)?)\.?\s", line)
+        if m:
+            sections.add(m.group(1))
+        m = re.match(r"\*\*(\d+\.\d+)\s", line) or re.match(r"\*\*[^*(]*\((\d+\.\d+)\)\.?\*\*", line)
+        if m:
+            sections.add(m.group(1))
+        m = re.search(r"\((\d+\.\d+)\)\s*$", line)
+        if m:
+            equations.add(m.group(1))
+    return sections, equations
+
+
+def _citations():
+    for path in SOURCES:
+        text = path.read_text(encoding="utf-8")
+        for pattern, kind in ((SECTION_REF, "section"), (EQUATION_REF, "equation")):
+            for m in pattern.finditer(text):
+                line = text.count("\n", 0, m.start()) + 1
+                for number in filter(None, m.groups()):
+                    yield path.relative_to(REPO), line, kind, number
+
+
+def test_the_derivation_numbers_are_found():
+    sections, equations = derivation_numbers()
+    assert {"2", "4", "4.5", "4.8", "5.1", "5.2", "6", "6.7"} <= sections
+    assert {"2.1", "3.10", "4.4", "4.17"} <= equations and "4.5" not in equations
+
+
+def test_the_reference_patterns_read_the_forms_in_use():
+    got = [m.group(1) for m in SECTION_REF.finditer(
+        "(derivation §4.3) see docs/derivation.md §6 and `docs/derivation.md`, §6.7; derivation.md §5.2")]
+    assert got == ["4.3", "6", "6.7", "5.2"]
+    m = EQUATION_REF.search("(derivation eqs. 2.1-2.4)")
+    assert m.groups() == ("2.1", "2.4")
+
+
+def test_every_derivation_reference_exists():
+    sections, equations = derivation_numbers()
+    known = {"section": sections, "equation": equations}
+    cited = list(_citations())
+    assert len(cited) > 30  # the code cites the derivation throughout
+    wrong = [f"{p}:{line}: derivation {kind} {n}" for p, line, kind, n in cited if n not in known[kind]]
+    assert not wrong, "references to what docs/derivation.md does not have:\n" + "\n".join(wrong)
