@@ -59,24 +59,18 @@ def build_dir(fmu_dir, product_fmu) -> Path:
     return fmu_dir
 
 
-@pytest.fixture(scope="session")
-def compressor_fmu(product_fmu) -> Path:
-    return product_fmu("CompressorDynamics")
+def _product_fixture(name: str):
+    def fixture(product_fmu) -> Path:
+        return product_fmu(name)
+
+    fixture.__doc__ = f"The {name} FMU, built once per session."
+    return pytest.fixture(scope="session")(fixture)
 
 
-@pytest.fixture(scope="session")
-def motor_fmu(product_fmu) -> Path:
-    return product_fmu("InductionMotor")
-
-
-@pytest.fixture(scope="session")
-def gascycle_fmu(product_fmu) -> Path:
-    return product_fmu("GasCycle")
-
-
-@pytest.fixture(scope="session")
-def suspension_fmu(product_fmu) -> Path:
-    return product_fmu("Suspension")
+compressor_fmu = _product_fixture("CompressorDynamics")
+motor_fmu = _product_fixture("InductionMotor")
+gascycle_fmu = _product_fixture("GasCycle")
+suspension_fmu = _product_fixture("Suspension")
 
 
 @pytest.fixture(scope="session")
