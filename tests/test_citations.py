@@ -8,7 +8,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 DERIVATION = REPO / "docs" / "derivation.md"
-SOURCES = [*sorted((REPO / "fmu_src").rglob("*.py")), *sorted((REPO / "harness").glob("*.py")),
+HARNESS = next(p.parent for p in REPO.glob("*/cli.py") if (p.parent / "cosim.py").is_file())  # (its name may change)
+SOURCES = [*sorted((REPO / "fmu_src").rglob("*.py")), *sorted(HARNESS.glob("*.py")),
            *sorted(p for p in (REPO / "tests").glob("*.py") if p.name != "test_citations.py"),
            *sorted((REPO / "benchmarks").glob("*.py")),
            *sorted(p for p in (REPO / "docs").glob("*.md") if p != DERIVATION), REPO / "README.md"]

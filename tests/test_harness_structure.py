@@ -9,10 +9,17 @@
 from __future__ import annotations
 
 import ast
+import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-HARNESS = REPO / "harness"
+for _p in (str(REPO), str(REPO / "fmu_src")):
+    if _p not in sys.path:
+        sys.path.insert(0, _p)
+import harness.fmu as _fmu  # noqa: E402  (the package's folder and name, whatever it is called)
+
+HARNESS = Path(_fmu.__file__).resolve().parent
+PACKAGE = _fmu.__name__.rpartition(".")[0]
 SIMULATION = REPO / "fmu_src" / "compressor_dynamics" / "simulation.py"
 
 
@@ -33,7 +40,7 @@ def _harness_imports(tree: ast.Module, modules) -> dict:
                 continue
             if node.level == 1:
                 target = mod.split(".")[0]
-            elif node.level == 0 and mod.split(".")[0] == "harness":
+            elif node.level == 0 and mod.split(".")[0] == PACKAGE:
                 target = mod.split(".")[1] if "." in mod else None
                 if target is None:  # from harness import x
                     for a in node.names:
@@ -47,7 +54,7 @@ def _harness_imports(tree: ast.Module, modules) -> dict:
         elif isinstance(node, ast.Import):
             for a in node.names:
                 parts = a.name.split(".")
-                if parts[0] == "harness" and len(parts) > 1 and parts[1] in modules:
+                if parts[0] == PACKAGE and len(parts) > 1 and parts[1] in modules:
                     out.setdefault(parts[1], set())
     return out
 
