@@ -107,7 +107,7 @@ def fmu_run(fmu, seconds, h, port, io="arrays", pressure_scale=1.0, **start):
     every call; the lists kept). The input values are computed before the timing (the
     source's cost is not the FMU's); ``pressure_scale`` multiplies them (an input off the
     linear response's reference cycle)."""
-    from harness.fmu import RealIO
+    from compressor_dynamics_harness.fmu import RealIO
 
     n = int(round(seconds / h))
     phi = OMEGA * h * np.arange(n + 1)  # (constant speed)
@@ -277,7 +277,7 @@ def main(argv=None) -> int:
         w, _, _ = library_run(secs, 1e-3, solver="periodic", trajectory=True)
         print(f"  cost for {secs:g} s simulated (trajectory, quasi-static start): {w:6.3f} s  ({w / secs:.4f} s per simulated s)")
 
-    from harness.build import build_one
+    from compressor_dynamics_harness.build import build_one
 
     fmu = build_one("CompressorDynamics", tempfile.mkdtemp(prefix="bench_speed_"))
     print("FMU through fmpy: getReal/setReal through preallocated ctypes arrays (harness.fmu.RealIO) unless "

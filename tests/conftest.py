@@ -37,7 +37,7 @@ def fmu_dir(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def product_fmu(fmu_dir):
     """``product_fmu(name)``: the product FMU ``name`` (its model identifier), built on first use."""
-    from harness.build import build_one
+    from compressor_dynamics_harness.build import build_one
 
     built = {}
 
@@ -52,7 +52,7 @@ def product_fmu(fmu_dir):
 @pytest.fixture(scope="session")
 def build_dir(fmu_dir, product_fmu) -> Path:
     """The session's FMU folder with every product FMU in it (for the commands' ``--build-dir``)."""
-    from harness.build import PRODUCT_FMUS
+    from compressor_dynamics_harness.build import PRODUCT_FMUS
 
     for p in PRODUCT_FMUS:
         product_fmu(p.script.stem)
@@ -76,6 +76,6 @@ suspension_fmu = _product_fixture("Suspension")
 @pytest.fixture(scope="session")
 def toy_fmu(tmp_path_factory) -> Path:
     """The ToyOscillator test FMU (fmu_src/ToyOscillator.py: numpy only, no shipped packages)."""
-    from harness.fmu_build import build_fmu
+    from compressor_dynamics_harness.fmu_build import build_fmu
 
     return build_fmu(REPO / "fmu_src" / "ToyOscillator.py", tmp_path_factory.mktemp("toy"), [], ["numpy"])

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness import monolithic, ssp
-from harness.cosim import CosimOptions, _instantiate, compare, fmus_of, run_cosim, run_system, summarize
-from harness.system import Connection, compressor_system, subsystem
+from compressor_dynamics_harness import monolithic, ssp
+from compressor_dynamics_harness.cosim import CosimOptions, _instantiate, compare, fmus_of, run_cosim, run_system, summarize
+from compressor_dynamics_harness.system import Connection, compressor_system, subsystem
 
 STOP = 0.04  # s: two revolutions and a bit
 STOP_FULL = 0.04  # s: full system (monolithic reference ~40 s); energy needs a near-periodic last revolution
@@ -309,7 +309,7 @@ def test_a_changed_suspension_closes_the_energy_balance(build_dir):
     start and the monolithic reference read the changed block too."""
     from dataclasses import replace
 
-    from harness.system import suspension_params, suspension_periodic_start
+    from compressor_dynamics_harness.system import suspension_params, suspension_periodic_start
 
     changed = {"mass": 7.0, "axial_stiffness": 9000.0, "lateral_stiffness": 4000.0,
                "axial_damping": 15.0, "lateral_damping": 6.0}
@@ -414,7 +414,7 @@ def test_cli_coupling_defaults_follow_the_system(tmp_path, capsys):
     """compressor-fmu cosim: with the Suspension the default is the setting that meets 0.5 %
     (one iteration, the Suspension's wrench ramped); without it, the explicit scheme. The
     unstable combination (Suspension ramps, no iteration) is refused before anything runs."""
-    from harness.cli import coupling_defaults, main
+    from compressor_dynamics_harness.cli import coupling_defaults, main
 
     assert coupling_defaults(None, None, suspension=True) == (1, True)
     assert coupling_defaults(None, None, suspension=False) == (0, False)

@@ -21,14 +21,14 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
         sys.path.insert(0, _p)
 from compressor_dynamics.parameters import BEARINGS  # noqa: E402
 from compressor_dynamics.simulation import OUTPUT_NAMES  # noqa: E402
-from harness.plots import PLOT_SIZES  # noqa: E402
+from compressor_dynamics_harness.plots import PLOT_SIZES  # noqa: E402
 
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO / "fmu_src"), str(REPO)]),
        "MPLBACKEND": "Agg"}
 
 
 def cli(*args, cwd=None, timeout=300):
-    return subprocess.run([sys.executable, "-m", "harness", *map(str, args)], cwd=cwd or REPO, env=ENV,
+    return subprocess.run([sys.executable, "-m", "compressor_dynamics_harness", *map(str, args)], cwd=cwd or REPO, env=ENV,
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -140,7 +140,7 @@ def test_every_plot_is_a_png_of_its_size(pinned_result, flexible_result):
 def test_torque_drive_feeds_the_pinned_torque(build_dir, tmp_path):
     from fmpy import read_model_description
 
-    from harness import run as R
+    from compressor_dynamics_harness import run as R
 
     fmu = build_dir / "CompressorDynamics.fmu"
     values = R.start_values(read_model_description(str(fmu)))
@@ -158,7 +158,7 @@ def test_a_rejected_input_value_is_a_run_error_naming_it(build_dir):
     FMU's message, as every other call does (it once escaped as fmpy's bare 'status 4')."""
     from fmpy import read_model_description
 
-    from harness import run as R
+    from compressor_dynamics_harness import run as R
 
     fmu = build_dir / "CompressorDynamics.fmu"
     values = {**R.start_values(read_model_description(str(fmu))), "pressure_source": "input"}
@@ -249,7 +249,7 @@ def test_a_run_the_fmu_aborts_keeps_the_earlier_result(build_dir, pinned_result,
 
 
 def test_results_folder_is_atomic(tmp_path):
-    from harness.results import ResultsFolder
+    from compressor_dynamics_harness.results import ResultsFolder
 
     target = tmp_path / "out"
     with ResultsFolder(target) as tmp:

@@ -16,7 +16,7 @@ REPO = Path(__file__).resolve().parents[1]
 for _p in (str(REPO), str(REPO / "fmu_src")):
     if _p not in sys.path:
         sys.path.insert(0, _p)
-import harness.fmu as _fmu  # noqa: E402  (the package's folder and name, whatever it is called)
+import compressor_dynamics_harness.fmu as _fmu  # noqa: E402  (the package's folder and name, whatever it is called)
 
 HARNESS = Path(_fmu.__file__).resolve().parent
 PACKAGE = _fmu.__name__.rpartition(".")[0]
@@ -42,7 +42,7 @@ def _harness_imports(tree: ast.Module, modules) -> dict:
                 target = mod.split(".")[0]
             elif node.level == 0 and mod.split(".")[0] == PACKAGE:
                 target = mod.split(".")[1] if "." in mod else None
-                if target is None:  # from harness import x
+                if target is None:  # from compressor_dynamics_harness import x
                     for a in node.names:
                         if a.name in modules:
                             out.setdefault(a.name, set())
@@ -97,8 +97,8 @@ def test_the_harness_has_no_import_cycles():
 
 
 def test_shared_tools_come_from_their_own_modules():
-    """FmuInstance, RealIO, RunError, ResultsFolder and the atomic writer from harness.fmu and
-    harness.results; the coupled-run summary from harness.coupled; nothing private across
+    """FmuInstance, RealIO, RunError, ResultsFolder and the atomic writer from compressor_dynamics_harness.fmu and
+    harness.results; the coupled-run summary from compressor_dynamics_harness.coupled; nothing private across
     modules; the monolithic reference does not import the master."""
     graph = _graph()
     shared = {"FmuInstance", "RealIO", "RunError", "ResultsFolder", "atomic_write", "library_params",

@@ -24,14 +24,14 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
 os.environ["PYTHONPATH"] = os.pathsep.join([str(REPO / "fmu_src"), str(REPO), os.environ.get("PYTHONPATH", "")])
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from harness import sweep  # noqa: E402
-from harness.fmu import RunError  # noqa: E402
+from compressor_dynamics_harness import sweep  # noqa: E402
+from compressor_dynamics_harness.fmu import RunError  # noqa: E402
 
 ENV = dict(os.environ)
 
 
 def cli(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "harness", *map(str, args)], cwd=REPO, env=ENV,
+    return subprocess.run([sys.executable, "-m", "compressor_dynamics_harness", *map(str, args)], cwd=REPO, env=ENV,
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -202,7 +202,7 @@ def test_local_cluster_failure_recorded_and_resume(fmu, client, tmp_path):
 
 
 def test_example_spec_runs(fmu, client, tmp_path):
-    from harness.plots import PLOT_SIZES  # noqa: F401 -- the harness's plots import cleanly alongside
+    from compressor_dynamics_harness.plots import PLOT_SIZES  # noqa: F401 -- the harness's plots import cleanly alongside
 
     out = tmp_path / "small"
     res = sweep.run_sweep(REPO / "examples" / "sweep_small.toml", out, fmu=fmu, client=client, progress=False)
@@ -274,7 +274,7 @@ def test_sweep_on_separately_started_scheduler_and_worker(fmu, tmp_path):
 def test_interrupted_sweep_resumes_without_redoing_points(fmu, tmp_path):
     spec = write_spec(tmp_path / "s.toml", points_spec([(10 + i) * 1e-6 for i in range(8)]))
     out = tmp_path / "out"
-    args = [sys.executable, "-m", "harness", "sweep", str(spec), "-o", str(out), "--fmu", str(fmu),
+    args = [sys.executable, "-m", "compressor_dynamics_harness", "sweep", str(spec), "-o", str(out), "--fmu", str(fmu),
             "--workers", "1", "--no-plots", "-q"]
     proc = subprocess.Popen(args, cwd=REPO, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
