@@ -1,6 +1,6 @@
 """Acceptance tests of the CompressorDynamics FMU (GitHub issue 3).
 
-The FMU is built once per session into a temporary folder (harness.build.build_one).
+The FMU is built once per session into a temporary folder (tests/conftest.py).
 pythonfmu FMUs run inside this process: never import fmu_support or the facade
 script here (the FMU would use that copy). The physics library itself is imported
 to drive a reference Simulator directly; the FMU then shares that module, which is
@@ -29,7 +29,7 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
 from compressor_dynamics import gas, parameters, simulation  # noqa: E402
 from compressor_dynamics.flexible import Frame  # noqa: E402
 from compressor_dynamics_harness.build import REQUIREMENTS, build_one, interface_markdown  # noqa: E402
-from compressor_dynamics_harness.fmu_build import build_fmu, shipped_as  # noqa: E402
+from compressor_dynamics_harness.fmu_build import shipped_as  # noqa: E402
 from _fmi import expect_failure  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
 from _fmi import Instance as _Instance  # noqa: E402
 
@@ -45,13 +45,8 @@ LOADS = {"primary": "xy", "secondary": "xy", "eccentric": "xy", "piston_skirt": 
 
 # ---------------------------------------------------------------------- fixtures and helpers
 @pytest.fixture(scope="session")
-def fmu(tmp_path_factory) -> Path:
-    return build_one("CompressorDynamics", tmp_path_factory.mktemp("build"))
-
-
-@pytest.fixture(scope="session")
-def toy_fmu(tmp_path_factory) -> Path:
-    return build_fmu(REPO / "fmu_src" / "ToyOscillator.py", tmp_path_factory.mktemp("toy"), [], ["numpy"])
+def fmu(compressor_fmu) -> Path:
+    return compressor_fmu  # tests/conftest.py: built once per session (the toy FMU too: toy_fmu)
 
 
 # The FMU's defaults these tests were written for (before issue 16 made the internal ideal
@@ -449,9 +444,9 @@ def test_get_real_of_any_list_of_references(fmu):
 
 
 def test_the_harness_reader_into_rows_gives_what_get_gives(fmu):
-    """compressor_dynamics_harness.run.RealIO.get_into (fmi2GetReal into a row of the caller's array, a lean
+    """compressor_dynamics_harness.fmu.RealIO.get_into (fmi2GetReal into a row of the caller's array, a lean
     master's storage: bench_speed) reads what get reads; row_views names what it needs."""
-    from compressor_dynamics_harness.run import RealIO
+    from compressor_dynamics_harness.fmu import RealIO
 
     inst = Instance(fmu).enter(speed=OMEGA, pressure=2e5)
     inst.fmu.exitInitializationMode()

@@ -25,7 +25,7 @@ os.environ["PYTHONPATH"] = os.pathsep.join([str(REPO / "fmu_src"), str(REPO), os
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 from compressor_dynamics_harness import sweep  # noqa: E402
-from compressor_dynamics_harness.run import RunError  # noqa: E402
+from compressor_dynamics_harness.fmu import RunError  # noqa: E402
 
 ENV = dict(os.environ)
 
@@ -36,11 +36,8 @@ def cli(*args, timeout=120):
 
 
 @pytest.fixture(scope="module")
-def fmu(tmp_path_factory) -> Path:
-    from compressor_dynamics_harness.build import build_all
-
-    (f,) = [f for f in build_all(tmp_path_factory.mktemp("build")) if f.stem == "CompressorDynamics"]
-    return f
+def fmu(compressor_fmu) -> Path:
+    return compressor_fmu  # tests/conftest.py: built once per session
 
 
 @pytest.fixture(scope="module")
