@@ -165,7 +165,7 @@ def _check_wiring(system: System, slaves: dict) -> None:
                 raise CosimError(f"power pair {p.name}: {s.path.name} has no variable {name!r}")
 
 
-def _instantiate(system: System, fmus: dict, passes: int = 2, max_passes: int = 12,
+def instantiate_system(system: System, fmus: dict, passes: int = 2, max_passes: int = 12,
                  tol: float = 1e-9) -> tuple[dict, dict, dict]:
     """Instantiate and initialize every component with consistent initial inputs.
 
@@ -224,7 +224,7 @@ def run_cosim(system: System, fmus: dict, options: CosimOptions, csv_path=None,
     options.check()
     system.validate()
     t_wall = _time.perf_counter()
-    slaves, y0, init_values = _instantiate(system, fmus)
+    slaves, y0, init_values = instantiate_system(system, fmus)
     opt = options
     H = opt.step
     n_steps = int(round((opt.stop - opt.start) / H))

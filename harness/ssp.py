@@ -153,12 +153,12 @@ def export_ssp(system: System, fmus: dict, path="build/CompressorSystem.ssp", st
 
 def initial_exchange(system: System, fmus: dict) -> dict:
     """{component: {input: value}}: the connected inputs' start values of the master's
-    consistent initial exchange (harness.cosim._instantiate: every FMU initialized with its
+    consistent initial exchange (harness.cosim.instantiate_system: every FMU initialized with its
     sources' initial outputs, iterated), so that a tool that applies the parameter bindings
     starts each FMU where the master does."""
-    from .cosim import _instantiate
+    from .cosim import instantiate_system
 
-    slaves, _, init = _instantiate(system, fmus)
+    slaves, _, init = instantiate_system(system, fmus)
     for sl in slaves.values():
         sl.close()
     start: dict = {}

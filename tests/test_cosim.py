@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from compressor_dynamics_harness import monolithic, ssp
-from compressor_dynamics_harness.cosim import CosimOptions, _instantiate, compare, fmus_of, run_cosim, run_system, summarize
+from compressor_dynamics_harness.cosim import CosimOptions, instantiate_system, compare, fmus_of, run_cosim, run_system, summarize
 from compressor_dynamics_harness.system import Connection, compressor_system, subsystem
 
 STOP = 0.04  # s: two revolutions and a bit
@@ -161,7 +161,7 @@ def full_reference(full, full_runs):
 
 
 def test_full_system_wiring_matches_the_fmus(full, full_fmus):
-    slaves, _, init = _instantiate(full, full_fmus)  # checks every name against the modelDescriptions
+    slaves, _, init = instantiate_system(full, full_fmus)  # checks every name against the modelDescriptions
     for s in slaves.values():
         s.close()
     assert init["suspension.motor.reaction_torque"] < 0  # -T_em: the stator's reaction
@@ -277,7 +277,7 @@ def test_periodic_suspension_start_same_for_master_and_reference_and_measured(bu
         sysm = subsystem("+suspension", suspension_start=start)
         fm = fmus_of(sysm, build_dir)
         params = sysm.component("suspension").parameters
-        slaves, y0, _ = _instantiate(sysm, fm)
+        slaves, y0, _ = instantiate_system(sysm, fm)
         for s in slaves.values():
             s.close()
         names = slaves["suspension"].outputs
