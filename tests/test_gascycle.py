@@ -118,7 +118,7 @@ def periodic():
         st.t_in, st.v_end = t, float(volume(t))  # driven outside advance(): the state is at V(t)
         rows.append(m.outputs(st, inp))
     return {"model": m, "start": start, "end": st.y.copy(), "rows": np.array(rows), "y0": y0, "u0": u0,
-            "u1": m.internal_energy(st), "state": st}
+            "u1": m.internal_energy(st), "state": st, "starts": starts}
 
 
 def test_valve_model_compiled_right_hand_side_equals_the_numpy_one(periodic):
@@ -186,9 +186,16 @@ def test_valve_model_reaches_a_periodic_cycle_with_mass_conservation(periodic):
     d = periodic["end"] - periodic["start"]
     m_in, m_out = d[6], d[7]
     assert abs(m_in - m_out) / m_in < 1e-6, (m_in, m_out)
-    # the cylinder state repeats
-    assert periodic["end"][0] == pytest.approx(periodic["start"][0], rel=1e-6)
-    assert periodic["end"][1] == pytest.approx(periodic["start"][1], rel=1e-6)
+    # the cylinder state repeats: the start transient has decayed by 1e4 from the first
+    # revolution's change. (It shrinks ~4x per revolution down to a floor of 1e-7..1e-6
+    # relative, the adaptive stepper's rtol 1e-8 through the reed impacts, reached from the
+    # 8th revolution on: a fixed 1e-6 sat on that floor and failed with other numpy/scipy
+    # builds.)
+    y0, y1 = periodic["starts"][0], periodic["starts"][1]
+    for i in (0, 1):  # cylinder gas mass and temperature
+        first = abs(y1[i] / y0[i] - 1)
+        last = abs(periodic["end"][i] / periodic["start"][i] - 1)
+        assert last < 1e-4 * first, (i, first, last)
     # mass per cycle: below the ideal cycle's (valve losses and heating of the suction gas)
     ideal = CYCLE.p_s * (CYCLE.v_max - CYCLE.v_suction_start) / (valves.R134A_GAS_CONSTANT * 305.37)
     assert 0.85 * ideal < m_in < 1.0 * ideal
