@@ -303,7 +303,9 @@ def _postprocess(src: Path, dst: Path, requirements: list[str], info: dict) -> N
                 continue
             files[item.filename] = zin.read(item)
     files["resources/requirements.txt"] = "".join(f"{r}\n" for r in requirements).encode()
-    # -- binaries/: pythonfmu's generic C++ wrapper, as built (issue 17's hook goes here)
+    # -- binaries/: pythonfmu's generic C++ wrapper, as built. Issue 17's native layer swaps
+    #    files["binaries/<platform>/<model identifier>.<ext>"] here, before the GUID (which
+    #    covers every file) is computed below.
     # the build info does not enter the GUID (it holds digests of the same sources)
     info_bytes = json.dumps({**info, "pythonfmu": pythonfmu.__version__}, indent=1).encode()
     files["modelDescription.xml"] = _stamp_model_description(files["modelDescription.xml"], files)
