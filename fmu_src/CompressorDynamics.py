@@ -122,7 +122,10 @@ class CompressorDynamics(SimulatorFacade):
         for name, info in PARAMETERS:
             desc = info.description + (" (initial speed in torque drive; tolerance scaling)"
                                        if info.name == "speed" else "")
-            d(name, "parameter", float(defaults[info.name]), info.unit, desc, min=info.min, max=info.max)
+            if info.is_string:  # (the bearing laws)
+                d(name, "parameter", defaults[info.name], None, desc)
+            else:
+                d(name, "parameter", float(defaults[info.name]), info.unit, desc, min=info.min, max=info.max)
         d("model", "parameter", "flexible", None,
           "mechanism model: 'flexible' (11 DOF, bearings as springs/dampers) or 'pinned' (rigid joints)")
         d("drive", "parameter", "speed", None,

@@ -117,7 +117,7 @@ def start_values(md, preset: str = parameters.DEFAULT_PRESET, params_file=None,
     except ValueError as exc:
         raise RunError(str(exc)) from None
     known = fmu_parameters(md)
-    values = {LIB_TO_FMI.get(k, k): float(v) for k, v in p.to_flat().items()}
+    values = {LIB_TO_FMI.get(k, k): (v if isinstance(v, str) else float(v)) for k, v in p.to_flat().items()}
     missing = [k for k in values if k not in known]
     if missing:
         raise RunError(f"the FMU has no parameter {missing[0]!r}: rebuild it (compressor-fmu build --force)")

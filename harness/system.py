@@ -134,7 +134,7 @@ class System:
 # ---------------------------------------------------------------------- the product system
 def _compressor_params(preset: str = parameters.DEFAULT_PRESET, pressure_source: str = "input") -> dict:
     p = parameters.preset(preset)
-    values = {("nominal_speed" if k == "speed" else k): float(v) for k, v in p.to_flat().items()}
+    values = {("nominal_speed" if k == "speed" else k): (v if isinstance(v, str) else float(v)) for k, v in p.to_flat().items()}
     values.update({"model": "flexible", "drive": "speed", "pressure_source": pressure_source})
     return values
 

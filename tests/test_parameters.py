@@ -97,7 +97,7 @@ def test_default_preset_and_flat_names():
     assert flat["bearing.primary.stiffness.yx"] == pytest.approx(-4.1e7)
     assert flat["rotor.inertia.xz"] == pytest.approx(-1e-5)
     for info in P.PARAMETER_INFO:
-        assert info.unit and info.description
+        assert (info.unit or info.is_string) and info.description
         v = flat[info.name]
         assert info.min is None or v >= info.min, info.name
         assert info.max is None or v <= info.max, info.name

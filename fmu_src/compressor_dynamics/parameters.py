@@ -30,6 +30,12 @@ BEARINGS = ("primary", "secondary", "eccentric", "piston_skirt", "piston_top")
 JOURNALS = ("primary", "secondary", "eccentric")
 PISTON_SUPPORTS = ("piston_skirt", "piston_top")
 
+BEARING_LAWS = ("linear", "short", "finite")
+"""Journal-bearing laws (``bearing.<journal>.law``): the paper's K/C, the short (Ocvirk) film,
+the finite-length Reynolds film (docs/bearings.md). The piston supports are linear."""
+FINITE_L_OVER_D = (0.25, 1.0)
+"""L/D range of the finite law's impedance tables (the range their solver is checked over)."""
+
 _AXES = "xyz"
 
 
@@ -181,19 +187,41 @@ class Piston:
 
 @dataclass(frozen=True)
 class Bearing:
-    """Linear visco-elastic bearing law F = -K d - C d' (paper eqs. 24-28, Table 2).
+    """A bearing: its law and the data of each law.
 
-    stiffness : K [N/m]; damping : C [N s/m] (3x3, inertial frame);
-    clearance : radial clearance c [m], the scale of the eccentricity ratio |d|/c.
+    law : 'linear' -- the visco-elastic law F = -K d - C d' (paper eqs. 24-28, Table 2) --, or for
+    the journals 'short' / 'finite', a hydrodynamic film (derivation §4.9, docs/bearings.md);
+    stiffness : K [N/m]; damping : C [N s/m] (3x3, inertial frame; the linear law's);
+    clearance : radial clearance c [m], the scale of the eccentricity ratio |d|/c;
+    diameter D [m], length L [m], viscosity μ [Pa s]: the film's (unused by the linear law;
+    the paper gives no diameters: 18 mm and L/D = 0.5 are our assumption).
     """
 
     stiffness: np.ndarray
     damping: np.ndarray
     clearance: float
     name: str = field(default="bearing", compare=False)
+    law: str = "linear"
+    diameter: float = 18e-3
+    length: float = 9e-3
+    viscosity: float = 2.85e-3
 
     def __post_init__(self):
         p = f"bearing.{self.name}"
+        if not isinstance(self.law, str) or self.law not in BEARING_LAWS:
+            raise ValueError(f"{p}.law must be one of {', '.join(map(repr, BEARING_LAWS))}, got {self.law!r}{_suggest(str(self.law), BEARING_LAWS)}")
+        if self.law != "linear" and self.name not in JOURNALS:
+            raise ValueError(f"{p}.law must be 'linear' (the piston supports are sliding films; only the journals "
+                             f"{', '.join(JOURNALS)} take the hydrodynamic laws), got {self.law!r}")
+        object.__setattr__(self, "diameter", _positive(f"{p}.diameter", self.diameter))
+        object.__setattr__(self, "length", _positive(f"{p}.length", self.length))
+        object.__setattr__(self, "viscosity", _positive(f"{p}.viscosity", self.viscosity))
+        if self.law == "finite":
+            lo, hi = FINITE_L_OVER_D
+            ld = self.length / self.diameter
+            if not lo <= ld <= hi:
+                raise ValueError(f"{p}.length / {p}.diameter (L/D) must be within [{lo:g}, {hi:g}] for the finite law "
+                                 f"(its impedance tables' range), got {ld:.4g}")
         object.__setattr__(self, "stiffness", check_array(f"{p}.stiffness", self.stiffness, (3, 3)))
         object.__setattr__(self, "damping", check_array(f"{p}.damping", self.damping, (3, 3)))
         object.__setattr__(self, "clearance", _positive(f"{p}.clearance", self.clearance))
@@ -319,16 +347,18 @@ class CompressorParams:
         return from_flat(d)
 
     def to_flat(self) -> dict:
-        """Flat ``{structured_name: float}`` mapping (see :data:`PARAMETER_INFO` for units)."""
+        """Flat ``{structured_name: value}`` mapping: floats, and strings for the string parameters
+        (the bearing laws; see :data:`PARAMETER_INFO` for units)."""
         out = {}
         for info in PARAMETER_INFO:
-            out[info.name] = float(info.get(self))
+            v = info.get(self)
+            out[info.name] = v if info.is_string else float(v)
         return out
 
     def scaled_bearings(self, stiffness: float = 1.0, damping: float = 1.0) -> "CompressorParams":
         """Every bearing's K multiplied by ``stiffness`` and C by ``damping``."""
         b = {
-            n: Bearing(v.stiffness * stiffness, v.damping * damping, v.clearance, name=n)
+            n: dataclasses.replace(v, stiffness=v.stiffness * stiffness, damping=v.damping * damping)
             for n, v in self.bearings.items()
         }
         return dataclasses.replace(self, bearings=b)
@@ -356,8 +386,13 @@ class ParamInfo:
     path: tuple  # attribute path, then optional index tuple
     min: float | None = None
     max: float | None = None
+    choices: tuple = ()  # a string parameter's values (empty: a real parameter)
 
-    def get(self, p: CompressorParams) -> float:
+    @property
+    def is_string(self) -> bool:
+        return bool(self.choices)
+
+    def get(self, p: CompressorParams):
         obj = p
         for part in self.path[:-1]:
             obj = obj[part] if isinstance(obj, dict) else getattr(obj, part)
@@ -431,6 +466,16 @@ def _build_info() -> tuple:
         info.append(
             ParamInfo(f"bearing.{b}.clearance", "m", f"{b} bearing radial clearance", ("bearings", b, "clearance"), 1e-7, 1e-2)
         )
+        if b in JOURNALS:
+            info += [
+                ParamInfo(f"bearing.{b}.law", "", f"{b} journal-bearing law: 'linear' (the K/C matrices), 'short' "
+                          "(short-bearing film, Guembel cavitation) or 'finite' (finite-length Reynolds film, "
+                          "impedance tables)", ("bearings", b, "law"), choices=BEARING_LAWS),
+                ParamInfo(f"bearing.{b}.diameter", "m", f"{b} journal diameter D (film laws)", ("bearings", b, "diameter"), 1e-4, 1.0),
+                ParamInfo(f"bearing.{b}.length", "m", f"{b} bearing length L (film laws; finite: L/D within "
+                          f"[{FINITE_L_OVER_D[0]:g}, {FINITE_L_OVER_D[1]:g}])", ("bearings", b, "length"), 1e-4, 1.0),
+                ParamInfo(f"bearing.{b}.viscosity", "Pa.s", f"{b} oil dynamic viscosity mu (film laws)", ("bearings", b, "viscosity"), 1e-6, 10.0),
+            ]
     info += [
         ParamInfo("cylinder.bore", "m", "cylinder bore D", ("cylinder", "bore"), 1e-3, 0.5),
         ParamInfo("cylinder.offset", "m", "piston axis offset Δy from the shaft axis", ("cylinder", "offset"), -0.1, 0.1),
@@ -471,12 +516,18 @@ def from_flat(flat: dict) -> CompressorParams:
     vals = {}
     for n in PARAMETER_NAMES:
         v = flat[n]
+        info = _INFO_BY_NAME[n]
+        if info.is_string:
+            if not isinstance(v, str) or v not in info.choices:
+                raise ValueError(f"{n} must be one of {', '.join(map(repr, info.choices))}, got {v!r}"
+                                 f"{_suggest(str(v), info.choices)}")
+            vals[n] = v
+            continue
         if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
             raise ValueError(f"{n} must be a number, got {v!r}")
         v = float(v)
         if not math.isfinite(v):
             raise ValueError(f"{n} must be finite, got {v}")
-        info = _INFO_BY_NAME[n]
         if info.min is not None and v < info.min:
             raise ValueError(f"{n} must be >= {info.min:g} {info.unit}, got {v:g}")
         if info.max is not None and v > info.max:
@@ -501,7 +552,9 @@ def from_flat(flat: dict) -> CompressorParams:
         rod=Rod(vals["rod.mass"], sym("rod.inertia"), vec("rod.big_end"), vec("rod.pin")),
         piston=Piston(vals["piston.mass"], sym("piston.inertia"), vec("piston.pin"), vec("piston.skirt"), vec("piston.top")),
         bearings={
-            b: Bearing(full(f"bearing.{b}.stiffness"), full(f"bearing.{b}.damping"), vals[f"bearing.{b}.clearance"], name=b)
+            b: Bearing(full(f"bearing.{b}.stiffness"), full(f"bearing.{b}.damping"), vals[f"bearing.{b}.clearance"], name=b,
+                       **({k: vals[f"bearing.{b}.{k}"] for k in ("law", "diameter", "length", "viscosity")}
+                          if b in JOURNALS else {}))
             for b in BEARINGS
         },
         cylinder=Cylinder(vals["cylinder.bore"], vals["cylinder.offset"], vals["cylinder.height"]),
@@ -651,7 +704,7 @@ def save(params: CompressorParams, path) -> None:
     if path.suffix.lower() == ".json":
         text = json.dumps(flat, indent=2) + "\n"
     elif path.suffix.lower() == ".toml":
-        text = "".join(f'"{k}" = {v!r}\n' for k, v in flat.items())
+        text = "".join(f'"{k}" = {json.dumps(v) if isinstance(v, str) else repr(v)}\n' for k, v in flat.items())
     else:
         raise ValueError(f"{path}: parameter files must end in .json or .toml")
     tmp = path.with_name(path.name + ".tmp")
