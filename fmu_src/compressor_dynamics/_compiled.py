@@ -53,9 +53,12 @@ def _install_content_cache_locator() -> None:
         return
 
     here = os.path.abspath(__file__)
+    folder = os.path.dirname(here)
+    # the kernels' own modules: the journal-bearing laws (film.py, compiled in _film_kernels.py)
+    ours = {here, os.path.join(folder, "_film_kernels.py"), os.path.join(folder, "film.py")}
     sha = hashlib.sha256()
-    # the kernels also freeze stepping.py's Radau coefficients: both files key the cache
-    for name in (here, os.path.join(os.path.dirname(here), "stepping.py")):
+    # the kernels also freeze stepping.py's Radau coefficients: every file keys the cache
+    for name in sorted(ours) + [os.path.join(folder, "stepping.py")]:
         with open(name, "rb") as fh:
             sha.update(fh.read())
     digest = sha.hexdigest()[:20]
@@ -71,7 +74,7 @@ def _install_content_cache_locator() -> None:
 
         @classmethod
         def from_function(cls, py_func, py_file):
-            if os.path.abspath(py_file) != here:
+            if os.path.abspath(py_file) not in ours:
                 return None
             return super().from_function(py_func, py_file)
 
@@ -111,17 +114,47 @@ LN_MODE, LN_SINCE, LN_BACKOFF, LN_WAIT, LN_STEPS, LN_CHECKS, LN_FAILS, LN_LASTER
 
 
 def pack(params, laws=None):
-    """The parameter arrays the kernels take: (inertia (3,3,3), points (8,3), K (5,3,3), C (5,3,3), scalars)."""
-    from .parameters import BEARINGS
+    """The parameter arrays the kernels take: (inertia (3,3,3), points (8,3), K (5,3,3), C (5,3,3), scalars,
+    the journals' law codes (3,) (bearings.LAW_CODES), their film data (3, 4) (R, L, c, μ), their
+    impedance tables (three arrays; placeholders but for the finite law)).
+
+    ``laws``: the bearing laws (bearings.BearingLaw by name), default those the parameters name;
+    K and C are then the linear laws' own (a LinearBearing of other matrices is packed as it is).
+    Raises ValueError for a law the kernels do not know."""
+    from .bearings import LAW_CODES, FilmBearing, LinearBearing, laws_of
+    from .parameters import BEARINGS, JOURNALS
 
     p = params
+    laws = laws_of(params) if laws is None else laws
+    lawc = np.zeros(3, dtype=np.int64)
+    film = np.zeros((3, 4))
+    tabs = []
+    for i, b in enumerate(JOURNALS):
+        law = laws[b]
+        if isinstance(law, FilmBearing):
+            lawc[i] = LAW_CODES[law.law]
+            film[i] = law.radius, law.length, law.clearance, law.viscosity
+            tabs.append(np.ascontiguousarray(law.table, dtype=float))
+        elif isinstance(law, LinearBearing):
+            tabs.append(None)
+        else:
+            raise ValueError(f"the compiled kernels know the laws {tuple(LAW_CODES)}, not {type(law).__name__} "
+                             f"(bearing {b}); use backend 'numpy'")
+    for b in BEARINGS[3:]:
+        if not isinstance(laws[b], LinearBearing):
+            raise ValueError(f"the compiled kernels take the linear law on {b}, not {type(laws[b]).__name__}")
+    real = [t for t in tabs if t is not None]
+    ndim = real[0].ndim if real else 1
+    if any(t.ndim != ndim for t in real):
+        raise ValueError("the journals' impedance tables must have one layout")
+    tabs = tuple(t if t is not None else np.zeros((1,) * ndim) for t in tabs)
     inert = np.array([p.rotor.inertia, p.rod.inertia, p.piston.inertia], dtype=float)
     pts = np.array(
         [p.rotor.primary, p.rotor.secondary, p.rotor.eccentric, p.rod.big_end, p.rod.pin, p.piston.pin, p.piston.skirt, p.piston.top],
         dtype=float,
     )
-    K = np.array([p.bearings[b].stiffness for b in BEARINGS], dtype=float)
-    C = np.array([p.bearings[b].damping for b in BEARINGS], dtype=float)
+    K = np.array([laws[b].K if isinstance(laws[b], LinearBearing) else np.zeros((3, 3)) for b in BEARINGS], dtype=float)
+    C = np.array([laws[b].C if isinstance(laws[b], LinearBearing) else np.zeros((3, 3)) for b in BEARINGS], dtype=float)
     scal = np.array(
         [
             p.rotor.mass,
@@ -138,11 +171,12 @@ def pack(params, laws=None):
             p.cylinder.height + p.piston.top[2],
         ]
     )
-    return inert, pts, K, C, scal
+    return inert, pts, K, C, scal, lawc, film, tabs
 
 
 if numba is not None:
     _install_content_cache_locator()
+    from ._film_kernels import journal_law, journal_law_jacobian
 
 
 class CompiledStepperState:
@@ -279,20 +313,21 @@ if numba is not None:
             np.empty((2, 3, 3, NQ)),  # bodies: J, Jw
             np.empty((3, 3, 3)),  # bodies: world inertia
             np.empty(NQ, dtype=np.int64),  # pivots
+            np.zeros((3, 6)),  # journals' film: t_j, t_s, h_min, p_max, ω_j, ω_s (film laws only)
         )
 
     # evaluate and evaluate_at are inlined into their callers (numba's IR inlining): a call with
     # the model data's ~25 arrays as arguments cost ~0.3 us at each of the two levels, a sixth
     # of a right-hand side (the numbers are the same)
     @njit(cache=True, inline="always")
-    def evaluate(q, v, pressure, frame, inert, pts, Kb, Cb, scal, ws):
+    def evaluate(q, v, pressure, frame, inert, pts, Kb, Cb, scal, lawc, filmp, tabs, ws):
         """M, h, s and the bearing quantities at one state (derivation §4, as flexible.evaluate).
 
         frame (3, 3): rows acceleration, omega, alpha of the block. Results are written into
         the workspace ``ws`` (see :func:`workspace`, :func:`unpack`): M, h, s, D/DR/F (5, 3)
         and the per-body arrays (index 0 rotor, 1 rod, 2 piston).
         """
-        mats, vecs, pJ, G, IJ, M, hs, dfr, bvec, bjac, bodies_I, _piv = ws
+        mats, vecs, pJ, G, IJ, M, hs, dfr, bvec, bjac, bodies_I, _piv, film = ws
         h = hs[0]
         s = hs[1]
         D = dfr[0]
@@ -447,10 +482,33 @@ if numba is not None:
                 for k in range(NQ):
                     acc += G[jb, i, k] * v[k]
                 DR[jb, i] = acc
-            for i in range(3):
-                F[jb, i] = -(Kb[jb, i, 0] * D[jb, 0] + Kb[jb, i, 1] * D[jb, 1] + Kb[jb, i, 2] * D[jb, 2]) - (
-                    Cb[jb, i, 0] * DR[jb, 0] + Cb[jb, i, 1] * DR[jb, 1] + Cb[jb, i, 2] * DR[jb, 2]
-                )
+            if jb < 3 and lawc[jb] != 0:
+                # a film law (derivation §4.9): ω about the bearing axis of the journal (the
+                # rotor's) and the sleeve (the block's, 0; the rod's for the crank pin); the
+                # friction torques on the rotor and the rod (4.20)
+                wj = bodies_w[ROTOR, 2]
+                wsl = bodies_w[ROD, 2] if jb == 2 else 0.0
+                fx, fy, tj, ts, hmin, pmax = journal_law(lawc[jb], D[jb, 0], D[jb, 1], DR[jb, 0], DR[jb, 1], wj, wsl,
+                                                         filmp[jb], tabs[jb])
+                F[jb, 0] = fx
+                F[jb, 1] = fy
+                F[jb, 2] = 0.0
+                film[jb, 0] = tj
+                film[jb, 1] = ts
+                film[jb, 2] = hmin
+                film[jb, 3] = pmax
+                film[jb, 4] = wj
+                film[jb, 5] = wsl
+                for k in range(NQ):
+                    h[k] += bodies_Jw[ROTOR, 2, k] * tj
+                if jb == 2:
+                    for k in range(NQ):
+                        h[k] += bodies_Jw[ROD, 2, k] * ts
+            else:
+                for i in range(3):
+                    F[jb, i] = -(Kb[jb, i, 0] * D[jb, 0] + Kb[jb, i, 1] * D[jb, 1] + Kb[jb, i, 2] * D[jb, 2]) - (
+                        Cb[jb, i, 0] * DR[jb, 0] + Cb[jb, i, 1] * DR[jb, 1] + Cb[jb, i, 2] * DR[jb, 2]
+                    )
             for k in range(NQ):
                 h[k] += G[jb, 0, k] * F[jb, 0] + G[jb, 1, k] * F[jb, 1] + G[jb, 2, k] * F[jb, 2]
         h[I_XP] += -(pressure - scal[S_PSHELL]) * scal[S_AREA]
@@ -601,15 +659,15 @@ if numba is not None:
     def evaluate_at(t, y, md):
         """evaluate() at state y and time t with md's pressure source and block motion (into
         md's workspace); returns the cylinder pressure."""
-        drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
+        drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, lawc, filmp, tabs, ws = md
         pres = source_pressure(y[I_PHI], t, kind, consts, xa, xp)
-        evaluate(y[:NQ], y[NQ:], pres, frame_now(frame, t), inert, pts, Kb, Cb, scal, ws)
+        evaluate(y[:NQ], y[NQ:], pres, frame_now(frame, t), inert, pts, Kb, Cb, scal, lawc, filmp, tabs, ws)
         return pres
 
     @njit(cache=True)
     def flex_rhs(t, y, md, out):
         """dy/dt of the flexible model at one state (simulation.Simulator.rhs, compiled)."""
-        drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
+        drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, lawc, filmp, tabs, ws = md
         v = y[NQ:]
         evaluate_at(t, y, md)
         M = ws[5]
@@ -631,6 +689,37 @@ if numba is not None:
                 out[j, k] -= G[0, j] * XG[0, k] + G[1, j] * XG[1, k] + G[2, j] * XG[2, k]
 
     @njit(cache=True)
+    def _film_columns(b, code, fp, table, ws, XG, colK, colC):
+        """A film law's part of hybrid_jacobian's columns (derivation §5.2): the law's local
+        stiffness and damping -∂F/∂d, -∂F/∂ḋ by central differences (_film_kernels), as K and C
+        of the linear law, and its dependence on the journal's and sleeve's spin rates
+        ω = Jw[2] q' (∂F/∂ω G-transposed into the rate columns). The friction torques'
+        derivatives are left out (mN m against the N of the forces: Newton does not see them)."""
+        G = ws[3][b]
+        D = ws[7][0]
+        DR = ws[7][1]
+        bodies_Jw = ws[9][1]
+        film = ws[12]
+        dF = np.empty((2, 6))
+        journal_law_jacobian(code, D[b, 0], D[b, 1], DR[b, 0], DR[b, 1], film[b, 4], film[b, 5], fp, table, dF)
+        X = np.zeros((3, 3))
+        for i in range(2):
+            for j in range(2):
+                X[i, j] = -dF[i, j]
+        _sub_gtxg(G, X, XG, colK)
+        for i in range(2):
+            for j in range(2):
+                X[i, j] = -dF[i, 2 + j]
+        _sub_gtxg(G, X, XG, colC)
+        for j in range(NQ):
+            gj = G[0, j] * dF[0, 4] + G[1, j] * dF[1, 4]
+            gs = G[0, j] * dF[0, 5] + G[1, j] * dF[1, 5]
+            for k in range(NQ):
+                colC[j, k] += gj * bodies_Jw[ROTOR, 2, k]
+                if b == 2:
+                    colC[j, k] += gs * bodies_Jw[ROD, 2, k]
+
+    @njit(cache=True)
     def hybrid_jacobian(t, y, f0, md, atol, J):
         """∂f/∂y with the bearings' linear part analytic and only the angle columns by differences.
 
@@ -640,7 +729,7 @@ if numba is not None:
         The angles also turn G, M and the gas force: their six columns are differenced
         (derivation §5.2).
         """
-        drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
+        drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, lawc, filmp, tabs, ws = md
         n = y.shape[0]
         evaluate_at(t, y, md)
         G = ws[3]
@@ -656,8 +745,11 @@ if numba is not None:
         colK = np.zeros((NQ, NQ))
         colC = np.zeros((NQ, NQ))
         for b in range(5):
-            _sub_gtxg(G[b], Kb[b], KG, colK)
-            _sub_gtxg(G[b], Cb[b], KG, colC)
+            if b < 3 and lawc[b] != 0:
+                _film_columns(b, lawc[b], filmp[b], tabs[b], ws, KG, colK, colC)
+            else:
+                _sub_gtxg(G[b], Kb[b], KG, colK)
+                _sub_gtxg(G[b], Cb[b], KG, colC)
         for i in range(n):
             for j in range(n):
                 J[i, j] = 0.0
@@ -703,7 +795,7 @@ if numba is not None:
     def flex_outputs_rhs(t, y, md, vol, clear, out, f):
         """flex_outputs, and dy/dt at the state into ``f`` (flex_rhs's numbers: the same
         evaluation and solve) -- both from one evaluation of the model."""
-        drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, ws = md
+        drive_speed, drive, frame, kind, consts, xa, xp, inert, pts, Kb, Cb, scal, lawc, filmp, tabs, ws = md
         q = y[:NQ]
         v = y[NQ:]
         pres = evaluate_at(t, y, md)
@@ -804,6 +896,21 @@ if numba is not None:
             for j in range(3):
                 i_spin += bodies_Jw[ROTOR, i, I_PHI] * bodies_I[ROTOR, i, j] * bodies_Jw[ROTOR, j, I_PHI]
         out[47] = tau - i_spin * qdd[I_PHI]
+        # the journals' films (simulation.OUTPUT_NAMES from 48: per journal h_min, t_j, friction
+        # power, p_max; the linear law: c - |d|, no torque, no pressure)
+        film = ws[12]
+        for b in range(3):
+            o = 48 + 4 * b
+            if lawc[b] != 0:
+                out[o] = film[b, 2]
+                out[o + 1] = film[b, 0]
+                out[o + 2] = -(film[b, 0] * film[b, 4] + film[b, 1] * film[b, 5])
+                out[o + 3] = film[b, 3]
+            else:
+                out[o] = clear[b] - math.hypot(D[b, 0], D[b, 1])
+                out[o + 1] = 0.0
+                out[o + 2] = 0.0
+                out[o + 3] = 0.0
 
     # -------------------------------------------------------------------------------------
     # LU with partial pivoting in LAPACK's (getrf) layout: real or complex, and its solve.

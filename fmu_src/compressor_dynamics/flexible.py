@@ -28,10 +28,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bearings import linear_laws
+from .bearings import LinearBearing, laws_of
 from .kinematics import cross as _cross
 from .kinematics import slider_crank
-from .parameters import BEARINGS, CompressorParams
+from .parameters import BEARINGS, JOURNALS, CompressorParams
 
 Q_NAMES = (
     "rotor.x",
@@ -176,6 +176,10 @@ class Evaluation:
     force: dict  # bearing -> force on the journal F_i, (K, 3)
     gas_force: np.ndarray  # (K,)
     frame: Frame
+    # journal -> bearings.LawResult of its law (friction torques, minimum film, peak pressure),
+    # and the angular velocities (ω_j, ω_s) about the bearing axis it was evaluated with (§4.9)
+    film: dict = field(default_factory=dict)
+    spin: dict = field(default_factory=dict)
 
 
 class FlexibleModel:
@@ -183,9 +187,12 @@ class FlexibleModel:
 
     def __init__(self, params: CompressorParams, laws: dict | None = None):
         self.params = params
-        self.laws = laws if laws is not None else linear_laws(params)
+        self.laws = laws if laws is not None else laws_of(params)
         if set(self.laws) != set(BEARINGS):
             raise ValueError(f"laws must name exactly {BEARINGS}")
+        # the laws evaluated point by point with the journal's and sleeve's spin (§4.9); the
+        # linear K/C law as F = -K d - C d' alone, the arithmetic of the paper's model
+        self._film = tuple(n for n in JOURNALS if not isinstance(self.laws[n], LinearBearing))
         p = params
         for n in ("primary", "secondary"):
             r = getattr(p.rotor, n)
@@ -283,10 +290,23 @@ class FlexibleModel:
 
         # Generalised forces: bearings, gravity, gas, inertia bias (4.10-4.12)
         h = np.zeros((K, NQ))
-        force, d_rate = {}, {}
+        force, d_rate, film, spin = {}, {}, {}, {}
         for name in BEARINGS:
             dr = _mv(G[name], v)
-            F = self.laws[name].force(d[name], dr)
+            if name in self._film:
+                # ω about the bearing axis (block z) of journal and sleeve (§4.9): the rotor's;
+                # the block's (0) for the main journals, the rod's for the crank pin
+                wj = w_r[:, 2]
+                ws = w_c[:, 2] if name == "eccentric" else np.zeros(K)
+                res = self.laws[name].evaluate(d[name], dr, wj, ws)
+                F = res.force
+                film[name], spin[name] = res, (wj, ws)
+                # the friction torques: t_j e_z on the rotor, t_s e_z on the rod (eq. 4.20)
+                h += Jw_r[:, 2, :] * res.tj[:, None]
+                if name == "eccentric":
+                    h += Jw_c[:, 2, :] * res.ts[:, None]
+            else:
+                F = self.laws[name].force(d[name], dr)
             d_rate[name], force[name] = dr, F
             h += _tv(G[name], F)
         gas = -(np.broadcast_to(np.asarray(pressure, dtype=float), (K,)) - p.shell_pressure) * self.area
@@ -306,7 +326,7 @@ class FlexibleModel:
             h += _mv(JT, b.mass * (self.g - a_bias))
             h -= _mv(JwT, _mv(b.inertia, al_bias) + _cross(Om, _mv(b.inertia, Om)))
         s = _tv(Jw_r, c_phi)  # τ acts about the rotor's spin axis (4.13)
-        return Evaluation(q, v, M, h, s, bodies, d, d_rate, G, force, gas, frame)
+        return Evaluation(q, v, M, h, s, bodies, d, d_rate, G, force, gas, frame, film, spin)
 
     @staticmethod
     def _frame_acc(frame: Frame, r, vel):

@@ -13,6 +13,7 @@ Outputs are one flat float array in the order of :data:`OUTPUT_NAMES` (SI units,
 from __future__ import annotations
 
 import copy
+import logging
 import math
 from dataclasses import dataclass, field
 
@@ -25,6 +26,8 @@ from .parameters import BEARINGS, JOURNALS, CompressorParams
 from .pinned import block_wrench as pinned_block_wrench
 from .pinned import solve_pinned
 from .stepping import Radau5, StepFailure, SteppedState, StepperState
+
+_log = logging.getLogger(__name__)
 
 MODELS = ("pinned", "flexible")
 DRIVES = ("speed", "torque")
@@ -64,6 +67,13 @@ def _output_table():
         "N.m",
         "shaft torque without the rotor's own spin inertia term I_spin φ'': the load a motor model that carries the rotor's polar inertia sees",
     )
+    for b in JOURNALS:  # the journals' films (derivation §4.9; the linear law: c - |d| and zeros)
+        add(f"bearing.{b}.min_film", "m", f"{b} minimum film thickness h_min (linear law: c - |orbit|, negative past the wall)")
+        add(f"bearing.{b}.friction_torque", "N.m",
+            f"{b} friction torque of the film on the journal about +z (negative: it brakes the shaft; 0 for the linear law)")
+        add(f"bearing.{b}.friction_power", "W",
+            f"{b} power of the film's friction torques on journal and sleeve, -(t_j w_j + t_s w_s) (0 for the linear law)")
+        add(f"bearing.{b}.max_pressure", "Pa", f"{b} peak film pressure (0 for the linear law)")
     return tuple(names), tuple(units), tuple(desc)
 
 
@@ -240,7 +250,7 @@ class Simulator:
         self.integrator = Radau5(rtol=rtol, atol=self._atol(atol), max_step=max_step, first_step=1e-5)
         self.backend = self._choose_backend(backend, laws)
         if self.backend == "numba":
-            self._packed = _compiled.pack(params)
+            self._packed = _compiled.pack(params, self.flex.laws)
             self._ws = _compiled.workspace()
             self._spec = self.source.compiled_spec() if self.source is not None else None
             self._nowhere = np.zeros(2)
@@ -319,20 +329,28 @@ class Simulator:
     def _choose_backend(self, backend, laws):
         if backend not in ("auto", "numpy", "numba"):
             raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', got {backend!r}")
-        supported = (
-            self.model == "flexible"
-            and self.torque_source is None
-            and laws is None
-            and (self.source is None or self.source.compiled_spec() is not None)
-        )
+        why = []  # what the compiled kernels do not cover
+        if self.model != "flexible":
+            why.append("the pinned model")
+        if self.torque_source is not None:
+            why.append("a torque callable (not the torque input)")
+        if self.source is not None and self.source.compiled_spec() is None:
+            why.append(f"the pressure source {type(self.source).__name__} (no compiled form)")
+        if laws is not None and self.model == "flexible":
+            try:  # the laws the kernels know (bearings.LAW_CODES) pack, any other does not
+                _compiled.pack(self.params, self.flex.laws)
+            except ValueError as exc:
+                why.append(str(exc))
         if backend == "numba":
             if not _compiled.available():
                 raise ValueError("backend 'numba' needs the numba package (pip install numba)")
-            if not supported:
-                raise ValueError("backend 'numba' supports the flexible model with linear bearings, a compiled pressure source and the torque input")
+            if why:
+                raise ValueError("backend 'numba' does not cover " + "; ".join(why))
             return "numba"
-        if backend == "auto" and supported and _compiled.available():
+        if backend == "auto" and not why and _compiled.available():
             return "numba"
+        if backend == "auto" and self.model == "flexible":
+            _log.info("backend 'auto' takes numpy: %s", "; ".join(why) if why else "numba is not installed")
         return "numpy"
 
     def _atol(self, atol: float):
@@ -457,11 +475,32 @@ class Simulator:
         """
         q, v, a = self.flex.rigid_state(phi, omega)
         p = self._pressure(phi, inputs)
-        for _ in range(6):
-            r, Jr = self._qs_residual(q, v, a, p)
+        if not self.flex._film:
+            for _ in range(6):
+                r, Jr = self._qs_residual(q, v, a, p)
+                dq = np.linalg.solve(Jr, -r)
+                q[FREE] += dq
+                if np.max(np.abs(dq)) < 1e-15:
+                    break
+            return q, v
+        # A film law (§4.9, 5.1): its force grows without bound as ε -> 1, so a full Newton step
+        # from the centred journal overshoots past the wall; halve it until the residual drops
+        r, Jr = self._qs_residual(q, v, a, p)
+        norm = np.linalg.norm(r)
+        for _ in range(60):
             dq = np.linalg.solve(Jr, -r)
-            q[FREE] += dq
-            if np.max(np.abs(dq)) < 1e-15:
+            lam = 1.0
+            while lam > 1e-4:
+                trial = q.copy()
+                trial[FREE] += lam * dq
+                r_t, J_t = self._qs_residual(trial, v, a, p)
+                if np.linalg.norm(r_t) < norm:
+                    break
+                lam *= 0.5
+            else:
+                break  # no descent left: as close as the law's resolution allows
+            q, r, Jr, norm = trial, r_t, J_t, np.linalg.norm(r_t)
+            if np.max(np.abs(lam * dq)) < 1e-14:
                 break
         return q, v
 
@@ -1093,6 +1132,8 @@ class Simulator:
             out[:, OUT["cylinder.pressure"]] = pr
             out[:, OUT["block.force.x"] : OUT["block.force.x"] + 3] = F
             out[:, OUT["block.moment.x"] : OUT["block.moment.x"] + 3] = Mo
+            for b in JOURNALS:  # (pinned: the journal at the bearing centre)
+                out[:, OUT[f"bearing.{b}.min_film"]] = p.bearings[b].clearance
             return out
         else:
             q, v = Y[:, :NQ], Y[:, NQ:]
@@ -1114,6 +1155,15 @@ class Simulator:
                 out[:, i + 5] = np.hypot(orb[:, 0], orb[:, 1]) / p.bearings[b].clearance
                 diss -= np.einsum("ki,ki->k", F_b, ev.d_rate[b])
             out[:, OUT["bearing.dissipation"]] = diss
+            for b in JOURNALS:
+                o = OUT[f"bearing.{b}.min_film"]
+                res = ev.film.get(b)
+                if res is None:  # the linear law
+                    out[:, o] = p.bearings[b].clearance - np.hypot(ev.d[b][:, 0], ev.d[b][:, 1])
+                    continue
+                wj, ws = ev.spin[b]
+                out[:, o], out[:, o + 1], out[:, o + 3] = res.h_min, res.tj, res.p_max
+                out[:, o + 2] = -(res.tj * wj + res.ts * ws)
             out[:, OUT["pin.force.x"] : OUT["pin.force.x"] + 3] = flex.pin_force(ev, a)
         F, Mo = flex.block_wrench(ev, a, tau)
         out[:, OUT["shaft.torque"]] = tau

@@ -1,0 +1,246 @@
+"""The journal-bearing laws inside the flexible model (issue 15 part B; derivation §4.9).
+
+- ``linear`` (the default) stays bit for bit: tests/data/linear_reference.npz holds the outputs
+  of the code before the film laws (the Radau on both backends, the periodic solver, Table 3);
+- the parameters enter validated (an unknown law, μ <= 0, L/D out of the finite range);
+- the numpy reference and the compiled kernels give the same right-hand side and outputs with
+  the short law, and the same trajectory to the integrators' tolerance;
+- the kinematics the law sees: journal spin ω_j and sleeve spin ω_s (rod for the crank pin);
+- a film law keeps the orbit inside the clearance at the paper's operating point;
+- energy over a steady cycle: shaft work = gas work + film dissipation + friction work.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from compressor_dynamics import _compiled, bearings, gas, parameters, simulation, steady
+from compressor_dynamics.flexible import I_PHI, NQ
+from compressor_dynamics.parameters import BEARINGS, JOURNALS
+from compressor_dynamics.simulation import OUT, Inputs, Simulator
+
+P0 = parameters.preset()
+REF = Path(__file__).parent / "data" / "linear_reference.npz"
+needs_numba = pytest.mark.skipif(not _compiled.available(), reason="numba not installed")
+
+
+def with_law(law: str, p=P0, **extra):
+    return p.replace(**{**{f"bearing.{b}.law": law for b in JOURNALS}, **extra})
+
+
+def _linear_outputs(p, tag):
+    inp = Inputs(speed=p.speed)
+    kw = {"radau_numba": dict(backend="numba"), "periodic": dict(backend="numba", solver="periodic"),
+          "numpy": dict(backend="numpy")}[tag]
+    sim = Simulator(p, pressure=gas.IdealCycle(p), **kw)
+    T = 0.002 if tag == "numpy" else 0.02
+    _, out = sim.trajectory(sim.initial_state(inp), np.linspace(T / 4, T, 4), inp)
+    return out
+
+
+# ------------------------------------------------------------------------------ linear law
+@needs_numba
+@pytest.mark.parametrize("tag", ["radau_numba", "periodic", "numpy"])
+def test_linear_law_is_bit_for_bit_the_code_before_the_film_laws(tag):
+    ref = np.load(REF)[tag]
+    out = _linear_outputs(P0, tag)
+    np.testing.assert_array_equal(out[:, : ref.shape[1]], ref)
+
+
+def test_table3_pinned_is_bit_for_bit():
+    r = steady.run_periodic(P0, "pinned", "speed")
+    np.testing.assert_array_equal([r.summary["rms_load_N"][b] for b in BEARINGS], np.load(REF)["table3_pinned"])
+
+
+@needs_numba
+def test_film_data_do_not_touch_the_linear_law():
+    q = P0.replace(**{"bearing.primary.viscosity": 9e-3, "bearing.eccentric.diameter": 0.03})
+    np.testing.assert_array_equal(_linear_outputs(q, "radau_numba"), _linear_outputs(P0, "radau_numba"))
+
+
+def test_linear_law_film_outputs():
+    sim = Simulator(P0, pressure=gas.IdealCycle(P0), backend="numpy")
+    inp = Inputs(speed=P0.speed)
+    out = sim.outputs(sim.initial_state(inp), inp)
+    for b in JOURNALS:
+        e = out[OUT[f"bearing.{b}.eccentricity_ratio"]]
+        c = P0.bearings[b].clearance
+        assert out[OUT[f"bearing.{b}.min_film"]] == pytest.approx(c * (1 - e), rel=1e-12)
+        for k in ("friction_torque", "friction_power", "max_pressure"):
+            assert out[OUT[f"bearing.{b}.{k}"]] == 0.0
+
+
+# ------------------------------------------------------------------------------ parameters
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        ({"bearing.primary.law": "shrot"}, r"bearing.primary.law must be one of .*did you mean 'short'"),
+        ({"bearing.secondary.viscosity": 0.0}, r"bearing.secondary.viscosity must be"),
+        ({"bearing.eccentric.viscosity": -1e-3}, r"bearing.eccentric.viscosity must be"),
+        ({"bearing.primary.law": "finite", "bearing.primary.length": 2e-3}, r"bearing.primary.length / bearing.primary.diameter \(L/D\)"),
+        ({"bearing.eccentric.law": "finite", "bearing.eccentric.length": 0.03}, r"L/D\) must be within"),
+        ({"bearing.primary.law": 3.0}, r"bearing.primary.law must be one of"),
+    ],
+)
+def test_bad_film_parameters_raise_naming_the_parameter(change, match):
+    with pytest.raises(ValueError, match=match):
+        P0.replace(**change)
+
+
+def test_film_parameters_round_trip_through_files(tmp_path):
+    q = with_law("short", **{"bearing.primary.viscosity": 5e-3, "bearing.secondary.law": "linear"})
+    for ext in ("toml", "json"):
+        parameters.save(q, tmp_path / f"p.{ext}")
+        assert parameters.load(tmp_path / f"p.{ext}").to_flat() == q.to_flat()
+    (tmp_path / "part.toml").write_text('[bearing.eccentric]\nlaw = "short"\nlength = 0.012\n')
+    b = parameters.load(tmp_path / "part.toml").bearings["eccentric"]
+    assert (b.law, b.length, b.diameter, b.viscosity) == ("short", 0.012, 18e-3, 2.85e-3)
+    assert P0.bearings["primary"].law == "linear"
+
+
+def test_piston_supports_stay_linear():
+    with pytest.raises(ValueError, match="piston_skirt.law must be 'linear'"):
+        parameters.Bearing(np.zeros((3, 3)), np.zeros((3, 3)), 4e-6, name="piston_skirt", law="short")
+
+
+# ------------------------------------------------------------------------------ kinematics
+def test_the_law_sees_the_journal_and_sleeve_spins():
+    """Primary and secondary: the shaft's ω about z and a sleeve at rest; eccentric: the crank pin's ω
+    and the rod's (ψ_c' cos θ about z), read from the model's state, not assumed."""
+    p = with_law("short")
+    sim = Simulator(p, pressure=gas.IdealCycle(p), backend="numpy")
+    q, v, _ = sim.flex.rigid_state(0.7, p.speed)
+    q[[0, 1]] = 2e-6, -3e-6
+    ev = sim.flex.evaluate(q, v, 5e5)
+    rod_rate = v[5]
+    for b in ("primary", "secondary"):
+        wj, ws = ev.spin[b]
+        assert wj[0] == pytest.approx(p.speed, rel=1e-14) and ws[0] == 0.0
+    wj, ws = ev.spin["eccentric"]
+    assert wj[0] == pytest.approx(p.speed, rel=1e-14) and ws[0] == pytest.approx(rod_rate, rel=1e-14)
+    # the film's force is the law's at the displacement and rate the model computed
+    for b in JOURNALS:
+        law = sim.flex.laws[b]
+        wj, ws = ev.spin[b]
+        want = law._point(*ev.d[b][0, :2], *ev.d_rate[b][0, :2], wj[0], ws[0])
+        assert ev.force[b][0, :2] == pytest.approx(want[:2], rel=1e-14)
+        assert ev.force[b][0, 2] == 0.0
+
+
+# ------------------------------------------------------------------------------ both paths
+def _states_near_the_orbit(p, n=6, seed=3):
+    rng = np.random.default_rng(seed)
+    sim = Simulator(p, pressure=gas.IdealCycle(p), backend="numpy")
+    Y = []
+    for phi in rng.uniform(0, 2 * math.pi, n):
+        q, v = sim._quasi_static(phi, p.speed, Inputs(speed=p.speed))
+        y = np.concatenate([q, v])
+        y[[0, 1, 6, 7, 8]] += rng.normal(scale=3e-7, size=5)
+        y[NQ:][[0, 1, 5, 6]] += rng.normal(scale=3e-4, size=4)
+        Y.append(y)
+    return np.array(Y)
+
+
+@needs_numba
+@pytest.mark.parametrize("drive", ["speed", "torque"])
+def test_numpy_and_compiled_agree_with_the_short_law(drive):
+    p = with_law("short")
+    inp = Inputs(speed=p.speed, torque=0.7)
+    num = Simulator(p, drive=drive, pressure=gas.IdealCycle(p), backend="numpy")
+    com = Simulator(p, drive=drive, pressure=gas.IdealCycle(p), backend="numba")
+    assert com.backend == "numba"
+    Y = _states_near_the_orbit(p)
+    f, _ = num.rhs(inp)
+    F = f(0.0, Y)
+    md = com._model_data(inp, 0.0)
+    out = np.empty(len(simulation.OUTPUT_NAMES))
+    for k, y in enumerate(Y):
+        fk = np.empty(2 * NQ)
+        _compiled.flex_rhs(0.0, y, md, fk)
+        np.testing.assert_allclose(fk, F[k], rtol=1e-9, atol=1e-9 * np.abs(F[k]).max())
+        _compiled.flex_outputs(0.0, y, md, com._vol, com._clear, out)
+        want = num.outputs_batch(y[None], inp)[0]
+        np.testing.assert_allclose(out, want, rtol=1e-9, atol=1e-12)
+
+
+@needs_numba
+def test_hybrid_jacobian_of_a_film_law_matches_finite_differences():
+    p = with_law("short")
+    com = Simulator(p, pressure=gas.IdealCycle(p), backend="numba")
+    md = com._model_data(Inputs(speed=p.speed), 0.0)
+    y = _states_near_the_orbit(p, n=1)[0]
+    atol = com.integrator.atol
+    f0 = np.empty(2 * NQ)
+    _compiled.flex_rhs(0.0, y, md, f0)
+    J = np.empty((2 * NQ, 2 * NQ))
+    _compiled.hybrid_jacobian(0.0, y, f0, md, atol, J)
+    Jfd = np.empty_like(J)
+    for k in range(2 * NQ):
+        h = 1e-4 * atol[k]
+        fp, fm = np.empty(2 * NQ), np.empty(2 * NQ)
+        yy = y.copy()
+        yy[k] += h
+        _compiled.flex_rhs(0.0, yy, md, fp)
+        yy[k] -= 2 * h
+        _compiled.flex_rhs(0.0, yy, md, fm)
+        Jfd[:, k] = (fp - fm) / (2 * h)
+    Jfd[NQ + I_PHI] = 0.0  # (speed drive: φ'' is prescribed)
+    acc = slice(NQ, 2 * NQ)
+    # the bearing columns (displacements, rates): the law's stiffness and damping
+    cols = [0, 1, 6, 7, 8] + list(range(NQ, 2 * NQ))
+    err = np.abs(J[acc][:, cols] - Jfd[acc][:, cols]).max(axis=0) / np.abs(Jfd[acc][:, cols]).max(axis=0)
+    assert err.max() < 2e-3, err
+
+
+@needs_numba
+def test_numpy_and_compiled_trajectories_agree_with_the_short_law():
+    p = with_law("short")
+    inp = Inputs(speed=p.speed)
+    outs = []
+    for be in ("numpy", "numba"):
+        sim = Simulator(p, pressure=gas.IdealCycle(p), backend=be, rtol=1e-8, atol=1e-6)
+        _, out = sim.trajectory(sim.initial_state(inp), np.linspace(1e-4, 1e-3, 4), inp)
+        outs.append(out)
+    for b in JOURNALS:
+        i = OUT[f"bearing.{b}.force.x"]
+        scale = np.abs(outs[0][:, i:i + 2]).max()
+        np.testing.assert_allclose(outs[1][:, i:i + 2], outs[0][:, i:i + 2], atol=1e-5 * scale)
+
+
+def test_laws_argument_takes_the_compiled_path_when_the_kernels_know_the_law():
+    p = with_law("short")
+    if _compiled.available():
+        assert Simulator(p, laws=bearings.laws_of(p), backend="auto").backend == "numba"
+
+    class Custom(bearings.LinearBearing):
+        pass
+
+    laws = bearings.laws_of(P0)
+    laws["primary"] = type("Custom", (bearings.BearingLaw,), {"force": lambda self, d, v, *a: -1e7 * d,
+                                                               "name": "primary", "clearance": 1e-5})()
+    assert Simulator(P0, laws=laws, backend="auto").backend == "numpy"
+    if _compiled.available():
+        with pytest.raises(ValueError, match="backend 'numba' does not cover.*Custom"):
+            Simulator(P0, laws=laws, backend="numba")
+
+
+# ------------------------------------------------------------------------------ physics
+@needs_numba
+def test_short_law_keeps_the_orbits_inside_the_clearance_at_the_paper_point():
+    p = with_law("short")
+    run = steady.run_periodic(p, "flexible", "speed", backend="numba", samples_per_cycle=180)
+    out = run.outputs
+    for b in JOURNALS:
+        eps = out[:, OUT[f"bearing.{b}.eccentricity_ratio"]]
+        assert eps.max() < 1.0, b
+        # the film carries the load at a realistic eccentricity (issue 15: ε ≈ 0.8-0.9 for 150-380 N)
+        assert 0.5 < eps.max(), b
+        hmin = out[:, OUT[f"bearing.{b}.min_film"]]
+        c = p.bearings[b].clearance
+        np.testing.assert_allclose(hmin, c * (1 - eps), rtol=1e-6, atol=1e-12)
+        assert np.all(out[:, OUT[f"bearing.{b}.friction_power"]] > 0)
+        assert np.all(out[:, OUT[f"bearing.{b}.max_pressure"]] > 0)
