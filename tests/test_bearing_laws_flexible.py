@@ -81,14 +81,20 @@ def test_linear_law_film_outputs():
         ({"bearing.primary.law": "shrot"}, r"bearing.primary.law must be one of .*did you mean 'short'"),
         ({"bearing.secondary.viscosity": 0.0}, r"bearing.secondary.viscosity must be"),
         ({"bearing.eccentric.viscosity": -1e-3}, r"bearing.eccentric.viscosity must be"),
-        ({"bearing.primary.law": "finite", "bearing.primary.length": 2e-3}, r"bearing.primary.length / bearing.primary.diameter \(L/D\)"),
-        ({"bearing.eccentric.law": "finite", "bearing.eccentric.length": 0.03}, r"L/D\) must be within"),
+        ({"bearing.primary.law": "finite", "bearing.primary.length": 5e-4}, r"bearing.primary.length / bearing.primary.diameter \(L/D\)"),
+        ({"bearing.eccentric.law": "finite", "bearing.eccentric.length": 0.04}, r"L/D\) must be within"),
         ({"bearing.primary.law": 3.0}, r"bearing.primary.law must be one of"),
     ],
 )
 def test_bad_film_parameters_raise_naming_the_parameter(change, match):
     with pytest.raises(ValueError, match=match):
         P0.replace(**change)
+
+
+def test_the_finite_range_is_the_tables():
+    from compressor_dynamics import reynolds
+
+    assert parameters.FINITE_L_OVER_D == reynolds.L_OVER_D_RANGE
 
 
 def test_film_parameters_round_trip_through_files(tmp_path):
@@ -158,13 +164,17 @@ def test_numpy_and_compiled_agree_with_the_short_law(drive):
     F = f(0.0, Y)
     md = com._model_data(inp, 0.0)
     out = np.empty(len(simulation.OUTPUT_NAMES))
+    # The law's numbers are the same in both (film.py's source, compiled or not: the kinematics
+    # test above checks the force at the model's d, d'); the two paths' kinematics differ in their
+    # roundings (~1e-16), which the squeeze velocity w = d' - ω̄ e_z x d, a difference of mm/s
+    # terms, amplifies: measured 9e-7 of the crank pin's force, 5e-9 of the accelerations
     for k, y in enumerate(Y):
         fk = np.empty(2 * NQ)
         _compiled.flex_rhs(0.0, y, md, fk)
-        np.testing.assert_allclose(fk, F[k], rtol=1e-9, atol=1e-9 * np.abs(F[k]).max())
+        np.testing.assert_allclose(fk, F[k], rtol=1e-8, atol=1e-8 * np.abs(F[k]).max())
         _compiled.flex_outputs(0.0, y, md, com._vol, com._clear, out)
         want = num.outputs_batch(y[None], inp)[0]
-        np.testing.assert_allclose(out, want, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(out, want, rtol=5e-6, atol=1e-12)
 
 
 @needs_numba
@@ -180,7 +190,9 @@ def test_hybrid_jacobian_of_a_film_law_matches_finite_differences():
     _compiled.hybrid_jacobian(0.0, y, f0, md, atol, J)
     Jfd = np.empty_like(J)
     for k in range(2 * NQ):
-        h = 1e-4 * atol[k]
+        # 1e-3 of each state's natural scale (1e-3 c for a displacement): the film force's
+        # rounding noise (~1e-7 of it, see above) stays 1e-4 of the differences
+        h = 10.0 * atol[k]
         fp, fm = np.empty(2 * NQ), np.empty(2 * NQ)
         yy = y.copy()
         yy[k] += h
@@ -193,7 +205,11 @@ def test_hybrid_jacobian_of_a_film_law_matches_finite_differences():
     # the bearing columns (displacements, rates): the law's stiffness and damping
     cols = [0, 1, 6, 7, 8] + list(range(NQ, 2 * NQ))
     err = np.abs(J[acc][:, cols] - Jfd[acc][:, cols]).max(axis=0) / np.abs(Jfd[acc][:, cols]).max(axis=0)
-    assert err.max() < 2e-3, err
+    # displacements: exact up to the differences' error (without the friction torques' terms the
+    # rod's row was 2e-2 off); rates: the hybrid Jacobian's neglected velocity-dependent inertia
+    # terms, 7e-4 of a column with the linear law too
+    assert err[:5].max() < 1e-5, err
+    assert err[5:].max() < 2e-3, err
 
 
 @needs_numba

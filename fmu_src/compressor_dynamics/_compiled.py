@@ -689,35 +689,45 @@ if numba is not None:
                 out[j, k] -= G[0, j] * XG[0, k] + G[1, j] * XG[1, k] + G[2, j] * XG[2, k]
 
     @njit(cache=True)
-    def _film_columns(b, code, fp, table, ws, XG, colK, colC):
-        """A film law's part of hybrid_jacobian's columns (derivation §5.2): the law's local
-        stiffness and damping -∂F/∂d, -∂F/∂ḋ by central differences (_film_kernels), as K and C
-        of the linear law, and its dependence on the journal's and sleeve's spin rates
-        ω = Jw[2] q' (∂F/∂ω G-transposed into the rate columns). The friction torques'
-        derivatives are left out (mN m against the N of the forces: Newton does not see them)."""
+    def _film_columns(b, code, fp, table, ws, colK, colC):
+        """A film law's part of hybrid_jacobian's columns (derivation §5.2, §4.9): the law's force
+        and friction torques (o = fx, fy, t_j, t_s) act along the generalised directions
+        a_o = G_x, G_y, Jw_rotor,z, Jw_rod,z (t_s: the crank pin's sleeve, the rod; the main
+        journals' sleeve is the block), and depend on d (∂d/∂q = G), d' (G) and the spins
+        ω_j = Jw_rotor,z q', ω_s = Jw_rod,z q': ∂h/∂q += Σ_o a_o (∂o/∂d) G, ∂h/∂q' += Σ_o a_o
+        ((∂o/∂d') G + ∂o/∂ω_j Jw_rotor,z + ∂o/∂ω_s Jw_rod,z), the law differenced centrally
+        (_film_kernels.journal_law_jacobian). (The rod's torque matters: on its small inertia
+        ∂t_s/∂d moves ψ_c'' by 2 % of the force terms.)"""
         G = ws[3][b]
         D = ws[7][0]
         DR = ws[7][1]
         bodies_Jw = ws[9][1]
         film = ws[12]
-        dF = np.empty((2, 6))
+        dF = np.empty((4, 6))
         journal_law_jacobian(code, D[b, 0], D[b, 1], DR[b, 0], DR[b, 1], film[b, 4], film[b, 5], fp, table, dF)
-        X = np.zeros((3, 3))
-        for i in range(2):
-            for j in range(2):
-                X[i, j] = -dF[i, j]
-        _sub_gtxg(G, X, XG, colK)
-        for i in range(2):
-            for j in range(2):
-                X[i, j] = -dF[i, 2 + j]
-        _sub_gtxg(G, X, XG, colC)
+        rod = 1.0 if b == 2 else 0.0
+        A = np.empty((4, NQ))  # a_o
         for j in range(NQ):
-            gj = G[0, j] * dF[0, 4] + G[1, j] * dF[1, 4]
-            gs = G[0, j] * dF[0, 5] + G[1, j] * dF[1, 5]
+            A[0, j] = G[0, j]
+            A[1, j] = G[1, j]
+            A[2, j] = bodies_Jw[ROTOR, 2, j]
+            A[3, j] = rod * bodies_Jw[ROD, 2, j]
+        Bq = np.empty((4, NQ))  # ∂o/∂q
+        Bv = np.empty((4, NQ))  # ∂o/∂q'
+        for o in range(4):
             for k in range(NQ):
-                colC[j, k] += gj * bodies_Jw[ROTOR, 2, k]
-                if b == 2:
-                    colC[j, k] += gs * bodies_Jw[ROD, 2, k]
+                Bq[o, k] = dF[o, 0] * G[0, k] + dF[o, 1] * G[1, k]
+                Bv[o, k] = (dF[o, 2] * G[0, k] + dF[o, 3] * G[1, k] + dF[o, 4] * bodies_Jw[ROTOR, 2, k]
+                            + rod * dF[o, 5] * bodies_Jw[ROD, 2, k])
+        for j in range(NQ):
+            for k in range(NQ):
+                aq = 0.0
+                av = 0.0
+                for o in range(4):
+                    aq += A[o, j] * Bq[o, k]
+                    av += A[o, j] * Bv[o, k]
+                colK[j, k] += aq
+                colC[j, k] += av
 
     @njit(cache=True)
     def hybrid_jacobian(t, y, f0, md, atol, J):
@@ -746,7 +756,7 @@ if numba is not None:
         colC = np.zeros((NQ, NQ))
         for b in range(5):
             if b < 3 and lawc[b] != 0:
-                _film_columns(b, lawc[b], filmp[b], tabs[b], ws, KG, colK, colC)
+                _film_columns(b, lawc[b], filmp[b], tabs[b], ws, colK, colC)
             else:
                 _sub_gtxg(G[b], Kb[b], KG, colK)
                 _sub_gtxg(G[b], Cb[b], KG, colC)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import types
 
+import numpy as np
 from numba import njit
 
 from . import film
@@ -48,15 +49,15 @@ def journal_law(code, ex, ey, vx, vy, wj, ws, fp, table):
 
 @njit(cache=True)
 def journal_law_jacobian(code, ex, ey, vx, vy, wj, ws, fp, table, out):
-    """The force's derivatives by central differences, into ``out`` (2, 6): columns ∂/∂(ex, ey,
-    vx, vy, ω_j, ω_s), rows fx, fy. Steps 1e-5 c for displacements, 1e-5 c ω̄ for rates
-    (at least 1e-5 c per second), 1e-5 ω̄ for the angular velocities."""
+    """The law's derivatives by central differences, into ``out`` (4, 6): rows fx, fy, tj, ts,
+    columns ∂/∂(ex, ey, vx, vy, ω_j, ω_s). Steps 1e-5 c for displacements, 1e-5 c ω̄ for rates
+    (at least 1e-5 c per second), 1e-5 ω̄ for the angular velocities (at least 1e-5 rad/s)."""
     c = fp[FP_C]
     wb = abs(0.5 * (wj + ws))
     hd = 1e-5 * c
     hv = hd * max(wb, 1.0)
     hw = 1e-5 * max(wb, 1.0)
-    x = [ex, ey, vx, vy, wj, ws]
+    x = np.array([ex, ey, vx, vy, wj, ws])
     for j in range(6):
         hj = hd if j < 2 else (hv if j < 4 else hw)
         x0 = x[j]
@@ -65,5 +66,5 @@ def journal_law_jacobian(code, ex, ey, vx, vy, wj, ws, fp, table, out):
         x[j] = x0 - hj
         fm1 = journal_law(code, x[0], x[1], x[2], x[3], x[4], x[5], fp, table)
         x[j] = x0
-        out[0, j] = (fp1[0] - fm1[0]) / (2.0 * hj)
-        out[1, j] = (fp1[1] - fm1[1]) / (2.0 * hj)
+        for r in range(4):
+            out[r, j] = (fp1[r] - fm1[r]) / (2.0 * hj)

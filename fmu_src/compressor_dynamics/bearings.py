@@ -111,11 +111,13 @@ class FilmBearing(BearingLaw):
         self.length = L = bearing.length
         self.viscosity = mu = bearing.viscosity
         self.table = film_table(bearing)
+        # the plain Python source (film.py's laws are numba dispatchers where numba is installed):
+        # the numpy path is the reference the compiled kernels are checked against
         if self.law == "short":
-            f = film.film_short
+            f = getattr(film.film_short, "py_func", film.film_short)
             self._point = lambda ex, ey, vx, vy, wj, ws: f(ex, ey, vx, vy, wj, ws, R, L, c, mu)
         elif self.law == "finite":
-            f, tab = film.film_finite, self.table
+            f, tab = getattr(film.film_finite, "py_func", film.film_finite), self.table
             self._point = lambda ex, ey, vx, vy, wj, ws: f(ex, ey, vx, vy, wj, ws, R, L, c, mu, tab)
         else:
             raise ValueError(f"bearing.{bearing.name}.law: {self.law!r} is not a film law")

@@ -33,8 +33,9 @@ PISTON_SUPPORTS = ("piston_skirt", "piston_top")
 BEARING_LAWS = ("linear", "short", "finite")
 """Journal-bearing laws (``bearing.<journal>.law``): the paper's K/C, the short (Ocvirk) film,
 the finite-length Reynolds film (docs/bearings.md). The piston supports are linear."""
-FINITE_L_OVER_D = (0.25, 1.0)
-"""L/D range of the finite law's impedance tables (the range their solver is checked over)."""
+FINITE_L_OVER_D = (0.05, 2.0)
+"""L/D range of the finite law's impedance tables (reynolds.L_OVER_D_RANGE, repeated here so that
+the parameters need not import the solver; a test keeps them equal)."""
 
 _AXES = "xyz"
 
