@@ -240,7 +240,7 @@ def test_laws_argument_takes_the_compiled_path_when_the_kernels_know_the_law():
                                                                "name": "primary", "clearance": 1e-5})()
     assert Simulator(P0, laws=laws, backend="auto").backend == "numpy"
     if _compiled.available():
-        with pytest.raises(ValueError, match="backend 'numba' does not cover.*Custom"):
+        with pytest.raises(ValueError, match="backend 'numba' supports.*not .*Custom"):
             Simulator(P0, laws=laws, backend="numba")
 
 

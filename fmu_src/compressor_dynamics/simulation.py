@@ -345,7 +345,8 @@ class Simulator:
             if not _compiled.available():
                 raise ValueError("backend 'numba' needs the numba package (pip install numba)")
             if why:
-                raise ValueError("backend 'numba' does not cover " + "; ".join(why))
+                raise ValueError("backend 'numba' supports the flexible model, the torque input, a compiled pressure "
+                                 "source and the bearing laws linear/short/finite; not " + "; ".join(why))
             return "numba"
         if backend == "auto" and not why and _compiled.available():
             return "numba"
