@@ -282,7 +282,7 @@ def test_no_orbit_falls_back_to_radau_and_a_periodic_start_is_refused():
     diverges; the periodic solver then integrates with the adaptive Radau (the same numbers
     as solver='radau'), and start='periodic' names the problem."""
     flat = P.to_flat()
-    soft = parameters.from_flat({k: v * (0.01 if (".stiffness." in k or ".damping." in k) else 1.0)
+    soft = parameters.from_flat({k: v * 0.01 if (".stiffness." in k or ".damping." in k) else v
                                  for k, v in flat.items()})
     cyc = gas.IdealCycle(soft)
     per = Simulator(soft, "flexible", "speed", cyc, solver="periodic")

@@ -164,15 +164,18 @@ def _rigid(params, phi, omega):
     return y
 
 
-def _stage_jacobians(params, md, omega, atol, phi, stage_phi):
+def _stage_jacobians(params, md, omega, atol, phi, stage_phi, states=None):
     """Free-state Jacobians at the rigid states of the grid angles ``phi`` (one revolution,
-    phi[-1] = phi[0] + 2π), and their linear interpolation in φ to ``stage_phi`` (N, 3):
+    phi[-1] = phi[0] + 2π) -- or at ``states`` (phi.size, 22), the orbit's with a film law --,
+    and their linear interpolation in φ to ``stage_phi`` (N, 3):
     (Jg (N+1, NF, NF), k, w), J_kj = (1 - w_kj) Jg[k_kj] + w_kj Jg[k_kj + 1] (:func:`_lerp`).
 
     One Jacobian per grid point instead of per stage: Newton's contraction stays ~1e-2, at a
-    third of the cost (the deflections are µm: J at the rigid state is what Newton needs)."""
+    third of the cost (the deflections are µm: with the linear law J at the rigid state is what
+    Newton needs; a film's stiffness depends on where the journal runs, so there the orbit's)."""
     Jg = np.empty((phi.size, NF, NF))
-    _rows(_compiled.rigid_jacobians, (_rigid(params, phi, omega), phi / omega, md, np.asarray(atol, dtype=float),
+    Y = _rigid(params, phi, omega) if states is None else np.ascontiguousarray(states, dtype=float)
+    _rows(_compiled.rigid_jacobians, (Y, phi / omega, md, np.asarray(atol, dtype=float),
                                       FIDX.astype(np.int64), Jg), (0, 1, 5), md=2)
     n = phi.size - 1
     x = np.mod(stage_phi - phi[0], TWO_PI) + phi[0]
@@ -243,9 +246,17 @@ class PeriodicOrbit:
 
     ``md`` is the compiled model data of the speed-driven model with the pressure source;
     ``atol`` the per-state absolute tolerances (Jacobian step sizes, convergence scale).
+
+    ``guess``: for nonlinear bearing laws (a film), a callable giving states near the orbit at
+    increasing crank angles over one revolution (K,) -> (K, 22) (the Simulator's: the adaptive
+    Radau's last revolution after the start transient). The tables are then built at the orbit,
+    not the rigid state (derivation §6.8): Jacobians at the guess, the orbit's Newton, the
+    Jacobians again at the orbit found and its Newton once more, until the orbit no longer
+    moves when the tables do (at most ``max_tables`` times).
     """
 
-    def __init__(self, params, md, omega: float, atol, n_grid: int = 72, breakpoints=(), tol: float = 1.0, max_iter: int = 15):
+    def __init__(self, params, md, omega: float, atol, n_grid: int = 72, breakpoints=(), tol: float = 1.0, max_iter: int = 15,
+                 guess=None, max_tables: int = 4):
         if not (omega > 0 and math.isfinite(omega)):
             raise ValueError(f"the periodic solver needs a positive constant speed, got {omega!r} rad/s")
         if n_grid < 8:
@@ -261,11 +272,31 @@ class PeriodicOrbit:
         phi_k = self.phi[:N]
         phi_s = phi_k[:, None] + self.dphi[:, None] * C_RADAU[None, :]  # (N, 3) stage angles
         self.phi_stage = phi_s
-        self.Minv = _newton_inverse(_stage_jacobians(params, md, omega, atol, self.phi, phi_s), self.h)
-        S = self.Minv @ np.tile(np.eye(NF), (3, 1))  # (N, 3NF, NF): stage values of e per e_k
-        self.S = np.ascontiguousarray(S.reshape(N, 3, NF, NF))
-        self.R = np.ascontiguousarray(self.S[:, 2])
-        self.iterations = self._solve_orbit(params, tol, max_iter)
+        if guess is None:
+            self._tabulate(params, atol, None)
+            self.iterations = self._solve_orbit(params, tol, max_iter)
+            self.tables = 1
+        else:
+            # the guess at the grid and stage angles, in crank-angle order
+            ang = np.concatenate([self.phi, phi_s.ravel()])
+            order = np.argsort(ang, kind="stable")
+            got = np.empty((ang.size, 2 * NQ))
+            got[order] = guess(ang[order])
+            Yg, stages = got[:N + 1], got[N + 1:].reshape(N, 3, 2 * NQ)
+            self.iterations = 0
+            for self.tables in range(1, max_tables + 1):
+                self._tabulate(params, atol, Yg)
+                Z0 = stages[:, :, FIDX] - Yg[:N, None, FIDX]
+                it, first = self._solve_orbit(params, tol, max_iter, Yg.copy(), Z0, first=True)
+                self.iterations += it
+                if self.tables > 1 and first < 10 * tol:
+                    break  # the orbit stays where the tables were made: they are the orbit's
+                Yg = self.Y.copy()
+                stages = Yg[:N, None, :].repeat(3, axis=1)
+                stages[:, :, FIDX] += self.Z
+            else:
+                raise OrbitDidNotConverge(f"the periodic orbit moved by {first:.3g} atol units when its tables were "
+                                          f"rebuilt at it {max_tables} times (a film law far from its orbit)")
         rigid = _rigid(params, phi_k, omega)[:, FIDX]
         self.deflection_scale = np.max(np.abs(self.Y[:N, FIDX] - rigid) / self._scale)
 
@@ -277,11 +308,25 @@ class PeriodicOrbit:
         _compiled.grid_residuals(Yg, Z, tab, self.md, G)
         return G
 
-    def _solve_orbit(self, params, tol, max_iter):
+    def _tabulate(self, params, atol, states):
+        """Newton matrices M_k⁻¹, S_k and R_k from the Jacobians at ``states`` (None: the rigid ones)."""
         N = self.n
-        Yg = _rigid(params, self.phi, self.omega)  # grid states, Yg[N] = Yg[0] shifted by 2π
-        stages = _rigid(params, self.phi_stage.ravel(), self.omega).reshape(N, 3, 2 * NQ)
-        Z = stages[:, :, FIDX] - Yg[:N, None, FIDX]
+        self.Minv = _newton_inverse(_stage_jacobians(params, self.md, self.omega, atol, self.phi, self.phi_stage, states),
+                                    self.h)
+        S = self.Minv @ np.tile(np.eye(NF), (3, 1))  # (N, 3NF, NF): stage values of e per e_k
+        self.S = np.ascontiguousarray(S.reshape(N, 3, NF, NF))
+        self.R = np.ascontiguousarray(self.S[:, 2])
+        self.__dict__.pop("_table", None)
+
+    def _solve_orbit(self, params, tol, max_iter, Yg=None, Z=None, first=False):
+        """The orbit's Newton from the grid states ``Yg`` and stage values ``Z`` (default: the rigid
+        motion); its iterations (and with ``first`` the size of its first correction)."""
+        N = self.n
+        if Yg is None:
+            Yg = _rigid(params, self.phi, self.omega)  # grid states, Yg[N] = Yg[0] shifted by 2π
+            stages = _rigid(params, self.phi_stage.ravel(), self.omega).reshape(N, 3, 2 * NQ)
+            Z = stages[:, :, FIDX] - Yg[:N, None, FIDX]
+        first_corr = None
         R = self.R
         # monodromy of the deviation: e_N = Φ e_0
         Phi = np.eye(NF)
@@ -295,6 +340,8 @@ class PeriodicOrbit:
             # periodically; ΔZ_k = -M⁻¹G + (S_k - 1⊗I) Δy_k (in place, compiled)
             err = _compiled.orbit_newton_update(self._stage_residual(Yg, Z), self.Minv, self.S, inv_periodic, Yg, Z,
                                                 fidx, self._scale)
+            if first_corr is None:
+                first_corr = err
             if err < tol:
                 break
             if not err < 1e30:  # diverging (or NaN): no point in going on
@@ -306,7 +353,7 @@ class PeriodicOrbit:
         Yg[1:, FIDX] = Yg[:N, FIDX] + Z[:, 2]
         self.Y = Yg  # (N+1, 22)
         self.Z = Z  # (N, 3, NF)
-        return it
+        return (it, first_corr) if first else it
 
     # ---------------------------------------------------------------------------------
     def grid_index(self, phi: float) -> tuple[int, float]:
@@ -453,13 +500,18 @@ class StepTable:
     pressure at the shell pressure (the table must not depend on when it was built).
     """
 
-    def __init__(self, params, md, omega: float, atol, h: float):
+    def __init__(self, params, md, omega: float, atol, h: float, orbit=None):
         self.omega, self.h = float(omega), float(h)
         step = self.omega * self.h
         self.n = N = max(72, int(math.ceil(TWO_PI / step)))
         self.dphi = TWO_PI / N
         phi = self.dphi * np.arange(N + 1)
-        jac = _stage_jacobians(params, md, omega, atol, phi, phi[:N, None] + step * C_RADAU[None, :])
+        # a film law: the Jacobians at a reference orbit's states (``orbit``, the ideal cycle's),
+        # where its journals run, instead of the rigid state (derivation §6.8)
+        states = None if orbit is None else orbit.states(phi)
+        if states is not None:
+            states[:, I_PHI] = phi  # (orbit.states wraps nothing: the angles as asked)
+        jac = _stage_jacobians(params, md, omega, atol, phi, phi[:N, None] + step * C_RADAU[None, :], states)
         self.Minv = _newton_inverse(jac, np.full(N, self.h))
         self._scale = np.asarray(atol, dtype=float)[FIDX]
         self.table = _newton_tab(self.Minv, self.dphi, self.omega)

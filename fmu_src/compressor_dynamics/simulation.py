@@ -317,14 +317,72 @@ class Simulator:
                 md = self._model_data(Inputs(speed=speed), 0.0)
             else:  # (a model data of its own: the cached one belongs to the step being taken)
                 md = self._build_model_data(Inputs(speed=speed), source.compiled_spec())
+            guess = self._orbit_guess(md, speed, src) if self.flex._film else None
             try:
-                orb = PeriodicOrbit(self.params, md, speed, self.integrator.atol, self.n_grid, src.breakpoints())
+                orb = PeriodicOrbit(self.params, md, speed, self.integrator.atol, self.n_grid, src.breakpoints(),
+                                    guess=guess)
             except OrbitDidNotConverge as exc:
                 orb = (None, str(exc))
+                _log.warning("periodic solver: no orbit at %.6g rad/s (%s); this speed is integrated with the "
+                             "adaptive Radau", speed, exc)
             if len(self._orbits) >= 8:
                 self._orbits.pop(next(iter(self._orbits)))
             self._orbits[key] = orb
         return orb if not isinstance(orb, tuple) else None
+
+    _fallbacks = 0  # the periodic solver's steps taken by the adaptive Radau where Newton failed
+
+    def _fallback(self, msg, *args):
+        """Log a periodic-solver step that went to the adaptive Radau, with its reason: the first
+        ten at INFO, then every thousandth (a transient may take many)."""
+        self._fallbacks += 1
+        n = self._fallbacks
+        if n <= 10 or n % 1000 == 0:
+            _log.info("periodic solver (%d so far): " + msg, n, *args)
+
+    _guess_revolutions = 16  # the film laws' orbit guess: revolutions of the start transient at most
+
+    def _orbit_guess(self, md, speed: float, source):
+        """The orbit's first guess for a film law (periodic.PeriodicOrbit's ``guess``): the
+        adaptive Radau from the quasi-static start, run revolution by revolution until the state
+        at the start angle repeats to 100 atol units (a film's orbit is far from the rigid
+        motion the linear law's Newton starts from: ε ≈ 0.8), then through the angles asked."""
+        from .periodic import FIDX
+
+        it = self.integrator
+
+        def guess(phis):
+            phi0 = float(phis[0])
+            p0 = float(source.pressure(np.array([phi0]))[0])
+            q, v = self._quasi_static(phi0, speed, Inputs(speed=speed, pressure=p0))
+            st = _compiled.CompiledStepperState(0.0, np.concatenate([q, v]), it.first_step)
+            T = 2 * math.pi / speed
+            prev = st.y[FIDX].copy()
+            for rev in range(1, self._guess_revolutions + 1):
+                self._radau_md(st, rev * T, md)
+                moved = np.max(np.abs(st.y[FIDX] - prev) / it.atol[FIDX])
+                prev = st.y[FIDX].copy()
+                if moved < 100.0:
+                    break
+            t0 = rev * T
+            out = np.empty((len(phis), 2 * NQ))
+            for i, ph in enumerate(phis):
+                t = t0 + (float(ph) - phi0) / speed
+                if t > st.t:
+                    self._radau_md(st, t, md)
+                out[i] = st.y
+                out[i, I_PHI] = ph
+            return out
+
+        return guess
+
+    def _radau_md(self, st, t_end, md):
+        """The compiled adaptive Radau of ``st`` to ``t_end`` with the model data ``md``."""
+        it = self.integrator
+        if _compiled.radau_advance(t_end, st.sc, st.fl, st.cnt, st.y, st.f, st.jac, st.lu_r, st.piv_r, st.lu_c,
+                                   st.piv_c, st.y_old, st.Q, md, it.rtol, it.atol, it.max_step, it.newton_tol,
+                                   it.jac_rate) != 0:
+            raise StepFailure(f"step size fell below the minimum at t = {st.t:.9g} s")
 
     def _choose_backend(self, backend, laws):
         if backend not in ("auto", "numpy", "numba"):
@@ -723,6 +781,8 @@ class Simulator:
                 return
             # Newton failed on grid step K (a transient too far from the orbit): Radau over it
             K = int(st.ist[0])
+            self._fallback("Newton failed on grid step %d at %.6g rad/s (a transient too far from the orbit): "
+                           "the adaptive Radau over that step", K, speed)
             y = orb.Y[K % orb.n].copy()
             y[FIDX] += st.e
             y[I_PHI] = orb.grid_angle(K)
@@ -798,6 +858,8 @@ class Simulator:
             if done < 0:
                 raise StepFailure(f"the solution became non-finite at t = {t_end:.9g} s")
             # Newton failed on sub-step `done`: the adaptive Radau from there
+            self._fallback("Newton failed on a table step at t = %.9g s (%.6g rad/s): the adaptive Radau to the "
+                           "end of the communication step", st.t + done * span / m, speed)
             st.radau = _compiled.CompiledStepperState(st.t + done * span / m, st.yg.copy(), self.integrator.first_step)
             self._advance_compiled(st.radau, t_end, inputs, state.t)
         else:
@@ -1017,7 +1079,15 @@ class Simulator:
 
             # (a model data of its own: the cached one belongs to the step being taken)
             md = self._build_model_data(Inputs(speed=speed, pressure=float(self.params.shell_pressure)))
-            tab = StepTable(self.params, md, speed, self.integrator.atol, h)
+            orbit = None
+            if self.flex._film:  # a film's Jacobians where its journals run: the ideal cycle's orbit
+                from .gas import IdealCycle
+
+                orbit = self._orbit_or_none(speed, IdealCycle(self.params))
+                if orbit is None:
+                    _log.warning("periodic solver: the pressure input's step table at %.6g rad/s is built at the "
+                                 "rigid state (no reference orbit); its Newton may fail more often (then Radau)", speed)
+            tab = StepTable(self.params, md, speed, self.integrator.atol, h, orbit=orbit)
             if len(self._tables) >= 4:
                 self._tables.pop(next(iter(self._tables)))
             self._tables[(speed, h)] = tab
