@@ -260,3 +260,46 @@ def test_short_law_keeps_the_orbits_inside_the_clearance_at_the_paper_point():
         np.testing.assert_allclose(hmin, c * (1 - eps), rtol=1e-6, atol=1e-12)
         assert np.all(out[:, OUT[f"bearing.{b}.friction_power"]] > 0)
         assert np.all(out[:, OUT[f"bearing.{b}.max_pressure"]] > 0)
+
+
+@needs_numba
+@pytest.mark.parametrize("law", ["short", "finite"])
+def test_periodic_orbit_of_a_film_law_is_the_adaptive_radaus(law):
+    """The periodic solver's orbit with its tables at the orbit (derivation §6.8): one revolution
+    of the independent adaptive Radau (tight tolerance) from the orbit's state at a crank angle
+    comes back to the orbit, and passes through its states on the way, to 1e-3 of the primary
+    bearing's force scale (tests/test_periodic.py's measure for the linear law's grid)."""
+    p = with_law(law)
+    cyc = gas.IdealCycle(p)
+    per = Simulator(p, pressure=cyc, solver="periodic")
+    orb = per.orbit(p.speed)
+    assert orb.tables == 2
+    rad = Simulator(p, pressure=cyc, backend="numba", rtol=1e-9, atol=1e-7)
+    phi0 = 0.3
+    st = simulation.SimState(_compiled.CompiledStepperState(phi0 / p.speed, orb.orbit_state(phi0), 1e-6),
+                             t_in=phi0 / p.speed)
+    inp = Inputs(speed=p.speed)
+    phis = phi0 + np.linspace(0.25, 1.0, 4) * 2 * math.pi
+    _, got = rad.trajectory(st, phis / p.speed, inp)
+    want = np.array([per.outputs_batch(orb.states([ph]), inp)[0] for ph in phis])
+    scale = np.abs(want[:, OUT["bearing.primary.force.x"]:OUT["bearing.primary.force.x"] + 2]).max()
+    for b in JOURNALS:
+        i = OUT[f"bearing.{b}.force.x"]
+        np.testing.assert_allclose(got[:, i:i + 2], want[:, i:i + 2], atol=1e-3 * scale)  # measured 4e-4
+        assert got[:, OUT[f"bearing.{b}.eccentricity_ratio"]].max() < 1.0
+
+
+@needs_numba
+def test_periodic_solver_with_the_finite_law_runs_on_its_grid():
+    p = with_law("finite")
+    sim = Simulator(p, pressure=gas.IdealCycle(p), solver="periodic")
+    inp = Inputs(speed=p.speed)
+    st, _ = sim.trajectory(sim.initial_state(inp), [0.1], inp)
+    start = sim._fallbacks  # (the start transient's grid steps too far from the orbit: Radau, logged)
+    assert start < 20
+    st, out = sim.trajectory(st, np.linspace(0.11, 0.3, 20), inp)
+    c = st.stepper.counters
+    assert c["radau"] is None and c["linear"] and c["grid_steps"] > 900
+    assert sim._fallbacks == start
+    for b in JOURNALS:
+        assert out[:, OUT[f"bearing.{b}.eccentricity_ratio"]].max() < 0.95
