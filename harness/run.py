@@ -523,7 +523,8 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
             y = np.array(cycle_y)
             if not np.all(np.isfinite(y)):
                 raise RunError(f"{model}: the FMU returned non-finite outputs in cycle {used}")
-            summary = steady.summarize(y, model)
+            summary = steady.summarize(y, model, laws={b: values.get(f"bearing.{b}.law", "linear")
+                                                       for b in parameters.JOURNALS})
             if prev is not None:
                 change = _relative_change(summary, prev)
                 if cycles is None and change < tol:
@@ -625,6 +626,9 @@ def model_summary(run: ModelRun) -> dict:
     }
     if "orbit_um" in s:
         entry["orbit_um"] = s["orbit_um"]
+    for k in ("bearing_law", "min_film_um", "friction_power_W"):  # the journals' films (flexible model)
+        if k in s:
+            entry[k] = s[k]
     entry.update({
         "warnings": list(s["warnings"]),
         "cycles_used": run.cycles_used,

@@ -303,3 +303,23 @@ def test_periodic_solver_with_the_finite_law_runs_on_its_grid():
     assert sim._fallbacks == start
     for b in JOURNALS:
         assert out[:, OUT[f"bearing.{b}.eccentricity_ratio"]].max() < 0.95
+
+
+@needs_numba
+@pytest.mark.parametrize("law, solver", [("short", "radau"), ("finite", "periodic")])
+def test_energy_over_a_steady_cycle_with_a_film_law(law, solver):
+    """Shaft work = gas work + film dissipation (Σ -F·ḋ) + friction work (Σ -(t_j ω_j + t_s ω_s)),
+    derivation eq. 4.21, to 1e-3 of the shaft work, over the last cycle of a steady run."""
+    p = with_law(law)
+    run = steady.run_periodic(p, "flexible", "speed", backend="numba", solver=solver)
+    w = steady.work_per_cycle(run, p)
+    assert w["friction_J"] > 0
+    balance = w["gas_J"] + w["bearing_dissipation_J"] + w["friction_J"]
+    assert abs(w["shaft_J"] - balance) < 1e-3 * w["shaft_J"], w
+    # the films' friction is what the shaft pays beyond the gas (and the piston supports)
+    assert w["friction_J"] > 0.5 * (w["shaft_J"] - w["gas_J"]), w
+    s = run.summary
+    assert s["bearing_law"] == {b: law for b in JOURNALS}
+    for b in JOURNALS:
+        assert 0 < s["min_film_um"][b] < p.bearings[b].clearance * 1e6
+        assert s["friction_power_W"][b] > 0

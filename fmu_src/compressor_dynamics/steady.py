@@ -35,8 +35,12 @@ def load_magnitude(outputs: np.ndarray, bearing: str) -> np.ndarray:
     return np.hypot(outputs[:, i], outputs[:, i + 1])
 
 
-def summarize(outputs: np.ndarray, model: str, clearances: dict | None = None) -> dict:
-    """Summary figures over the samples ``outputs`` (whole cycles, uniform in time)."""
+def summarize(outputs: np.ndarray, model: str, clearances: dict | None = None, laws: dict | None = None) -> dict:
+    """Summary figures over the samples ``outputs`` (whole cycles, uniform in time).
+
+    ``laws``: the journals' bearing laws by name (``bearing.<journal>.law``; default linear):
+    the flexible model's summary names them (``bearing_law``) and warns where a journal's
+    eccentricity ratio exceeds 0.95 (with the crank angle; the linear law: above 1)."""
     rms = {b: float(np.sqrt(np.mean(load_magnitude(outputs, b) ** 2))) for b in BEARINGS}
     mx = {b: float(np.max(load_magnitude(outputs, b))) for b in BEARINGS}
     tau = outputs[:, OUT["shaft.torque"]]
@@ -57,12 +61,23 @@ def summarize(outputs: np.ndarray, model: str, clearances: dict | None = None) -
                 "rms_radius": float(np.sqrt(np.mean(r**2)) * 1e6),
                 "max_eccentricity_ratio": float(e.max()),
             }
-            if e.max() > 1.0:
+            law = (laws or {}).get(b, "linear")
+            at = float(np.degrees(outputs[int(np.argmax(e)), OUT["crank.angle"]]) % 360.0)
+            if e.max() > 1.0 and law == "linear":
                 s["warnings"].append(
                     f"{b}: eccentricity ratio reaches {e.max():.3f} > 1 -- the linear bearing law lets the "
                     "journal pass the bearing wall; loads stay meaningful, orbits do not"
                 )
+            elif e.max() > 0.95 and b in JOURNALS:
+                h = float(outputs[:, OUT[f"bearing.{b}.min_film"]].min() * 1e6)
+                s["warnings"].append(
+                    f"{b}: eccentricity ratio reaches {e.max():.3f} > 0.95 at crank angle {at:.0f} deg "
+                    f"(minimum film {h:.2f} um) -- the journal runs close to its wall ({law} law)"
+                )
         s["orbit_um"] = orb
+        s["bearing_law"] = {b: (laws or {}).get(b, "linear") for b in JOURNALS}
+        s["min_film_um"] = {b: float(outputs[:, OUT[f"bearing.{b}.min_film"]].min() * 1e6) for b in JOURNALS}
+        s["friction_power_W"] = {b: float(outputs[:, OUT[f"bearing.{b}.friction_power"]].mean()) for b in JOURNALS}
     return s
 
 
@@ -134,6 +149,7 @@ def run_periodic(
     sim = Simulator(params, model=model, drive=drive, pressure=source, torque=torque, **sim_options)
     inputs = Inputs(speed=params.speed)
     period = 2 * math.pi / params.speed
+    laws = {b: params.bearings[b].law for b in JOURNALS}
     n = int(samples_per_cycle)
     if n < 8:
         raise ValueError(f"samples_per_cycle must be >= 8, got {n}")
@@ -153,7 +169,7 @@ def run_periodic(
             ts.append(state.t)
         ys.extend(cyc_y)
         used = c + 1
-        summary = summarize(sim.outputs_batch(np.array(cyc_y), inputs), model)
+        summary = summarize(sim.outputs_batch(np.array(cyc_y), inputs), model, laws=laws)
         if progress is not None:
             progress(used)
         if cycles is None and prev is not None and _relative_change(summary, prev) < tol:
@@ -161,7 +177,7 @@ def run_periodic(
             break
         prev = summary
     outputs = sim.outputs_batch(np.array(ys), inputs)
-    summary = summarize(outputs[-n:], model)
+    summary = summarize(outputs[-n:], model, laws=laws)
     if cycles is None and not converged:
         summary["warnings"].append(f"not converged to a periodic steady state within {max_cycles} cycles (tol {tol:g})")
     c = state.stepper.counters
@@ -174,19 +190,22 @@ def run_periodic(
         used,
         summary,
         _time.perf_counter() - t0,
+        dict(c) if isinstance(c, dict) else  # (the periodic solver's counters)
         {"nfev": c.nfev, "njev": c.njev, "nlu": c.nlu, "nstep": c.nstep, "nreject": c.nreject},
     )
 
 
 def work_per_cycle(run: PeriodicRun, params: CompressorParams) -> dict:
-    """Shaft work ∫τ φ' dt, gas work -∮(p - p_shell) dV and bearing dissipation ∫P dt over
-    the last cycle [J] (periodic trapezoidal rule on the samples)."""
+    """Shaft work ∫τ φ' dt, gas work -∮(p - p_shell) dV, bearing dissipation ∫Σ -F·ḋ dt and the
+    journals' friction work ∫Σ -(t_j ω_j + t_s ω_s) dt over the last cycle [J] (periodic
+    trapezoidal rule on the samples; derivation eq. 4.21)."""
     o = run.last_cycle()
     t = run.time[-run.samples_per_cycle :]
     dt = float(np.diff(t).mean())
     shaft = float(np.sum(o[:, OUT["shaft.torque"]] * o[:, OUT["crank.speed"]]) * dt)
     diss = float(np.sum(o[:, OUT["bearing.dissipation"]]) * dt)
+    friction = float(sum(np.sum(o[:, OUT[f"bearing.{b}.friction_power"]]) for b in JOURNALS) * dt)
     p = o[:, OUT["cylinder.pressure"]] - params.shell_pressure
     V = o[:, OUT["cylinder.volume"]]
     gas = float(-np.sum(0.5 * (p + np.roll(p, -1)) * (np.roll(V, -1) - V)))
-    return {"shaft_J": shaft, "gas_J": gas, "bearing_dissipation_J": diss}
+    return {"shaft_J": shaft, "gas_J": gas, "bearing_dissipation_J": diss, "friction_J": friction}
