@@ -78,7 +78,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                                 params_file=args.params, settings=settings, rpm=args.rpm,
                                 cycles=args.cycles, step=args.step, drive=args.drive,
                                 pressure_csv=args.pressure, plots=not args.no_plots,
-                                progress_factory=progress, log=None if args.quiet else print)
+                                progress_factory=progress, log=None if args.quiet else print,
+                                bearings=args.bearings)
         except RunError as exc:
             error = exc
     if error is not None:
@@ -119,6 +120,9 @@ def add_run_command(subparsers) -> None:
                                                     "on top of the preset")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="set any FMU parameter (repeatable), e.g. --set solver.rtol=1e-6")
+    p.add_argument("--bearings", choices=("linear", "short", "finite"),
+                   help="the journal bearings' law in the flexible model (default: the preset's, linear); "
+                        "a --set bearing.<journal>.law=... overrides it for one journal")
     p.add_argument("--drive", choices=("speed", "torque"), default="speed",
                    help="speed: impose the speed; torque: feed the pinned model's torque at the current "
                         "crank angle through the torque input (default: speed)")

@@ -13,6 +13,7 @@ polar_pinned.png       force locus of each bearing, x-y plane (Fig. 7)
 polar_flexible.png     force locus: journals x-y, piston supports y-z (Fig. 8)
 orbits.png             journal-centre orbits with the clearance circle, µm (Figs. 9-10)
 piston_motion.png      piston secondary motion: lateral y displacement and tilt (Fig. 9)
+films.png              journals' minimum film thickness and friction power vs crank angle
 =====================  =================================================================
 """
 from __future__ import annotations
@@ -33,7 +34,9 @@ PLOT_SIZES = {
     "polar_flexible.png": (1350, 900),
     "orbits.png": (1350, 900),
     "piston_motion.png": (1000, 750),
+    "films.png": (1100, 750),
 }
+JOURNAL_COLORS = {"primary": "tab:blue", "secondary": "tab:green", "eccentric": "tab:purple"}
 COLORS = {"pinned": "tab:blue", "flexible": "tab:red"}
 TITLES = {"primary": "Primary bearing", "secondary": "Secondary bearing", "eccentric": "Eccentric bearing",
           "piston_skirt": "Piston skirt", "piston_top": "Piston top"}
@@ -141,7 +144,7 @@ def _mark_angles(ax, deg, u, v):
 
 def _angle_legend(spare, handles_from):
     handles, labels = handles_from.get_legend_handles_labels()
-    keep = [(h, lab) for h, lab in zip(handles, labels) if lab.startswith(("φ", "orbit", "clearance"))]
+    keep = [(h, lab) for h, lab in zip(handles, labels) if lab.startswith(("φ", "orbit", "clearance", "minimum"))]
     spare.legend([h for h, _ in keep], [lab for _, lab in keep], loc="lower left", fontsize=10,
                  frameon=False)
 
@@ -198,6 +201,12 @@ def plot_orbits(out_dir, run, params: dict) -> Path:
             ax.text(0.02, 0.98, f"clearance {c * 1e6:.1f} µm", transform=ax.transAxes, va="top", fontsize=9)
         ax.plot(_closed(u), _closed(v), color=COLORS["flexible"], lw=1.5, label="orbit")
         _mark_angles(ax, deg, u, v)
+        if b in JOURNALS:  # the minimum film: where the journal comes closest to its wall
+            h = y[:, OUT[f"bearing.{b}.min_film"]]
+            k = int(np.argmin(h))
+            ax.plot(u[k], v[k], "*", ms=13, color="gold", mec="k", zorder=6, label="minimum film")
+            ax.text(0.02, 0.90, f"h_min {h[k] * 1e6:.2f} µm at φ = {deg[k]:.0f}°", transform=ax.transAxes,
+                    va="top", fontsize=9)
         ax.plot(0, 0, "+", color="k", ms=10)
         ax.set_aspect("equal", adjustable="datalim")
         lu, lv = ("x", "y") if b in JOURNALS else ("y", "z")
@@ -206,14 +215,47 @@ def plot_orbits(out_dir, run, params: dict) -> Path:
         e = run.summary["orbit_um"][b]["max_eccentricity_ratio"]
         ax.set_title(f"{TITLES[b]} (max ε = {e:.2f})")
     spare.axis("off")
+    laws = _laws(run, params)
     spare.text(0.02, 0.95,
-               f"Flexible model, {run.rpm:.0f} rpm\nJournal-centre displacement from the\n"
-               "bearing centre over one revolution;\ndashed: radial clearance;\n"
+               f"Flexible model, {run.rpm:.0f} rpm\njournal laws: {laws}\nJournal-centre displacement from the\n"
+               "bearing centre over one revolution;\ndashed: radial clearance; ★ minimum film;\n"
                "ε = |orbit| / clearance (ε > 1: the\nlinear bearing law passed the wall).",
                va="top", fontsize=11, transform=spare.transAxes)
     _angle_legend(spare, axes[0])
     fig.suptitle("Bearing orbits, flexible model (paper Figs. 9–10)")
     return _save(fig, out_dir, "orbits.png")
+
+
+def _laws(run, params) -> str:
+    laws = run.summary.get("bearing_law") or {b: params.get(f"bearing.{b}.law", "linear") for b in JOURNALS}
+    names = set(laws.values())
+    return names.pop() if len(names) == 1 else ", ".join(f"{b} {laws[b]}" for b in JOURNALS)
+
+
+def plot_films(out_dir, run, params: dict) -> Path:
+    """The journals' minimum film thickness h_min and friction power over one revolution."""
+    plt = _plt()
+    fig = _figure(plt, "films.png")
+    a1, a2 = fig.subplots(2, 1, sharex=True)
+    deg, y = _cycle(run)
+    for b in JOURNALS:
+        h = y[:, OUT[f"bearing.{b}.min_film"]] * 1e6
+        P = y[:, OUT[f"bearing.{b}.friction_power"]]
+        col = JOURNAL_COLORS[b]
+        a1.plot(deg, h, color=col, label=f"{b} (min {h.min():.2f} µm)")
+        a2.plot(deg, P, color=col, label=f"{b} (mean {P.mean():.2f} W)")
+        c = params.get(f"bearing.{b}.clearance")
+        if c:
+            a1.axhline(c * 1e6, color=col, ls=":", lw=1)
+    a1.axhline(0.0, color="0.3", lw=1.0)
+    a1.set_ylabel("minimum film thickness h_min [µm]")
+    a1.set_title(f"Journal films, flexible model, {run.rpm:.0f} rpm, {_laws(run, params)} law "
+                 "(dotted: radial clearance; below 0: the linear law passed the wall)")
+    a1.legend(loc="lower right", fontsize=9, ncols=3)
+    a2.set_ylabel("friction power −(t_j ω_j + t_s ω_s) [W]")
+    a2.legend(loc="upper right", fontsize=9, ncols=3)
+    _deg_axis(a2)
+    return _save(fig, out_dir, "films.png")
 
 
 def plot_piston(out_dir, run, params: dict) -> Path:
@@ -256,4 +298,5 @@ def make_plots(out_dir, runs: dict, params: dict) -> list[Path]:
     if "flexible" in runs:
         out.append(plot_orbits(out_dir, runs["flexible"], params))
         out.append(plot_piston(out_dir, runs["flexible"], params))
+        out.append(plot_films(out_dir, runs["flexible"], params))
     return out

@@ -669,8 +669,10 @@ def write_results(out_dir, runs: dict, meta: dict, plots: bool = True) -> dict:
 # ---------------------------------------------------------------------- the main job
 def run_paper(out="results", models=MODELS, *, build_dir="build", preset=parameters.DEFAULT_PRESET,
               params_file=None, settings=(), rpm=None, cycles=None, step=None, drive="speed",
-              pressure_csv=None, plots=True, progress_factory=None, log=None, fmu=None) -> dict:
+              pressure_csv=None, plots=True, progress_factory=None, log=None, fmu=None, bearings=None) -> dict:
     """Build if needed, run ``models`` through the FMU, write ``out`` atomically.
+
+    ``bearings``: the law of every journal bearing ('linear' | 'short' | 'finite'), under ``settings``.
 
     ``progress_factory(model, total_steps)`` returns a progress callable (see
     :func:`run_model`) with a ``close()``; ``log(str)`` receives status lines.
@@ -687,6 +689,8 @@ def run_paper(out="results", models=MODELS, *, build_dir="build", preset=paramet
             raise RunError(f"building the FMU failed: {exc}") from None
     fmu = Path(fmu)
     md = read_model_description(str(fmu))
+    if bearings is not None:
+        settings = [(f"bearing.{b}.law", bearings) for b in parameters.JOURNALS] + list(settings)
     values = start_values(md, preset, params_file, settings, rpm, pressure_csv)
     pressure = None
     if values.get("pressure_source") == "input":  # the harness plays the gas model
@@ -722,6 +726,7 @@ def run_paper(out="results", models=MODELS, *, build_dir="build", preset=paramet
             "preset": preset,
             "params_file": str(Path(params_file).resolve()) if params_file else None,
             "settings": {k: v for k, v in settings},
+            "bearings": bearings,
             "pressure_source": values["pressure_source"],
             "pressure_table": values.get("pressure_table") or None,
             "parameters": {k: v for k, v in values.items()},
