@@ -323,3 +323,63 @@ def test_energy_over_a_steady_cycle_with_a_film_law(law, solver):
     for b in JOURNALS:
         assert 0 < s["min_film_um"][b] < p.bearings[b].clearance * 1e6
         assert s["friction_power_W"][b] > 0
+
+
+# ------------------------------------------------------------------------------ summaries, FMU
+def test_a_journal_close_to_its_wall_is_a_warning_with_the_crank_angle():
+    n = 360
+    out = np.zeros((n, len(simulation.OUTPUT_NAMES)))
+    phi = np.radians(np.arange(n, dtype=float))
+    out[:, OUT["crank.angle"]] = phi + 4 * math.pi  # (unwrapped, as the FMU gives it)
+    for b in JOURNALS:
+        c = P0.bearings[b].clearance
+        e = 0.5 + 0.47 * np.exp(-((np.degrees(phi) - 33.0) / 10.0) ** 2) if b == "eccentric" else np.full(n, 0.5)
+        out[:, OUT[f"bearing.{b}.eccentricity_ratio"]] = e
+        out[:, OUT[f"bearing.{b}.min_film"]] = c * (1 - e)
+        out[:, OUT[f"bearing.{b}.friction_power"]] = 1.5
+    s = steady.summarize(out, "flexible", laws={b: "finite" for b in JOURNALS})
+    warned = [w for w in s["warnings"] if w.startswith(("primary", "secondary", "eccentric"))]
+    assert len(warned) == 1 and warned[0].startswith("eccentric: eccentricity ratio reaches 0.970 > 0.95 at crank angle 33 deg")
+    import re
+
+    assert float(re.search(r"minimum film ([\d.]+) um", warned[0]).group(1)) == pytest.approx(0.375, abs=0.006)
+    assert s["min_film_um"]["eccentric"] == pytest.approx(12.5 * 0.03, rel=1e-3)
+    assert s["friction_power_W"] == {b: 1.5 for b in JOURNALS}
+    assert s["bearing_law"] == {b: "finite" for b in JOURNALS}
+
+
+@pytest.fixture(scope="module")
+def fmu(tmp_path_factory):
+    from harness.build import build_one
+
+    return build_one("CompressorDynamics", tmp_path_factory.mktemp("build"))
+
+
+@needs_numba
+def test_the_fmu_takes_the_laws_as_string_parameters(fmu):
+    from _fmi import Instance
+
+    names = simulation.OUTPUT_NAMES
+    Instance.output_names = names
+    values = {f"bearing.{b}.law": "short" for b in JOURNALS}
+    inst = Instance(fmu, name="films").init(pressure_source="cycle", **values)
+    try:
+        for _ in range(20):
+            inst.step(1e-4)
+        out = inst.outputs()
+    finally:
+        inst.close()
+    lib = Simulator(with_law("short"), pressure=gas.IdealCycle(P0), backend="numba")
+    inp = Inputs(speed=P0.speed)
+    st = lib.initial_state(inp)
+    for k in range(1, 21):
+        st = lib.advance(st, k * 1e-4, inp)
+    np.testing.assert_allclose(out, lib.outputs(st, inp), rtol=1e-9, atol=1e-12)
+    for b in JOURNALS:
+        assert out[OUT[f"bearing.{b}.friction_power"]] > 0 and out[OUT[f"bearing.{b}.max_pressure"]] > 0
+    bad = Instance(fmu, name="bad")
+    bad.enter(**{"bearing.primary.law": "shrot"})
+    from _fmi import expect_failure
+
+    expect_failure(bad.fmu.exitInitializationMode)
+    assert "bearing.primary.law must be one of" in bad.error_text()
