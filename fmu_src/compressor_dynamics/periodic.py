@@ -249,7 +249,8 @@ class PeriodicOrbit:
 
     ``guess``: for nonlinear bearing laws (a film), a callable giving states near the orbit at
     increasing crank angles over one revolution (K,) -> (K, 22) (the Simulator's: the adaptive
-    Radau's last revolution after the start transient). The tables are then built at the orbit,
+    Radau's revolution from the start; the stage states matter: from the grid states
+    interpolated linearly to the stages the orbit's Newton diverges). The tables are then built at the orbit,
     not the rigid state (derivation §6.8): Jacobians at the guess, the orbit's Newton, the
     Jacobians again at the orbit found and its Newton once more, until the orbit no longer
     moves when the tables do (at most ``max_tables`` times).

@@ -317,12 +317,23 @@ class Simulator:
                 md = self._model_data(Inputs(speed=speed), 0.0)
             else:  # (a model data of its own: the cached one belongs to the step being taken)
                 md = self._build_model_data(Inputs(speed=speed), source.compiled_spec())
-            guess = self._orbit_guess(md, speed, src) if self.flex._film else None
-            try:
-                orb = PeriodicOrbit(self.params, md, speed, self.integrator.atol, self.n_grid, src.breakpoints(),
-                                    guess=guess)
-            except OrbitDidNotConverge as exc:
-                orb = (None, str(exc))
+            # a film law: a guess from the adaptive Radau, a cheap one first (one revolution to
+            # settle, rtol 1e-4), then one from further into the steady state at the integrator's
+            # tolerance where the orbit's Newton does not converge from it
+            guesses = ([self._orbit_guess(md, speed, src), self._orbit_guess(md, speed, src, 3, self.integrator.rtol)]
+                       if self.flex._film else [None])
+            for i, guess in enumerate(guesses):
+                try:
+                    orb = PeriodicOrbit(self.params, md, speed, self.integrator.atol, self.n_grid, src.breakpoints(),
+                                        guess=guess)
+                    break
+                except OrbitDidNotConverge as exc:
+                    orb = (None, str(exc))
+                    if i + 1 < len(guesses):
+                        _log.info("periodic solver: the orbit at %.6g rad/s from the first guess failed (%s); a "
+                                  "second from three revolutions of the adaptive Radau", speed, exc)
+            if isinstance(orb, tuple):
+                exc = orb[1]
                 _log.warning("periodic solver: no orbit at %.6g rad/s (%s); this speed is integrated with the "
                              "adaptive Radau", speed, exc)
             if len(self._orbits) >= 8:
@@ -340,47 +351,43 @@ class Simulator:
         if n <= 10 or n % 1000 == 0:
             _log.info("periodic solver (%d so far): " + msg, n, *args)
 
-    _guess_revolutions = 16  # the film laws' orbit guess: revolutions of the start transient at most
-
-    def _orbit_guess(self, md, speed: float, source):
+    def _orbit_guess(self, md, speed: float, source, settle: int = 0, rtol: float = 1e-4):
         """The orbit's first guess for a film law (periodic.PeriodicOrbit's ``guess``): the
-        adaptive Radau from the quasi-static start, run revolution by revolution until the state
-        at the start angle repeats to 100 atol units (a film's orbit is far from the rigid
-        motion the linear law's Newton starts from: ε ≈ 0.8), then through the angles asked."""
-        from .periodic import FIDX
-
+        adaptive Radau (at ``rtol``, atol scaled with it) from the quasi-static start for
+        ``settle`` revolutions, then through the angles asked on the next. A film's orbit is far
+        from the rigid motion the linear law's Newton starts from (ε ≈ 0.8) and from the
+        quasi-static states (the squeeze terms: the orbit's Newton diverges from either); the
+        start transient is down to ~15 atol units after two revolutions, and the orbit's Newton
+        converges from the first revolution of a 1e-4 run already (16 iterations; derivation §6.8)."""
         it = self.integrator
+        tol = (rtol, it.atol * (rtol / it.rtol))
 
         def guess(phis):
             phi0 = float(phis[0])
             p0 = float(source.pressure(np.array([phi0]))[0])
             q, v = self._quasi_static(phi0, speed, Inputs(speed=speed, pressure=p0))
             st = _compiled.CompiledStepperState(0.0, np.concatenate([q, v]), it.first_step)
-            T = 2 * math.pi / speed
-            prev = st.y[FIDX].copy()
-            for rev in range(1, self._guess_revolutions + 1):
-                self._radau_md(st, rev * T, md)
-                moved = np.max(np.abs(st.y[FIDX] - prev) / it.atol[FIDX])
-                prev = st.y[FIDX].copy()
-                if moved < 100.0:
-                    break
-            t0 = rev * T
+            t0 = settle * 2 * math.pi / speed
+            if settle:
+                self._radau_md(st, t0, md, tol)
             out = np.empty((len(phis), 2 * NQ))
             for i, ph in enumerate(phis):
                 t = t0 + (float(ph) - phi0) / speed
                 if t > st.t:
-                    self._radau_md(st, t, md)
+                    self._radau_md(st, t, md, tol)
                 out[i] = st.y
                 out[i, I_PHI] = ph
             return out
 
         return guess
 
-    def _radau_md(self, st, t_end, md):
-        """The compiled adaptive Radau of ``st`` to ``t_end`` with the model data ``md``."""
+    def _radau_md(self, st, t_end, md, tol=None):
+        """The compiled adaptive Radau of ``st`` to ``t_end`` with the model data ``md`` (at the
+        integrator's tolerances, or ``tol`` = (rtol, atol))."""
         it = self.integrator
+        rtol, atol = (it.rtol, it.atol) if tol is None else tol
         if _compiled.radau_advance(t_end, st.sc, st.fl, st.cnt, st.y, st.f, st.jac, st.lu_r, st.piv_r, st.lu_c,
-                                   st.piv_c, st.y_old, st.Q, md, it.rtol, it.atol, it.max_step, it.newton_tol,
+                                   st.piv_c, st.y_old, st.Q, md, rtol, atol, it.max_step, it.newton_tol,
                                    it.jac_rate) != 0:
             raise StepFailure(f"step size fell below the minimum at t = {st.t:.9g} s")
 
