@@ -20,6 +20,7 @@ import pytest
 
 from compressor_dynamics import _compiled, bearings, gas, parameters, simulation, steady
 from compressor_dynamics.flexible import I_PHI, NQ
+from compressor_dynamics.periodic import FIDX
 from compressor_dynamics.parameters import BEARINGS, JOURNALS
 from compressor_dynamics.simulation import OUT, Inputs, Simulator
 
@@ -274,6 +275,12 @@ def test_periodic_orbit_of_a_film_law_is_the_adaptive_radaus(law):
     per = Simulator(p, pressure=cyc, solver="periodic")
     orb = per.orbit(p.speed)
     assert orb.tables == 2
+    # periodic: the grid's last state is its first (free coordinates), and the outputs continuous
+    # across the grid's start (a guess's mismatch kept by the closure once made a 5 % jump in ε there)
+    assert np.max(np.abs(orb.Y[-1, FIDX] - orb.Y[0, FIDX]) / orb._scale) < 1.0  # (tolerance units)
+    around = orb.phi[0] + np.array([-1e-3, 1e-3])
+    e = per.outputs_batch(orb.states(around), Inputs(speed=p.speed))[:, OUT["bearing.primary.eccentricity_ratio"]]
+    assert abs(e[1] - e[0]) < 1e-3
     rad = Simulator(p, pressure=cyc, backend="numba", rtol=1e-9, atol=1e-7)
     phi0 = 0.3
     st = simulation.SimState(_compiled.CompiledStepperState(phi0 / p.speed, orb.orbit_state(phi0), 1e-6),

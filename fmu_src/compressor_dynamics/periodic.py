@@ -284,6 +284,9 @@ class PeriodicOrbit:
             got = np.empty((ang.size, 2 * NQ))
             got[order] = guess(ang[order])
             Yg, stages = got[:N + 1], got[N + 1:].reshape(N, 3, 2 * NQ)
+            # periodic from the start: the Newton's closure keeps y_N - y_0 as it finds it (the
+            # rigid start has it 0), so the guess's own mismatch after its revolution must go
+            Yg[N, FIDX] = Yg[0, FIDX]
             self.iterations = 0
             for self.tables in range(1, max_tables + 1):
                 self._tabulate(params, atol, Yg)
