@@ -274,7 +274,7 @@ def test_periodic_orbit_of_a_film_law_is_the_adaptive_radaus(law):
     cyc = gas.IdealCycle(p)
     per = Simulator(p, pressure=cyc, solver="periodic")
     orb = per.orbit(p.speed)
-    assert orb.tables == 2
+    assert 2 <= orb.tables <= 3  # (a guess far from the orbit: tables at the iterate, then at the orbit)
     # periodic: the grid's last state is its first (free coordinates), and the outputs continuous
     # across the grid's start (a guess's mismatch kept by the closure once made a 5 % jump in ε there)
     assert np.max(np.abs(orb.Y[-1, FIDX] - orb.Y[0, FIDX]) / orb._scale) < 1.0  # (tolerance units)

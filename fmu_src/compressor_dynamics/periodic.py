@@ -252,12 +252,13 @@ class PeriodicOrbit:
     Radau's revolution from the start; the stage states matter: from the grid states
     interpolated linearly to the stages the orbit's Newton diverges). The tables are then built at the orbit,
     not the rigid state (derivation §6.8): Jacobians at the guess, the orbit's Newton, the
-    Jacobians again at the orbit found and its Newton once more, until the orbit no longer
-    moves when the tables do (at most ``max_tables`` times).
+    Jacobians again at the orbit found (or at the iterate after six iterations: a far guess's
+    tables contract slowly) and its Newton once more, until the orbit no longer moves when the
+    tables do (at most ``max_tables`` times).
     """
 
     def __init__(self, params, md, omega: float, atol, n_grid: int = 72, breakpoints=(), tol: float = 1.0, max_iter: int = 15,
-                 guess=None, max_tables: int = 4):
+                 guess=None, max_tables: int = 5):
         if not (omega > 0 and math.isfinite(omega)):
             raise ValueError(f"the periodic solver needs a positive constant speed, got {omega!r} rad/s")
         if n_grid < 8:
@@ -291,9 +292,13 @@ class PeriodicOrbit:
             for self.tables in range(1, max_tables + 1):
                 self._tabulate(params, atol, Yg)
                 Z0 = stages[:, :, FIDX] - Yg[:N, None, FIDX]
-                it, first = self._solve_orbit(params, tol, max_iter, Yg.copy(), Z0, first=True)
-                self.iterations += it
-                if self.tables > 1 and first < 10 * tol:
+                # a few iterations with each table but the last: the tables of a guess far from
+                # the orbit contract slowly, those of the iterate faster (then rebuilt there)
+                last = self.tables == max_tables
+                it, first = self._solve_orbit(params, tol, max_iter if last else 6, Yg.copy(), Z0, first=True,
+                                              partial=not last)
+                self.iterations += abs(it)
+                if it > 0 and self.tables > 1 and first < 10 * tol:
                     break  # the orbit stays where the tables were made: they are the orbit's
                 Yg = self.Y.copy()
                 stages = Yg[:N, None, :].repeat(3, axis=1)
@@ -322,9 +327,11 @@ class PeriodicOrbit:
         self.R = np.ascontiguousarray(self.S[:, 2])
         self.__dict__.pop("_table", None)
 
-    def _solve_orbit(self, params, tol, max_iter, Yg=None, Z=None, first=False):
+    def _solve_orbit(self, params, tol, max_iter, Yg=None, Z=None, first=False, partial=False):
         """The orbit's Newton from the grid states ``Yg`` and stage values ``Z`` (default: the rigid
-        motion); its iterations (and with ``first`` the size of its first correction)."""
+        motion); its iterations (and with ``first`` the size of its first correction). ``partial``:
+        where it has not converged in ``max_iter`` iterations (but not diverged), keep the iterate
+        (Y, Z) and return -its iterations instead of raising."""
         N = self.n
         if Yg is None:
             Yg = _rigid(params, self.phi, self.omega)  # grid states, Yg[N] = Yg[0] shifted by 2π
@@ -352,7 +359,9 @@ class PeriodicOrbit:
                 raise OrbitDidNotConverge(f"the periodic orbit's Newton iteration diverged (correction {err:.3g} "
                                           f"atol units at iteration {it})")
         else:
-            raise OrbitDidNotConverge(f"the periodic orbit did not converge in {max_iter} Newton iterations (last correction {err:.3g} atol units)")
+            if not partial:
+                raise OrbitDidNotConverge(f"the periodic orbit did not converge in {max_iter} Newton iterations (last correction {err:.3g} atol units)")
+            it = -max_iter
         # consistency: y_{k+1} = y_k + Z_k,end exactly for the stored orbit
         Yg[1:, FIDX] = Yg[:N, FIDX] + Z[:, 2]
         self.Y = Yg  # (N+1, 22)
