@@ -6,7 +6,8 @@ The paper's conditions (3261 rpm, the ideal cycle, speed-driven), the three jour
 1 s simulated, outputs every 1e-3 s, the periodic solver (bench_speed.py's patterns):
 
   * library, ``trajectory()``, quasi-static start, a fresh simulator: everything included (the
-    periodic orbit: with a film law its guess from the adaptive Radau, derivation §6.8);
+    periodic orbit: with a film law its guess from the adaptive Radau, derivation §6.8), "cold"
+    (an empty orbit cache) and "stored" (the orbit an earlier run stored, checked by its Newton);
   * the orbit alone, and the steady cost: the next simulated second on the same simulator;
   * the FMU through fmpy at 1e-3 s steps (fmi2DoStep + fmi2GetReal of every output into
     preallocated arrays), fresh instance: per simulated second, and its second half per step;
@@ -38,6 +39,15 @@ H = 1e-3
 
 def params(law):
     return parameters.preset().replace(**{f"bearing.{b}.law": law for b in JOURNALS})
+
+
+def fresh_orbit_cache():
+    """A new empty folder for the film orbits' disk cache (simulation._orbit_path): a cold start."""
+    from compressor_dynamics import simulation
+
+    d = tempfile.mkdtemp(prefix="bench_film_orbits_")
+    simulation._orbit_path = lambda key: str(Path(d) / f"orbit-{key}.npz")
+    return d
 
 
 def library(law, seconds=1.0, solver="periodic"):
@@ -73,16 +83,26 @@ def main(argv=None) -> int:
     print(f"flexible model, speed-driven, 3261 rpm, ideal cycle, 1 s simulated, outputs every {H:g} s; "
           f"best of {args.repeat}")
     for law in args.laws:
-        runs = [library(law) for _ in range(args.repeat)]
-        wall = min(r[0] for r in runs)
-        steady = min(r[1] for r in runs)
-        sim, out = runs[0][2], runs[0][3]
-        o = min((orbit_alone(law) for _ in range(args.repeat)), key=lambda r: r[0])
-        eps = {b: float(out[:, sim_out(f"bearing.{b}.eccentricity_ratio")].max()) for b in JOURNALS}
-        print(f"{law:7s} library, periodic, trajectory(), fresh simulator: {wall:7.4f} s per simulated s "
-              f"(target <= 0.03); the orbit alone {o[0] * 1e3:7.1f} ms ({o[1].iterations} Newton iterations, "
-              f"{getattr(o[1], 'tables', 1)} tables); the next simulated s {steady:7.4f} s; "
-              f"fallbacks to Radau {sim._fallbacks}; max eps " + ", ".join(f"{b} {e:.3f}" for b, e in eps.items()))
+        for cache in ("cold", "stored"):  # the film orbit computed / taken from the disk cache
+            runs, orbits = [], []
+            for _ in range(args.repeat):
+                if cache == "cold":
+                    fresh_orbit_cache()
+                runs.append(library(law))
+                if cache == "cold":
+                    fresh_orbit_cache()
+                orbits.append(orbit_alone(law))
+            wall = min(r[0] for r in runs)
+            steady = min(r[1] for r in runs)
+            sim, out = runs[0][2], runs[0][3]
+            o = min(orbits, key=lambda r: r[0])
+            eps = {b: float(out[:, sim_out(f"bearing.{b}.eccentricity_ratio")].max()) for b in JOURNALS}
+            print(f"{law:7s} {cache:6s} library, periodic, trajectory(), fresh simulator: {wall:7.4f} s per simulated s "
+                  f"(target <= 0.03); the orbit alone {o[0] * 1e3:7.1f} ms ({o[1].iterations} Newton iterations, "
+                  f"{getattr(o[1], 'tables', 1)} tables); the next simulated s {steady:7.4f} s; "
+                  f"fallbacks to Radau {sim._fallbacks}; max eps " + ", ".join(f"{b} {e:.3f}" for b, e in eps.items()))
+            if law == "linear":
+                break  # (no film: nothing stored)
     for law in args.laws:
         w = min(library(law, 0.1, solver="radau")[0] for _ in range(1)) / 0.1
         print(f"{law:7s} library, adaptive Radau (0.1 s): {w:7.3f} s per simulated s")
@@ -93,16 +113,19 @@ def main(argv=None) -> int:
     from harness.build import build_one
 
     fmu = build_one("CompressorDynamics", tempfile.mkdtemp(prefix="bench_film_"))
+    print("FMU: the user's orbit cache (the FMU's own: an instance takes a film orbit an earlier one stored; the "
+          "first run below computes it)")
     for law in args.laws:
         laws = {f"bearing.{b}.law": law for b in JOURNALS}
         runs = []
-        for _ in range(args.repeat):
+        for _ in range(args.repeat + 1):
             wall, rows, t_init = fmu_run(fmu, 1.0, H, port=False, **{"solver.method": "periodic"}, **laws)
             runs.append((wall, t_init, fmu_run.second_half_per_step))
-        wall, t_init, per_step = min(runs)
+        first = runs[0]
+        wall, t_init, per_step = min(runs[1:])
         print(f"{law:7s} FMU, internal cycle, {H:g} s steps, periodic solver, fresh instance: {wall:7.4f} s per "
               f"simulated s (target <= 0.05; {wall + t_init:.4f} s with instantiation + initialisation); "
-              f"second half {per_step * 1e6:.1f} us per step")
+              f"second half {per_step * 1e6:.1f} us per step; the first instance {first[0]:.4f} s")
     return 0
 
 

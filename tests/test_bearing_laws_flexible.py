@@ -29,6 +29,13 @@ REF = Path(__file__).parent / "data" / "linear_reference.npz"
 needs_numba = pytest.mark.skipif(not _compiled.available(), reason="numba not installed")
 
 
+@pytest.fixture(autouse=True)
+def _own_orbit_cache(tmp_path, monkeypatch):
+    """Each test its own film-orbit cache (Simulator's disk cache): an orbit stored by an earlier
+    run would change what the tests measure (the orbit's computation)."""
+    monkeypatch.setattr(simulation, "_orbit_path", lambda key: str(tmp_path / f"orbit-{key}.npz"))
+
+
 def with_law(law: str, p=P0, **extra):
     return p.replace(**{**{f"bearing.{b}.law": law for b in JOURNALS}, **extra})
 
@@ -390,3 +397,31 @@ def test_the_fmu_takes_the_laws_as_string_parameters(fmu):
 
     expect_failure(bad.fmu.exitInitializationMode)
     assert "bearing.primary.law must be one of" in bad.error_text()
+
+
+@needs_numba
+def test_a_film_orbit_is_stored_and_checked_before_it_is_taken(tmp_path, caplog):
+    """The film orbit's disk cache (derivation §6.8): a second simulator of the same model takes
+    the stored orbit after its Newton confirms it (one iteration, tables at it); another model's
+    key differs; a stored orbit that is not the model's is refused and the orbit computed anew."""
+    p = with_law("finite")
+    cyc = gas.IdealCycle(p)
+    first = Simulator(p, pressure=cyc, solver="periodic")
+    a = first.orbit(p.speed)
+    assert a.tables >= 2 and len(list(tmp_path.glob("orbit-*.npz"))) == 1
+    second = Simulator(p, pressure=cyc, solver="periodic")
+    b = second.orbit(p.speed)
+    assert b.tables == 1 and b.iterations <= 2
+    assert np.max(np.abs(b.Y[:, FIDX] - a.Y[:, FIDX]) / b._scale) < 1.0
+    md = first._model_data(Inputs(speed=p.speed), 0.0)
+    other = Simulator(p.replace(**{"bearing.primary.viscosity": 3e-3}), pressure=cyc, solver="periodic")
+    assert other._orbit_key(other._model_data(Inputs(speed=p.speed), 0.0), p.speed, cyc) != first._orbit_key(md, p.speed, cyc)
+    # a wrong orbit under this model's key: refused by its Newton, the orbit computed again
+    (path,) = tmp_path.glob("orbit-*.npz")
+    Y, Z = a.Y.copy(), a.Z.copy()
+    Y[:, FIDX] += 50 * a._scale  # 50 tolerance units off everywhere
+    np.savez(path, Y=Y, Z=Z)
+    with caplog.at_level("INFO", logger="compressor_dynamics.simulation"):
+        c = Simulator(p, pressure=cyc, solver="periodic").orbit(p.speed)
+    assert "stored orbit" in caplog.text and "not taken" in caplog.text
+    assert c.tables >= 2 and np.max(np.abs(c.Y[:, FIDX] - a.Y[:, FIDX]) / c._scale) < 1.0

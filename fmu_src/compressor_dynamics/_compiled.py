@@ -1971,6 +1971,13 @@ if numba is not None:
             for o in range(no):
                 D[p, o] = (g1[o] - g0[o]) / dp
 
+    @njit(cache=True)
+    def rhs_batch(t, Ys, md, F):
+        """flex_rhs at the states Ys (K, n), time t, into F (K, n): one call for K points (the
+        quasi-static start's residuals; a Python call per point unboxes the model data each time)."""
+        for s in range(Ys.shape[0]):
+            flex_rhs(t, Ys[s], md, F[s])
+
     @njit(cache=True, nogil=True)
     def rhs_at(Ys, P, md, F):
         """flex_rhs at the states Ys (K, n) with the input pressures P (K,) held (as outputs_at)."""

@@ -255,10 +255,14 @@ class PeriodicOrbit:
     Jacobians again at the orbit found (or at the iterate after six iterations: a far guess's
     tables contract slowly) and its Newton once more, until the orbit no longer moves when the
     tables do (at most ``max_tables`` times).
+
+    ``start``: (Y, Z) of an orbit found before (the Simulator's disk cache of film orbits): the
+    tables at Y, the orbit's Newton from it, which must converge in a few iterations with its
+    first correction below 10 atol units (else OrbitDidNotConverge: the caller computes it anew).
     """
 
     def __init__(self, params, md, omega: float, atol, n_grid: int = 72, breakpoints=(), tol: float = 1.0, max_iter: int = 15,
-                 guess=None, max_tables: int = 5):
+                 guess=None, max_tables: int = 5, start=None):
         if not (omega > 0 and math.isfinite(omega)):
             raise ValueError(f"the periodic solver needs a positive constant speed, got {omega!r} rad/s")
         if n_grid < 8:
@@ -274,7 +278,16 @@ class PeriodicOrbit:
         phi_k = self.phi[:N]
         phi_s = phi_k[:, None] + self.dphi[:, None] * C_RADAU[None, :]  # (N, 3) stage angles
         self.phi_stage = phi_s
-        if guess is None:
+        if start is not None:
+            Y0, Z0 = (np.array(a, dtype=float) for a in start)
+            if Y0.shape != (N + 1, 2 * NQ) or Z0.shape != (N, 3, NF):
+                raise OrbitDidNotConverge("the stored orbit has another grid")
+            self._tabulate(params, atol, Y0)
+            self.iterations, first = self._solve_orbit(params, tol, 4, Y0, np.ascontiguousarray(Z0), first=True)
+            if not first < 10 * tol:
+                raise OrbitDidNotConverge(f"the stored orbit is {first:.3g} atol units off")
+            self.tables = 1
+        elif guess is None:
             self._tabulate(params, atol, None)
             self.iterations = self._solve_orbit(params, tol, max_iter)
             self.tables = 1

@@ -317,15 +317,29 @@ class Simulator:
                 md = self._model_data(Inputs(speed=speed), 0.0)
             else:  # (a model data of its own: the cached one belongs to the step being taken)
                 md = self._build_model_data(Inputs(speed=speed), source.compiled_spec())
-            # a film law: a guess from the adaptive Radau, a cheap one first (one revolution to
-            # settle, rtol 1e-4), then one from further into the steady state at the integrator's
+            # a film law: the orbit stored on disk by an earlier run of the same model (checked by
+            # its Newton), else a guess from the adaptive Radau, a cheap one first (its first
+            # revolution at rtol 1e-4), then one from three revolutions at the integrator's
             # tolerance where the orbit's Newton does not converge from it
             guesses = ([self._orbit_guess(md, speed, src), self._orbit_guess(md, speed, src, 3, self.integrator.rtol)]
                        if self.flex._film else [None])
+            stored = None
+            if self.flex._film:
+                cache_key = self._orbit_key(md, speed, src)
+                stored = _load_orbit(cache_key)
+            if stored is not None:
+                try:
+                    orb = PeriodicOrbit(self.params, md, speed, self.integrator.atol, self.n_grid, src.breakpoints(),
+                                        start=stored)
+                    guesses = []
+                except OrbitDidNotConverge as exc:
+                    _log.info("periodic solver: the stored orbit at %.6g rad/s is not taken (%s)", speed, exc)
             for i, guess in enumerate(guesses):
                 try:
                     orb = PeriodicOrbit(self.params, md, speed, self.integrator.atol, self.n_grid, src.breakpoints(),
                                         guess=guess)
+                    if guess is not None:
+                        _save_orbit(cache_key, orb)
                     break
                 except OrbitDidNotConverge as exc:
                     orb = (None, str(exc))
@@ -340,6 +354,25 @@ class Simulator:
                 self._orbits.pop(next(iter(self._orbits)))
             self._orbits[key] = orb
         return orb if not isinstance(orb, tuple) else None
+
+    def _orbit_key(self, md, speed: float, source) -> str:
+        """The disk cache's key of a film law's orbit: the kernels' and solver's sources, the
+        model data's parameter arrays (every parameter, the laws, their tables, the pressure
+        source's constants), the speed, the tolerances and the grid."""
+        import hashlib
+        import os
+
+        h = hashlib.sha256()
+        here = os.path.dirname(os.path.abspath(__file__))
+        for name in ("_compiled.py", "_film_kernels.py", "film.py", "periodic.py", "stepping.py", "simulation.py"):
+            with open(os.path.join(here, name), "rb") as fh:
+                h.update(fh.read())
+        arrays = [np.asarray(md[3]), *md[4:7], *md[7:14], *md[14]]
+        for a in arrays:
+            h.update(np.ascontiguousarray(a).tobytes())
+        h.update(np.array([speed, self.n_grid, *np.ravel(source.breakpoints())], dtype=float).tobytes())
+        h.update(np.asarray(self.integrator.atol, dtype=float).tobytes())
+        return h.hexdigest()[:32]
 
     _fallbacks = 0  # the periodic solver's steps taken by the adaptive Radau where Newton failed
 
@@ -574,16 +607,12 @@ class Simulator:
         if self.backend == "numba":  # the same residual with the compiled right-hand side
             md = self._model_data(Inputs(speed=float(v[I_PHI]), pressure=float(p)), 0.0)
             md = (True, np.zeros(4)) + md[2:]  # speed-driven with φ'' = 0 in either drive, as below
-            f = np.empty(2 * NQ)
-
             def res(QF):
-                out = np.empty((QF.shape[0], FREE.size))
-                y = np.concatenate([q, v])
-                for i in range(QF.shape[0]):
-                    y[FREE] = QF[i]
-                    _compiled.flex_rhs(0.0, y, md, f)
-                    out[i] = f[NQ + FREE] - a[FREE]
-                return out
+                Y = np.tile(np.concatenate([q, v]), (QF.shape[0], 1))
+                Y[:, FREE] = QF
+                F = np.empty_like(Y)
+                _compiled.rhs_batch(0.0, Y, md, F)  # (flex_rhs at each: the same numbers, one call)
+                return F[:, NQ + FREE] - a[FREE]
         else:
             def res(QF):
                 qq = np.tile(q, (QF.shape[0], 1))
@@ -1257,6 +1286,38 @@ class Simulator:
         out[:, OUT["block.force.x"] : OUT["block.force.x"] + 3] = F
         out[:, OUT["block.moment.x"] : OUT["block.moment.x"] + 3] = Mo
         return out
+
+
+def _orbit_path(key: str) -> str:
+    import os
+
+    return os.path.join(_compiled._cache_dir(), "orbits", f"orbit-{key}.npz")
+
+
+def _load_orbit(key: str):
+    """(Y, Z) of a film orbit stored under ``key``, or None (none, or unreadable)."""
+    try:
+        with np.load(_orbit_path(key)) as f:
+            return f["Y"], f["Z"]
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def _save_orbit(key: str, orbit) -> None:
+    """Store a film orbit's (Y, Z) atomically (a failure to write only costs the next run the
+    orbit's computation: logged, never raised)."""
+    import os
+    import tempfile
+
+    path = _orbit_path(key)
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), suffix=".tmp.npz")
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, Y=orbit.Y, Z=orbit.Z)
+        os.replace(tmp, path)
+    except OSError as exc:
+        _log.info("periodic solver: the orbit is not stored (%s)", exc)
 
 
 def _fd_jacobian(f, t, y, atol):
