@@ -240,13 +240,14 @@ def test_laws_argument_takes_the_compiled_path_when_the_kernels_know_the_law():
     if _compiled.available():
         assert Simulator(p, laws=bearings.laws_of(p), backend="auto").backend == "numba"
 
-    class Custom(bearings.LinearBearing):
-        pass
-
     laws = bearings.laws_of(P0)
     laws["primary"] = type("Custom", (bearings.BearingLaw,), {"force": lambda self, d, v, *a: -1e7 * d,
                                                                "name": "primary", "clearance": 1e-5})()
-    assert Simulator(P0, laws=laws, backend="auto").backend == "numpy"
+    sim = Simulator(P0, laws=laws, pressure=gas.IdealCycle(P0), backend="auto")
+    assert sim.backend == "numpy"
+    inp = Inputs(speed=P0.speed)
+    out = sim.outputs(sim.initial_state(inp), inp)  # (a law of force(d, d') alone: no spins, no film outputs)
+    assert np.all(np.isfinite(out)) and out[OUT["bearing.primary.friction_power"]] == 0.0
     if _compiled.available():
         with pytest.raises(ValueError, match="backend 'numba' supports.*not .*Custom"):
             Simulator(P0, laws=laws, backend="numba")

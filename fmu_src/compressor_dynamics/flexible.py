@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bearings import LinearBearing, laws_of
+from .bearings import FilmBearing, laws_of
 from .kinematics import cross as _cross
 from .kinematics import slider_crank
 from .parameters import BEARINGS, JOURNALS, CompressorParams
@@ -190,9 +190,9 @@ class FlexibleModel:
         self.laws = laws if laws is not None else laws_of(params)
         if set(self.laws) != set(BEARINGS):
             raise ValueError(f"laws must name exactly {BEARINGS}")
-        # the laws evaluated point by point with the journal's and sleeve's spin (§4.9); the
-        # linear K/C law as F = -K d - C d' alone, the arithmetic of the paper's model
-        self._film = tuple(n for n in JOURNALS if not isinstance(self.laws[n], LinearBearing))
+        # the film laws, evaluated point by point with the journal's and sleeve's spin (§4.9); the
+        # linear K/C law (and any law of force(d, d') alone) as before, the paper's arithmetic
+        self._film = tuple(n for n in JOURNALS if isinstance(self.laws[n], FilmBearing))
         p = params
         for n in ("primary", "secondary"):
             r = getattr(p.rotor, n)
