@@ -426,3 +426,23 @@ def test_a_film_orbit_is_stored_and_checked_before_it_is_taken(tmp_path, caplog)
         c = Simulator(p, pressure=cyc, solver="periodic").orbit(p.speed)
     assert "stored orbit" in caplog.text and "not taken" in caplog.text
     assert c.tables >= 2 and np.max(np.abs(c.Y[:, FIDX] - a.Y[:, FIDX]) / c._scale) < 1.0
+
+
+@needs_numba
+def test_run_with_bearings_writes_the_film_summary_and_plots(fmu, tmp_path):
+    """compressor-fmu run --bearings short (harness.run.run_paper's ``bearings``): every journal on
+    the law, the summary's film keys, torque_Nm with the friction, films.png."""
+    from harness.run import run_paper
+
+    s = run_paper(tmp_path / "res", ("flexible",), fmu=fmu, cycles=1, bearings="short",
+                  settings=[("bearing.secondary.law", "linear")])
+    f = s["flexible"]
+    assert f["bearing_law"] == {"primary": "short", "secondary": "linear", "eccentric": "short"}
+    assert s["parameters"]["bearing.primary.law"] == "short" and s["bearings"] == "short"
+    assert f["friction_power_W"]["primary"] > 0 and f["friction_power_W"]["secondary"] == 0.0
+    assert 0 < f["min_film_um"]["primary"] < 12.0
+    assert "films.png" in s["plots"] and (tmp_path / "res" / "films.png").stat().st_size > 10_000
+    # the shaft pays the films' friction: the mean torque exceeds the linear law's
+    lin = run_paper(tmp_path / "lin", ("flexible",), fmu=fmu, cycles=1, plots=False)["flexible"]
+    assert f["torque_Nm"]["mean"] > lin["torque_Nm"]["mean"] + 0.5 * (f["friction_power_W"]["primary"]
+                                                                     + f["friction_power_W"]["eccentric"]) / P0.speed
