@@ -192,10 +192,13 @@ class Simulator:
     torque : in the torque-driven mode, a callable τ(φ) [N m] evaluated at the integrator's
         own crank angle (e.g. the pinned model's torque, as the paper drives it), or None
         to take ``Inputs.torque`` held over a step.
+    laws : the bearing laws by name (bearings.BearingLaw), default those the parameters name
+        (``bearing.<journal>.law``: linear, short, finite; derivation §4.9). The compiled kernels
+        take the laws of bearings.LAW_CODES; any other law runs on the numpy path.
     backend : "numpy" (the reference), "numba" (compiled kernels of the same equations,
         ~100x faster) or "auto" (numba where it is installed and the case is supported:
-        flexible model, linear bearings, a pressure source with a compiled form or the
-        input, the torque from the input).
+        flexible model, the linear/short/finite bearing laws, a pressure source with a
+        compiled form or the input, the torque from the input; else numpy, logged with why).
     solver : "radau" (adaptive Radau IIA, every case) or "periodic" (the flexible model,
         speed-driven, compiled backend; :mod:`.periodic`): with a pressure source of the crank
         angle a crank-angle grid with the periodic orbit and tabulated Newton matrices
