@@ -156,6 +156,9 @@ def test_model_description_units_descriptions_bounds(fmu):
     assert svs["solver.method"].find("String").get("start") == "radau"
     for info in parameters.PARAMETER_INFO:
         name = "nominal_speed" if info.name == "speed" else info.name
+        if info.is_string:  # (the bearing laws)
+            assert svs[name].find("String").get("start") == P0.to_flat()[info.name], name
+            continue
         real = svs[name].find("Real")
         assert real.get("unit") == info.unit, name
         assert float(real.get("start")) == P0.to_flat()[info.name], name
