@@ -110,7 +110,7 @@ def main(argv=None) -> int:
         return 0
     from bench_speed import fmu_run
 
-    from harness.build import build_one
+    from compressor_dynamics_harness.build import build_one
 
     fmu = build_one("CompressorDynamics", tempfile.mkdtemp(prefix="bench_film_"))
     print("FMU: the user's orbit cache (the FMU's own: an instance takes a film orbit an earlier one stored; the "

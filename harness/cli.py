@@ -332,7 +332,7 @@ def add_cosim_command(subparsers) -> None:
     p.add_argument("--ramp-block-motion", metavar="Q[,Q...]",
                    help="which block-motion inputs of the compressor the master ramps: a comma list of "
                         "acceleration, angular_velocity, angular_acceleration, or none (default: "
-                        "harness.system.RAMPED_BLOCK_MOTION)")
+                        "compressor_dynamics_harness.system.RAMPED_BLOCK_MOTION)")
     p.add_argument("--suspension-start", choices=SUSPENSION_STARTS, default="rest",
                    help="the block's start: at rest in its static equilibrium (default), or periodic: on the "
                         "harmonic-balance periodic response to the mechanism's load (the monolithic reference "

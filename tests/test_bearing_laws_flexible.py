@@ -365,7 +365,7 @@ def test_a_journal_close_to_its_wall_is_a_warning_with_the_crank_angle():
 
 @pytest.fixture(scope="module")
 def fmu(tmp_path_factory):
-    from harness.build import build_one
+    from compressor_dynamics_harness.build import build_one
 
     return build_one("CompressorDynamics", tmp_path_factory.mktemp("build"))
 
@@ -432,7 +432,7 @@ def test_a_film_orbit_is_stored_and_checked_before_it_is_taken(tmp_path, caplog)
 def test_run_with_bearings_writes_the_film_summary_and_plots(fmu, tmp_path):
     """compressor-fmu run --bearings short (harness.run.run_paper's ``bearings``): every journal on
     the law, the summary's film keys, torque_Nm with the friction, films.png."""
-    from harness.run import run_paper
+    from compressor_dynamics_harness.run import run_paper
 
     s = run_paper(tmp_path / "res", ("flexible",), fmu=fmu, cycles=1, bearings="short",
                   settings=[("bearing.secondary.law", "linear")])

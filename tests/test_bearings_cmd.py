@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from compressor_dynamics import film, parameters, reynolds
-from harness import bearings
-from harness.cli import main
+from compressor_dynamics_harness import bearings
+from compressor_dynamics_harness.cli import main
 
 
 @pytest.fixture(scope="module")
