@@ -111,7 +111,7 @@ def start_values(md, preset: str = parameters.DEFAULT_PRESET, params_file=None,
     except ValueError as exc:
         raise RunError(str(exc)) from None
     known = fmu_parameters(md)
-    values = {LIB_TO_FMI.get(k, k): float(v) for k, v in p.to_flat().items()}
+    values = {LIB_TO_FMI.get(k, k): (v if isinstance(v, str) else float(v)) for k, v in p.to_flat().items()}
     missing = [k for k in values if k not in known]
     if missing:
         raise RunError(f"the FMU has no parameter {missing[0]!r}: rebuild it (compressor-fmu build --force)")
@@ -360,7 +360,8 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
             y = np.array(cycle_y)
             if not np.all(np.isfinite(y)):
                 raise RunError(f"{model}: the FMU returned non-finite outputs in cycle {used}")
-            summary = steady.summarize(y, model)
+            summary = steady.summarize(y, model, laws={b: values.get(f"bearing.{b}.law", "linear")
+                                                       for b in parameters.JOURNALS})
             if prev is not None:
                 change = _relative_change(summary, prev)
                 if cycles is None and change < tol:
@@ -405,6 +406,9 @@ def model_summary(run: ModelRun) -> dict:
     }
     if "orbit_um" in s:
         entry["orbit_um"] = s["orbit_um"]
+    for k in ("bearing_law", "min_film_um", "friction_power_W"):  # the journals' films (flexible model)
+        if k in s:
+            entry[k] = s[k]
     entry.update({
         "warnings": list(s["warnings"]),
         "cycles_used": run.cycles_used,
@@ -449,12 +453,13 @@ def write_results(out_dir, runs: dict, meta: dict, plots: bool = True) -> dict:
 def run_paper(out="results", models=MODELS, *, build_dir="build", preset=parameters.DEFAULT_PRESET,
               params_file=None, settings=(), rpm=None, cycles=None, step=None, drive="speed",
               pressure_csv=None, plots=True, progress_factory=None, log=None, fmu=None,
-              solver: Optional[str] = None) -> dict:
+              solver: Optional[str] = None, bearings=None) -> dict:
     """Build if needed, run ``models`` through the FMU, write ``out`` atomically.
 
     ``solver``: the FMU's ``solver.method`` (:data:`SOLVERS`; None: a ``solver.method`` of
     ``settings``, else the FMU's default auto -- the periodic solver for the flexible model at
     its constant speed).
+    ``bearings``: the law of every journal bearing ('linear' | 'short' | 'finite'), under ``settings``.
 
     ``progress_factory(model, total_steps)`` returns a progress callable (see
     :func:`run_model`) with a ``close()``; ``log(str)`` receives status lines.
@@ -473,6 +478,8 @@ def run_paper(out="results", models=MODELS, *, build_dir="build", preset=paramet
             raise RunError(f"building the FMU failed: {exc}") from None
     fmu = Path(fmu)
     md = read_model_description(str(fmu))
+    if bearings is not None:
+        settings = [(f"bearing.{b}.law", bearings) for b in parameters.JOURNALS] + list(settings)
     values = start_values(md, preset, params_file, settings, rpm, pressure_csv)
     if solver is not None:
         values["solver.method"] = solver
@@ -512,6 +519,7 @@ def run_paper(out="results", models=MODELS, *, build_dir="build", preset=paramet
             "params_file": str(Path(params_file).resolve()) if params_file else None,
             "settings": {k: v for k, v in settings},
             "solver": values["solver.method"],
+            "bearings": bearings,
             "pressure_source": values["pressure_source"],
             "pressure_table": values.get("pressure_table") or None,
             "parameters": {k: v for k, v in values.items()},

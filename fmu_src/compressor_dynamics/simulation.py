@@ -28,6 +28,8 @@ from .pinned import block_wrench as pinned_block_wrench
 from .pinned import solve_pinned
 from .stepping import Radau5, StepFailure, SteppedState, StepperState
 
+_log = logging.getLogger(__name__)
+
 MODELS = ("pinned", "flexible")
 DRIVES = ("speed", "torque")
 SOLVERS = ("auto", "radau", "periodic")
@@ -68,6 +70,13 @@ def _output_table():
         "N.m",
         "shaft torque without the rotor's own spin inertia term I_spin φ'': the load a motor model that carries the rotor's polar inertia sees",
     )
+    for b in JOURNALS:  # the journals' films (derivation §4.9; the linear law: c - |d| and zeros)
+        add(f"bearing.{b}.min_film", "m", f"{b} minimum film thickness h_min (linear law: c - |orbit|, negative past the wall)")
+        add(f"bearing.{b}.friction_torque", "N.m",
+            f"{b} friction torque of the film on the journal about +z (negative: it brakes the shaft; 0 for the linear law)")
+        add(f"bearing.{b}.friction_power", "W",
+            f"{b} power of the film's friction torques on journal and sleeve, -(t_j w_j + t_s w_s) (0 for the linear law)")
+        add(f"bearing.{b}.max_pressure", "Pa", f"{b} peak film pressure (0 for the linear law)")
     return tuple(names), tuple(units), tuple(desc)
 
 
@@ -186,10 +195,13 @@ class Simulator:
     torque : in the torque-driven mode, a callable τ(φ) [N m] evaluated at the integrator's
         own crank angle (e.g. the pinned model's torque, as the paper drives it), or None
         to take ``Inputs.torque`` held over a step.
+    laws : the bearing laws by name (bearings.BearingLaw), default those the parameters name
+        (``bearing.<journal>.law``: linear, short, finite; derivation §4.9). The compiled kernels
+        take the laws of bearings.LAW_CODES; any other law runs on the numpy path.
     backend : "numpy" (the reference), "numba" (compiled kernels of the same equations,
         ~100x faster) or "auto" (numba where it is installed and the case is supported:
-        flexible model, linear bearings, a pressure source with a compiled form or the
-        input, the torque from the input).
+        flexible model, the linear/short/finite bearing laws, a pressure source with a
+        compiled form or the input, the torque from the input; else numpy, logged with why).
     solver : "auto" (the periodic solver where it applies -- the flexible model, speed-driven,
         compiled backend -- and on its grid only at a speed held for a third of a revolution,
         the adaptive Radau elsewhere; each switch logged, see :meth:`_auto_switches`),
@@ -247,7 +259,7 @@ class Simulator:
         self.integrator = Radau5(rtol=rtol, atol=self._atol(atol), max_step=max_step, first_step=1e-5)
         self.backend = self._choose_backend(backend, laws)
         if self.backend == "numba":
-            self._packed = _compiled.pack(params)
+            self._packed = _compiled.pack(params, self.flex.laws)
             self._ws = _compiled.workspace()
             self._spec = self.source.compiled_spec() if self.source is not None else None
             self._nowhere = np.zeros(2)
@@ -333,32 +345,139 @@ class Simulator:
                 md = self._model_data(Inputs(speed=speed), 0.0)
             else:  # (a model data of its own: the cached one belongs to the step being taken)
                 md = self._build_model_data(Inputs(speed=speed), source.compiled_spec())
-            try:
-                orb = PeriodicOrbit(self.params, md, speed, self.integrator.atol, self.n_grid, src.breakpoints())
-            except OrbitDidNotConverge as exc:
-                orb = (None, str(exc))
+            # a film law: the orbit stored on disk by an earlier run of the same model (checked by
+            # its Newton), else a guess from the adaptive Radau, a cheap one first (its first
+            # revolution at rtol 1e-4), then one from three revolutions at the integrator's
+            # tolerance where the orbit's Newton does not converge from it
+            guesses = ([self._orbit_guess(md, speed, src), self._orbit_guess(md, speed, src, 3, self.integrator.rtol)]
+                       if self.flex._film else [None])
+            stored = None
+            if self.flex._film:
+                cache_key = self._orbit_key(md, speed, src)
+                stored = _load_orbit(cache_key)
+            if stored is not None:
+                try:
+                    orb = PeriodicOrbit(self.params, md, speed, self.integrator.atol, self.n_grid, src.breakpoints(),
+                                        start=stored)
+                    guesses = []
+                except OrbitDidNotConverge as exc:
+                    _log.info("periodic solver: the stored orbit at %.6g rad/s is not taken (%s)", speed, exc)
+            for i, guess in enumerate(guesses):
+                try:
+                    orb = PeriodicOrbit(self.params, md, speed, self.integrator.atol, self.n_grid, src.breakpoints(),
+                                        guess=guess)
+                    if guess is not None:
+                        _save_orbit(cache_key, orb)
+                    break
+                except OrbitDidNotConverge as exc:
+                    orb = (None, str(exc))
+                    if i + 1 < len(guesses):
+                        _log.info("periodic solver: the orbit at %.6g rad/s from the first guess failed (%s); a "
+                                  "second from three revolutions of the adaptive Radau", speed, exc)
+            if isinstance(orb, tuple):
+                exc = orb[1]
+                _log.warning("periodic solver: no orbit at %.6g rad/s (%s); this speed is integrated with the "
+                             "adaptive Radau", speed, exc)
             if len(self._orbits) >= 8:
                 self._orbits.pop(next(iter(self._orbits)))
             self._orbits[key] = orb
         return orb if not isinstance(orb, tuple) else None
 
+    def _orbit_key(self, md, speed: float, source) -> str:
+        """The disk cache's key of a film law's orbit: the kernels' and solver's sources, the
+        model data's parameter arrays (every parameter, the laws, their tables, the pressure
+        source's constants), the speed, the tolerances and the grid."""
+        import hashlib
+        import os
+
+        h = hashlib.sha256()
+        here = os.path.dirname(os.path.abspath(__file__))
+        for name in ("_compiled.py", "_film_kernels.py", "film.py", "periodic.py", "stepping.py", "simulation.py"):
+            with open(os.path.join(here, name), "rb") as fh:
+                h.update(fh.read())
+        arrays = [np.asarray(md[3]), *md[4:7], *md[7:14], *md[14]]
+        for a in arrays:
+            h.update(np.ascontiguousarray(a).tobytes())
+        h.update(np.array([speed, self.n_grid, *np.ravel(source.breakpoints())], dtype=float).tobytes())
+        h.update(np.asarray(self.integrator.atol, dtype=float).tobytes())
+        return h.hexdigest()[:32]
+
+    _fallbacks = 0  # the periodic solver's steps taken by the adaptive Radau where Newton failed
+
+    def _fallback(self, msg, *args):
+        """Log a periodic-solver step that went to the adaptive Radau, with its reason: the first
+        ten at INFO, then every thousandth (a transient may take many)."""
+        self._fallbacks += 1
+        n = self._fallbacks
+        if n <= 10 or n % 1000 == 0:
+            _log.info("periodic solver (%d so far): " + msg, n, *args)
+
+    def _orbit_guess(self, md, speed: float, source, settle: int = 0, rtol: float = 1e-4):
+        """The orbit's first guess for a film law (periodic.PeriodicOrbit's ``guess``): the
+        adaptive Radau (at ``rtol``, atol scaled with it) from the quasi-static start for
+        ``settle`` revolutions, then through the angles asked on the next. A film's orbit is far
+        from the rigid motion the linear law's Newton starts from (ε ≈ 0.8) and from the
+        quasi-static states (the squeeze terms: the orbit's Newton diverges from either); the
+        start transient is down to ~15 atol units after two revolutions, and the orbit's Newton
+        converges from the first revolution of a 1e-4 run already (16 iterations; derivation §6.8)."""
+        it = self.integrator
+        tol = (rtol, it.atol * (rtol / it.rtol))
+
+        def guess(phis):
+            phi0 = float(phis[0])
+            p0 = float(source.pressure(np.array([phi0]))[0])
+            q, v = self._quasi_static(phi0, speed, Inputs(speed=speed, pressure=p0))
+            st = _compiled.CompiledStepperState(0.0, np.concatenate([q, v]), it.first_step)
+            t0 = settle * 2 * math.pi / speed
+            if settle:
+                self._radau_md(st, t0, md, tol)
+            out = np.empty((len(phis), 2 * NQ))
+            for i, ph in enumerate(phis):
+                t = t0 + (float(ph) - phi0) / speed
+                if t > st.t:
+                    self._radau_md(st, t, md, tol)
+                out[i] = st.y
+                out[i, I_PHI] = ph
+            return out
+
+        return guess
+
+    def _radau_md(self, st, t_end, md, tol=None):
+        """The compiled adaptive Radau of ``st`` to ``t_end`` with the model data ``md`` (at the
+        integrator's tolerances, or ``tol`` = (rtol, atol))."""
+        it = self.integrator
+        rtol, atol = (it.rtol, it.atol) if tol is None else tol
+        if _compiled.radau_advance(t_end, st.sc, st.fl, st.cnt, st.y, st.f, st.jac, st.lu_r, st.piv_r, st.lu_c,
+                                   st.piv_c, st.y_old, st.Q, md, rtol, atol, it.max_step, it.newton_tol,
+                                   it.jac_rate) != 0:
+            raise StepFailure(f"step size fell below the minimum at t = {st.t:.9g} s")
+
     def _choose_backend(self, backend, laws):
         if backend not in ("auto", "numpy", "numba"):
             raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', got {backend!r}")
-        supported = (
-            self.model == "flexible"
-            and self.torque_source is None
-            and laws is None
-            and (self.source is None or self.source.compiled_spec() is not None)
-        )
+        why = []  # what the compiled kernels do not cover
+        if self.model != "flexible":
+            why.append("the pinned model")
+        if self.torque_source is not None:
+            why.append("a torque callable (not the torque input)")
+        if self.source is not None and self.source.compiled_spec() is None:
+            why.append(f"the pressure source {type(self.source).__name__} (no compiled form)")
+        if laws is not None and self.model == "flexible":
+            try:  # the laws the kernels know (bearings.LAW_CODES) pack, any other does not
+                _compiled.pack(self.params, self.flex.laws)
+            except ValueError as exc:
+                why.append(str(exc))
         if backend == "numba":
             if not _compiled.available():
                 raise ValueError("backend 'numba' needs the numba package (pip install numba)")
-            if not supported:
-                raise ValueError("backend 'numba' supports the flexible model with linear bearings, a compiled pressure source and the torque input")
+            if why:
+                raise ValueError("backend 'numba' supports the flexible model, the torque input, a compiled pressure "
+                                 "source and the bearing laws linear/short/finite; not " + "; ".join(why))
             return "numba"
-        if backend == "auto" and supported and _compiled.available():
+        if backend == "auto" and not why and _compiled.available():
             return "numba"
+        if backend == "auto" and self.model == "flexible":
+            _log.info("backend 'auto' takes numpy: %s", "; ".join(why) if why else "numba is not installed")
         return "numpy"
 
     def _atol(self, atol: float):
@@ -483,11 +602,32 @@ class Simulator:
         """
         q, v, a = self.flex.rigid_state(phi, omega)
         p = self._pressure(phi, inputs)
-        for _ in range(6):
-            r, Jr = self._qs_residual(q, v, a, p)
+        if not self.flex._film:
+            for _ in range(6):
+                r, Jr = self._qs_residual(q, v, a, p)
+                dq = np.linalg.solve(Jr, -r)
+                q[FREE] += dq
+                if np.max(np.abs(dq)) < 1e-15:
+                    break
+            return q, v
+        # A film law (§4.9, 5.1): its force grows without bound as ε -> 1, so a full Newton step
+        # from the centred journal overshoots past the wall; halve it until the residual drops
+        r, Jr = self._qs_residual(q, v, a, p)
+        norm = np.linalg.norm(r)
+        for _ in range(60):
             dq = np.linalg.solve(Jr, -r)
-            q[FREE] += dq
-            if np.max(np.abs(dq)) < 1e-15:
+            lam = 1.0
+            while lam > 1e-4:
+                trial = q.copy()
+                trial[FREE] += lam * dq
+                r_t, J_t = self._qs_residual(trial, v, a, p)
+                if np.linalg.norm(r_t) < norm:
+                    break
+                lam *= 0.5
+            else:
+                break  # no descent left: as close as the law's resolution allows
+            q, r, Jr, norm = trial, r_t, J_t, np.linalg.norm(r_t)
+            if np.max(np.abs(lam * dq)) < 1e-14:
                 break
         return q, v
 
@@ -495,16 +635,12 @@ class Simulator:
         if self.backend == "numba":  # the same residual with the compiled right-hand side
             md = self._model_data(Inputs(speed=float(v[I_PHI]), pressure=float(p)), 0.0)
             md = (True, np.zeros(4)) + md[2:]  # speed-driven with φ'' = 0 in either drive, as below
-            f = np.empty(2 * NQ)
-
             def res(QF):
-                out = np.empty((QF.shape[0], FREE.size))
-                y = np.concatenate([q, v])
-                for i in range(QF.shape[0]):
-                    y[FREE] = QF[i]
-                    _compiled.flex_rhs(0.0, y, md, f)
-                    out[i] = f[NQ + FREE] - a[FREE]
-                return out
+                Y = np.tile(np.concatenate([q, v]), (QF.shape[0], 1))
+                Y[:, FREE] = QF
+                F = np.empty_like(Y)
+                _compiled.rhs_batch(0.0, Y, md, F)  # (flex_rhs at each: the same numbers, one call)
+                return F[:, NQ + FREE] - a[FREE]
         else:
             def res(QF):
                 qq = np.tile(q, (QF.shape[0], 1))
@@ -711,6 +847,8 @@ class Simulator:
                 return
             # Newton failed on grid step K (a transient too far from the orbit): Radau over it
             K = int(st.ist[0])
+            self._fallback("Newton failed on grid step %d at %.6g rad/s (a transient too far from the orbit): "
+                           "the adaptive Radau over that step", K, speed)
             y = orb.Y[K % orb.n].copy()
             y[FIDX] += st.e
             y[I_PHI] = orb.grid_angle(K)
@@ -819,6 +957,8 @@ class Simulator:
             if done < 0:
                 raise StepFailure(f"the solution became non-finite at t = {t_end:.9g} s")
             # Newton failed on sub-step `done`: the adaptive Radau from there
+            self._fallback("Newton failed on a table step at t = %.9g s (%.6g rad/s): the adaptive Radau to the "
+                           "end of the communication step", st.t + done * span / m, speed)
             st.radau = _compiled.CompiledStepperState(st.t + done * span / m, st.yg.copy(), self.integrator.first_step)
             self._advance_compiled(st.radau, t_end, inputs, state.t)
         else:
@@ -1038,7 +1178,15 @@ class Simulator:
 
             # (a model data of its own: the cached one belongs to the step being taken)
             md = self._build_model_data(Inputs(speed=speed, pressure=float(self.params.shell_pressure)))
-            tab = StepTable(self.params, md, speed, self.integrator.atol, h)
+            orbit = None
+            if self.flex._film:  # a film's Jacobians where its journals run: the ideal cycle's orbit
+                from .gas import IdealCycle
+
+                orbit = self._orbit_or_none(speed, IdealCycle(self.params))
+                if orbit is None:
+                    _log.warning("periodic solver: the pressure input's step table at %.6g rad/s is built at the "
+                                 "rigid state (no reference orbit); its Newton may fail more often (then Radau)", speed)
+            tab = StepTable(self.params, md, speed, self.integrator.atol, h, orbit=orbit)
             if len(self._tables) >= 4:
                 self._tables.pop(next(iter(self._tables)))
             self._tables[(speed, h)] = tab
@@ -1154,6 +1302,8 @@ class Simulator:
             out[:, OUT["cylinder.pressure"]] = pr
             out[:, OUT["block.force.x"] : OUT["block.force.x"] + 3] = F
             out[:, OUT["block.moment.x"] : OUT["block.moment.x"] + 3] = Mo
+            for b in JOURNALS:  # (pinned: the journal at the bearing centre)
+                out[:, OUT[f"bearing.{b}.min_film"]] = p.bearings[b].clearance
             return out
         else:
             q, v = Y[:, :NQ], Y[:, NQ:]
@@ -1175,6 +1325,15 @@ class Simulator:
                 out[:, i + 5] = np.hypot(orb[:, 0], orb[:, 1]) / p.bearings[b].clearance
                 diss -= np.einsum("ki,ki->k", F_b, ev.d_rate[b])
             out[:, OUT["bearing.dissipation"]] = diss
+            for b in JOURNALS:
+                o = OUT[f"bearing.{b}.min_film"]
+                res = ev.film.get(b)
+                if res is None:  # the linear law
+                    out[:, o] = p.bearings[b].clearance - np.hypot(ev.d[b][:, 0], ev.d[b][:, 1])
+                    continue
+                wj, ws = ev.spin[b]
+                out[:, o], out[:, o + 1], out[:, o + 3] = res.h_min, res.tj, res.p_max
+                out[:, o + 2] = -(res.tj * wj + res.ts * ws)
             out[:, OUT["pin.force.x"] : OUT["pin.force.x"] + 3] = flex.pin_force(ev, a)
         F, Mo = flex.block_wrench(ev, a, tau)
         out[:, OUT["shaft.torque"]] = tau
@@ -1206,6 +1365,38 @@ class Simulator:
         """The absolute tolerance of each state for a dimensionless ``atol`` (the scaling the
         integrator uses: :meth:`_atol`)."""
         return self._atol(atol)
+
+
+def _orbit_path(key: str) -> str:
+    import os
+
+    return os.path.join(_compiled._cache_dir(), "orbits", f"orbit-{key}.npz")
+
+
+def _load_orbit(key: str):
+    """(Y, Z) of a film orbit stored under ``key``, or None (none, or unreadable)."""
+    try:
+        with np.load(_orbit_path(key)) as f:
+            return f["Y"], f["Z"]
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def _save_orbit(key: str, orbit) -> None:
+    """Store a film orbit's (Y, Z) atomically (a failure to write only costs the next run the
+    orbit's computation: logged, never raised)."""
+    import os
+    import tempfile
+
+    path = _orbit_path(key)
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), suffix=".tmp.npz")
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, Y=orbit.Y, Z=orbit.Z)
+        os.replace(tmp, path)
+    except OSError as exc:
+        _log.info("periodic solver: the orbit is not stored (%s)", exc)
 
 
 def _fd_jacobian(f, t, y, atol):
