@@ -120,10 +120,22 @@ def build_fmu(script: Path, out_dir: Path, resources: list[Path], requirements: 
             "sources_sha256": source_digest(script, resources),
             "modules_sha256": item_digests(script, resources),
             "requirements": list(requirements)})
+    _install_native_layer(target)
     problems = _validate(target)
     if problems:
         raise RuntimeError(f"{target.name} does not validate:\n" + "\n".join(problems))
     return target
+
+
+def _install_native_layer(fmu: Path) -> None:
+    """Replace pythonfmu's linux64 binary by our native FMI layer (fmu_support/native/build.py,
+    loaded by path: it ships in the FMU too); without a C compiler it says so and keeps it."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("_fmu_native_build", FMU_SUPPORT / "native" / "build.py")
+    native = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(native)
+    native.install_native(fmu, log=lambda msg: print(msg, file=sys.stderr))
 
 
 def _postprocess(src: Path, dst: Path, requirements: list[str], info: dict) -> None:

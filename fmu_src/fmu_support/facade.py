@@ -156,6 +156,9 @@ class Facade(Fmi2Slave):
     copy_state_on_step = True
 
     def __init__(self, **kwargs):
+        # set by our native FMI layer (fmu_support/native): pythonfmu's wrapper workarounds
+        # (_guard_pythonfmu_exit, _prepay_wrapper_decref) are then not needed
+        self.native_layer: Optional[str] = kwargs.pop("native_layer", None)
         super().__init__(**kwargs)
         self.values: Dict[str, Any] = {}
         self.specs: Dict[str, VarSpec] = {}
@@ -169,7 +172,8 @@ class Facade(Fmi2Slave):
         if self.resources:
             self._check_requirements(Path(self.resources))
             self._warn_shared_code(Path(self.resources))
-            _guard_pythonfmu_exit(Path(self.resources))
+            if not self.native_layer:
+                _guard_pythonfmu_exit(Path(self.resources))
 
     # ------------------------------------------------------------------ declaration
     def declare(self, name: str, causality: str, start: Any, unit: Optional[str],
@@ -234,9 +238,12 @@ class Facade(Fmi2Slave):
     def _fail(self, where: str, exc: BaseException):
         """Log, then make the FMI call fail without killing the instance."""
         msg = self._report(where, exc)
-        _prepay_wrapper_decref(self, type(self), self.log_queue)
-        # pythonfmu turns any escaping exception into fmi2Fatal: it cannot return fmi2Error
-        raise FmuError(msg) from None
+        if not self.native_layer:
+            _prepay_wrapper_decref(self, type(self), self.log_queue)
+        # the native layer returns fmi2Error for an FmuError (pythonfmu's wrapper: fmi2Fatal)
+        error = FmuError(msg)
+        error.logged = True  # (the native layer does not log it a second time)
+        raise error from None
 
     def _snapshot(self, deep: bool = True, outputs_only: bool = False) -> dict:
         """What a failed call must restore. ``outputs_only``: of the values only the outputs

@@ -1,0 +1,107 @@
+"""Python side of the native layer's fmi2Instantiate (compiled into fmi2_python.c as text).
+
+Runs in its own namespace inside the FMU's process; never imported as a module.
+"""
+import importlib
+import os
+import sys
+import traceback
+import urllib.parse
+from xml.etree import ElementTree
+
+LAYER = "fmu_support.native 1"
+# exception types that mean "the host gave bad input": fmi2Error, the instance goes on
+BAD_INPUT_NAMES = ("FmuError",)
+BAD_INPUT_TYPES = (LookupError, TypeError, ValueError, ArithmeticError)
+
+
+class Refused(Exception):
+    """fmi2Instantiate refuses: the message is logged, NULL returned."""
+
+
+def _text(raw, what):
+    if raw is None:
+        raise Refused(f"{what} is NULL")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise Refused(f"{what} is not valid UTF-8 ({exc.reason} at byte {exc.start}: {raw[:80]!r})") from None
+
+
+def resource_folder(location: str) -> str:
+    if not location.strip():
+        raise Refused("fmuResourceLocation is empty")
+    parsed = urllib.parse.urlparse(location)
+    if parsed.scheme == "file":
+        if parsed.netloc not in ("", "localhost"):
+            raise Refused(f"fmuResourceLocation {location!r} is not on this host")
+        path = urllib.parse.unquote(parsed.path)
+    elif parsed.scheme == "" and os.path.isabs(location):
+        path = location  # a plain path: not a URI, but unambiguous
+    else:
+        raise Refused(f"fmuResourceLocation {location!r} is not a file: URI")
+    if not os.path.isdir(path):
+        raise Refused(f"fmuResourceLocation {location!r}: {path!r} is not a folder")
+    if not os.path.isfile(os.path.join(path, "slavemodule.txt")):
+        raise Refused(f"fmuResourceLocation {location!r}: no slavemodule.txt in {path!r} "
+                      f"(not the resources folder of this FMU)")
+    return os.path.normpath(path)
+
+
+def model_guid(resources: str) -> str:
+    md = os.path.join(os.path.dirname(resources), "modelDescription.xml")
+    try:
+        return ElementTree.parse(md).getroot().get("guid") or ""
+    except (OSError, ElementTree.ParseError) as exc:
+        raise Refused(f"cannot read the FMU's modelDescription.xml next to the resources ({md}): {exc}") from None
+
+
+def slave_class(resources: str):
+    with open(os.path.join(resources, "slavemodule.txt"), encoding="utf-8") as f:
+        module_name = f.readline().strip()
+    if not module_name:
+        raise Refused("resources/slavemodule.txt names no module")
+    if resources not in sys.path:
+        sys.path.insert(0, resources)
+    module = importlib.import_module(module_name)
+    found = []
+    for value in vars(module).values():
+        if isinstance(value, type) and value.__module__ == module.__name__ and any(
+                base.__name__ == "Fmi2Slave" for base in value.__mro__[1:]):
+            found.append((len(value.__mro__), value))
+    if not found:
+        raise Refused(f"module {module_name!r} defines no Fmi2Slave subclass")
+    return max(found, key=lambda item: item[0])[1]
+
+
+def instantiate(raw_name, raw_guid, raw_location, visible, built_guid=""):
+    name = _text(raw_name, "instanceName")
+    guid = _text(raw_guid, "fmuGUID")
+    location = _text(raw_location, "fmuResourceLocation")
+    resources = resource_folder(location)
+    expected = built_guid or model_guid(resources)  # (fmpy extracts no modelDescription.xml)
+    if guid != expected:
+        raise Refused(f"fmuGUID {guid!r} is not this FMU's GUID {expected!r}")
+    cls = slave_class(resources)
+    return cls(instance_name=name, resources=resources, visible=bool(visible), logger=None,
+               native_layer=LAYER)
+
+
+def is_bad_input(exc) -> bool:
+    if isinstance(exc, BAD_INPUT_TYPES) and not isinstance(exc, (RecursionError,)):
+        return True
+    return any(t.__name__ in BAD_INPUT_NAMES for t in type(exc).__mro__)
+
+
+def describe(where, exc) -> str:
+    """The log message of an exception escaping ``where`` ("" when the slave logged it)."""
+    if getattr(exc, "logged", False):
+        return ""
+    if isinstance(exc, Refused):
+        return f"{where}: {exc}"
+    try:
+        origin = traceback.extract_tb(exc.__traceback__)[-1]
+        at = f" ({os.path.basename(origin.filename)}:{origin.lineno})"
+    except Exception:
+        at = ""
+    return f"{where}: {type(exc).__name__}: {exc}{at if not is_bad_input(exc) else ''}"
