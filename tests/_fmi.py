@@ -5,6 +5,7 @@ or a facade script (the FMU would use that copy).
 """
 from __future__ import annotations
 
+from ctypes import byref
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.logging import addLoggerProxy
 
 NON_OK = (2, 3, 4)  # discard, error, fatal: every non-ok status pythonfmu can return
 
@@ -44,6 +46,7 @@ class Instance:
         self._cb.logger = fmi2CallbackLoggerTYPE(self._log)
         self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(byref(self._cb))  # (formats the variadic message: the FMU logs "%s", text)
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._extracted[fmu],
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate(loggingOn=logging_on, callbacks=self._cb)

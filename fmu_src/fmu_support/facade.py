@@ -5,8 +5,8 @@ with :meth:`Facade.declare` and implements :meth:`Facade.initialize` and
 :meth:`Facade.step`. The base class provides
 
 * a complete modelDescription.xml (units, bounds, ModelStructure),
-* FMU state get/set/serialize of the whole simulation state (deep copies,
-  pickle bytes),
+* FMU state get/set/serialize of the whole simulation state (deep copies;
+  bytes in :mod:`fmu_support.state_format`, parsed, never executed),
 * guarded FMI callbacks: no Python exception reaches pythonfmu unannounced,
   the message is logged in ``logStatusError`` and the state is left as it
   was before the failing call,
@@ -22,7 +22,6 @@ import json
 import math
 import operator
 import os
-import pickle
 import re
 import sys
 import traceback
@@ -34,7 +33,7 @@ from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
-from . import model_description
+from . import model_description, state_format
 from .variables import VarSpec
 
 INSTANTIATED, INITIALIZING, STEPPING, TERMINATED = (
@@ -125,6 +124,16 @@ def _prepay_wrapper_decref(*objs: Any) -> None:
         ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
 
 
+def _guid_next_to(resources: Path) -> str:
+    """The GUID in the modelDescription.xml beside ``resources`` ("" where not extracted)."""
+    try:
+        from xml.etree import ElementTree
+
+        return ElementTree.parse(resources.parent / "modelDescription.xml").getroot().get("guid") or ""
+    except (OSError, ValueError, SyntaxError):
+        return ""
+
+
 class Facade(Fmi2Slave):
     """FMI 2.0 co-simulation facade base class.
 
@@ -159,6 +168,7 @@ class Facade(Fmi2Slave):
         # set by our native FMI layer (fmu_support/native): pythonfmu's wrapper workarounds
         # (_guard_pythonfmu_exit, _prepay_wrapper_decref) are then not needed
         self.native_layer: Optional[str] = kwargs.pop("native_layer", None)
+        self.fmu_guid: Optional[str] = kwargs.pop("fmu_guid", None)  # (the native layer knows it)
         super().__init__(**kwargs)
         self.values: Dict[str, Any] = {}
         self.specs: Dict[str, VarSpec] = {}
@@ -170,6 +180,11 @@ class Facade(Fmi2Slave):
         self._dirty = None  # names set since the last step's check (None: check them all)
         self._last_real_set = None  # (phase, value references, names) of the last fmi2SetReal plan
         if self.resources:
+            resources = Path(self.resources)
+            if self.fmu_guid is None:
+                self.fmu_guid = _guid_next_to(resources)
+            type(self)._resource_roots = frozenset(
+                p.stem for p in resources.iterdir() if (p / "__init__.py").is_file() or p.suffix == ".py")
             self._check_requirements(Path(self.resources))
             self._warn_shared_code(Path(self.resources))
             if not self.native_layer:
@@ -337,7 +352,14 @@ class Facade(Fmi2Slave):
                          tolerance: Optional[float] = None) -> None:
         try:
             self._expect_phase(INSTANTIATED)
-            self.time = float(start_time)
+            start = float(start_time)
+            if not math.isfinite(start):
+                raise FmuError(f"startTime must be finite, got {start_time!r}")
+            if stop_time is not None and not (math.isfinite(stop_time) and stop_time >= start):
+                raise FmuError(f"stopTime must be finite and >= startTime {start!r}, got {stop_time!r}")
+            if tolerance is not None and not (math.isfinite(tolerance) and tolerance > 0.0):
+                raise FmuError(f"tolerance must be finite and > 0, got {tolerance!r}")
+            self.time = start
         except Exception as exc:
             self._fail("fmi2SetupExperiment", exc)
 
@@ -492,27 +514,70 @@ class Facade(Fmi2Slave):
 
     # ------------------------------------------------------------------ FMU state
     # pythonfmu calls _get_fmu_state/_set_fmu_state on the instance and keeps the
-    # returned object as the fmi2FMUstate; it calls _fmu_state_to_bytes /
-    # _fmu_state_from_bytes on the class, hence the static methods.
+    # returned object as the fmi2FMUstate; its stock binary calls _fmu_state_to_bytes /
+    # _fmu_state_from_bytes on the class (hence class methods), the native layer
+    # _native_state_from_bytes on the instance (which also checks the state is this FMU's).
+    # The bytes are state_format's: parsed, never executed (no pickle of host bytes).
     def _get_fmu_state(self) -> dict:
         try:
-            return self._snapshot()
+            return {**self._snapshot(), "fmu": self._state_identity()}
         except Exception as exc:
             self._fail("fmi2GetFMUstate", exc)
 
     def _set_fmu_state(self, state: dict) -> None:
         try:
+            self._check_state(state)
             self._restore(state)  # deep copy: the same saved state may be set again
         except Exception as exc:
             self._fail("fmi2SetFMUstate", exc)
 
-    @staticmethod
-    def _fmu_state_to_bytes(state: dict) -> bytes:
-        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+    def _state_identity(self) -> tuple:
+        return (self.fmu_guid or "", type(self).__name__)
 
-    @staticmethod
-    def _fmu_state_from_bytes(data: bytes) -> dict:
-        return pickle.loads(data)
+    def _check_state(self, state: Any) -> None:
+        """FmuError unless ``state`` is a complete state of this FMU."""
+        if not isinstance(state, dict) or not isinstance(state.get("fmu"), tuple):
+            raise FmuError("not an FMU state of this FMU")
+        guid, model = state["fmu"]
+        mine_guid, mine_model = self._state_identity()
+        if model != mine_model or (guid and mine_guid and guid != mine_guid):
+            raise FmuError(f"the state is one of FMU {model!r} (GUID {guid!r}), "
+                           f"not of this FMU {mine_model!r} (GUID {mine_guid!r})")
+        values = state.get("values")
+        if state.get("phase") not in (INSTANTIATED, INITIALIZING, STEPPING, TERMINATED) \
+                or not isinstance(state.get("time"), float) or not math.isfinite(state["time"]):
+            raise FmuError("the state has no valid phase or time")
+        if state.get("partial") or not isinstance(values, dict) or set(values) != set(self.values):
+            n = len(values) if isinstance(values, dict) else 0
+            raise FmuError(f"the state holds {n} variables that are not this FMU's {len(self.values)}")
+
+    @classmethod
+    def _state_roots(cls) -> frozenset:
+        """Top-level packages whose classes a state may hold: the facade's own, those of
+        its base classes and the packages shipped in the FMU's resources."""
+        roots = {klass.__module__.split(".")[0] for klass in cls.__mro__}
+        return frozenset(roots | set(cls.__dict__.get("_resource_roots", ())))
+
+    @classmethod
+    def _fmu_state_to_bytes(cls, state: dict) -> bytes:
+        guid, model = state.get("fmu", ("", cls.__name__))
+        body = {k: v for k, v in state.items() if k != "fmu"}
+        return state_format.dumps(body, guid, model, cls._state_roots())
+
+    @classmethod
+    def _fmu_state_from_bytes(cls, data: bytes) -> dict:
+        try:
+            guid, model, body = state_format.loads(bytes(data), cls._state_roots())
+        except state_format.StateFormatError as exc:
+            raise FmuError(str(exc)) from None
+        if type(body) is not dict:
+            raise FmuError("the bytes hold no FMU state")
+        return {**body, "fmu": (guid, model)}
+
+    def _native_state_from_bytes(self, data: bytes) -> dict:
+        state = self._fmu_state_from_bytes(data)
+        self._check_state(state)
+        return state
 
     # ------------------------------------------------------------------ environment checks
     def _check_requirements(self, resources: Path) -> None:

@@ -84,7 +84,7 @@ def instantiate(raw_name, raw_guid, raw_location, visible, built_guid=""):
         raise Refused(f"fmuGUID {guid!r} is not this FMU's GUID {expected!r}")
     cls = slave_class(resources)
     return cls(instance_name=name, resources=resources, visible=bool(visible), logger=None,
-               native_layer=LAYER)
+               native_layer=LAYER, fmu_guid=expected)
 
 
 def is_bad_input(exc) -> bool:
@@ -104,4 +104,6 @@ def describe(where, exc) -> str:
         at = f" ({os.path.basename(origin.filename)}:{origin.lineno})"
     except Exception:
         at = ""
+    if any(t.__name__ in BAD_INPUT_NAMES for t in type(exc).__mro__):
+        return f"{where}: {exc}"
     return f"{where}: {type(exc).__name__}: {exc}{at if not is_bad_input(exc) else ''}"
