@@ -229,7 +229,7 @@ def test_negative_mass_fails_exit_initialization_with_message(toy_fmu):
     inst.fmu.enterInitializationMode()
     inst.set(mass=-1.0)
     status = _expect_failure(inst.fmu.exitInitializationMode)
-    assert status == 4  # pythonfmu 0.7 maps any escaping exception to fmi2Fatal
+    assert status == 3  # fmi2Error: bad input (fmu_support.native; pythonfmu 0.7's binary gave fmi2Fatal)
     assert (3, "logStatusError", "fmi2ExitInitializationMode: mass must be > 0, got -1") \
         in inst.messages
     # the instance survived: fix the parameter and go on
@@ -330,6 +330,7 @@ def test_the_process_exits_cleanly_after_several_fmu_copies(toy_fmu):
     wrapper's own finalizePythonInterpreter before exit() (valgrind: the invalid access is gone).
     Here: each instance from an extraction of its own (as fmpy.simulate_fmu and the
     benchmarks do), the hook registered once with every copy's binary, and a clean exit."""
+    native = zipfile.Path(toy_fmu, "binaries/linux64/ToyOscillator_py.so").exists()  # fmu_support.native
     code = textwrap.dedent(f"""
         import atexit, shutil, sys
         from fmpy import extract, read_model_description
@@ -353,8 +354,11 @@ def test_the_process_exits_cleanly_after_several_fmu_copies(toy_fmu):
             shutil.rmtree(where)  # (a loaded copy stays mapped)
         facade = sys.modules["fmu_support.facade"]  # (the FMUs' copy)
         binaries = list(facade._PYTHONFMU_BINARIES)
-        assert len(binaries) == 4 and all(b.endswith(".so") for b in binaries), binaries
-        assert registered.count("_release_pythonfmu_states") == 1, registered  # (one hook for all of them)
+        if {native!r}:  # our binary: pythonfmu's exit workaround is not needed, not registered
+            assert not binaries and "_release_pythonfmu_states" not in registered, (binaries, registered)
+        else:
+            assert len(binaries) == 4 and all(b.endswith(".so") for b in binaries), binaries
+            assert registered.count("_release_pythonfmu_states") == 1, registered  # (one hook for all)
         print("survived")
         """)
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
