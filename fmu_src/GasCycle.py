@@ -20,26 +20,30 @@ _CP = _DEFAULT.compressor
 _CP_INFO = {i.name: i for i in parameters.PARAMETER_INFO}
 _COMPRESSOR = ("cycle.suction_pressure", "cycle.discharge_pressure", "cycle.polytropic_exponent",
                "cycle.clearance_fraction", "cylinder.bore")
-_VALVE_FIELDS = (  # field, unit, description, min, strict
-    ("port_diameter", "m", "port diameter d (flow area C_d min(pi d x, pi d^2/4))", 0.0, True),
-    ("max_lift", "m", "lift at the stop", 0.0, True),
-    ("mass", "kg", "equivalent moving mass of the reed", 0.0, True),
-    ("stiffness", "N/m", "equivalent reed stiffness", 0.0, True),
-    ("damping_ratio", "1", "reed damping ratio", 0.0, False),
-    ("preload", "N", "force holding the reed on its seat at zero lift", 0.0, False),
-    ("discharge_coefficient", "1", "discharge coefficient of the flow area (0, 1]", 0.0, True),
-    ("force_area", "m2", "effective force area: pressure force = force_area x pressure difference", 0.0, True),
-    ("contact_stiffness", "N/m", "seat and stop contact stiffness (>= 10 x stiffness)", 0.0, True),
-    ("contact_damping_ratio", "1", "seat and stop contact damping ratio", 0.0, False),
+_VALVE_FIELDS = (  # field, unit, description, min, strict, max (the model's validity range, docs/gascycle.md)
+    ("port_diameter", "m", "port diameter d (flow area C_d min(pi d x, pi d^2/4))", 0.0, True, 0.05),
+    ("max_lift", "m", "lift at the stop", 0.0, True, 0.01),
+    ("mass", "kg", "equivalent moving mass of the reed", 0.0, True, 0.1),
+    ("stiffness", "N/m", "equivalent reed stiffness", 0.0, True, 1e7),
+    ("damping_ratio", "1", "reed damping ratio", 0.0, False, 10.0),
+    # (1000 N: the pressure force on a 1 cm2 reed at 100 bar; more would keep the valve shut)
+    ("preload", "N", "force holding the reed on its seat at zero lift", 0.0, False, 1000.0),
+    ("discharge_coefficient", "1", "discharge coefficient of the flow area (0, 1]", 0.0, True, 1.0),
+    ("force_area", "m2", "effective force area: pressure force = force_area x pressure difference", 0.0, True,
+     0.01),
+    ("contact_stiffness", "N/m", "seat and stop contact stiffness (>= 10 x stiffness)", 0.0, True, 1e10),
+    ("contact_damping_ratio", "1", "seat and stop contact damping ratio", 0.0, False, 10.0),
 )
-_GAS = (
-    ("suction.temperature", "suction_temperature", "K", "suction plenum temperature"),
-    ("discharge.temperature", "discharge_temperature", "K", "discharge plenum temperature (back-flow only)"),
-    ("gas.gas_constant", "gas_constant", "J/(kg.K)", "specific gas constant R (R134a 81.49)"),
-    ("gas.gamma", "gamma", "1", "ratio of specific heats cp/cv, in (1, 1.7] (R134a 1.12)"),
+_GAS = (  # FMI name, GasCycleParams field, unit, description, max
+    ("suction.temperature", "suction_temperature", "K", "suction plenum temperature", 1000.0),
+    ("discharge.temperature", "discharge_temperature", "K", "discharge plenum temperature (back-flow only)",
+     1000.0),
+    ("gas.gas_constant", "gas_constant", "J/(kg.K)", "specific gas constant R (R134a 81.49)", 5000.0),
+    ("gas.gamma", "gamma", "1", "ratio of specific heats cp/cv, in (1, 1.7] (R134a 1.12)", 1.7),
 )
-SOLVER = (("solver.rtol", "rtol", 1e-7, "1", "integrator relative tolerance"),
-          ("solver.max_step", "max_step", 1e-3, "s", "largest internal integrator step"))
+SOLVER = (  # FMI name, field, start, unit, description, min, max
+    ("solver.rtol", "rtol", 1e-7, "1", "integrator relative tolerance", 1e-12, 1e-2),
+    ("solver.max_step", "max_step", 1e-3, "s", "largest internal integrator step", 1e-6, 1.0))
 INPUTS = (
     ("cylinder.volume", float(valves.GasCycleModel(_DEFAULT, "ideal").cycle.v_max), "m3",
      "cylinder volume at the start of the step (CompressorDynamics output cylinder.volume)"),
@@ -67,15 +71,16 @@ class GasCycle(SimulatorFacade):
         for name in _COMPRESSOR:
             info = _CP_INFO[name]
             d(name, "parameter", float(flat[name]), info.unit, info.description, min=info.min, max=info.max)
-        for fmi, field, unit, desc in _GAS:
-            d(fmi, "parameter", float(getattr(_DEFAULT, field)), unit, desc, min=0.0, strict=True)
+        for fmi, field, unit, desc, hi in _GAS:
+            lo = 1.0 if field == "gamma" else 0.0
+            d(fmi, "parameter", float(getattr(_DEFAULT, field)), unit, desc, min=lo, strict=True, max=hi)
         for valve in ("suction", "discharge"):
             vp = getattr(_DEFAULT, valve)
-            for field, unit, desc, lo, strict in _VALVE_FIELDS:
+            for field, unit, desc, lo, strict, hi in _VALVE_FIELDS:
                 d(f"{valve}.{field}", "parameter", float(getattr(vp, field)), unit, f"{valve} valve: {desc}",
-                  min=lo, strict=strict)
-        for name, _, start, unit, desc in SOLVER:
-            d(name, "parameter", start, unit, desc, min=0.0, strict=True)
+                  min=lo, strict=strict, max=hi)
+        for name, _, start, unit, desc, lo, hi in SOLVER:
+            d(name, "parameter", start, unit, desc, min=lo, max=hi)
         for name, start, unit, desc in INPUTS:
             d(name, "input", start, unit, desc)
         for name, unit, desc in zip(valves.OUTPUT_NAMES, valves.OUTPUT_UNITS, valves.OUTPUT_DESCRIPTIONS):
@@ -85,7 +90,7 @@ class GasCycle(SimulatorFacade):
     def build_simulator(self) -> valves.GasCycleModel:
         v = self.values
         comp = _CP.replace(**{n: v[n] for n in _COMPRESSOR})
-        kw = {field: v[fmi] for fmi, field, _, _ in _GAS}
+        kw = {field: v[fmi] for fmi, field, *_ in _GAS}
         for valve in ("suction", "discharge"):
             kw[valve] = dataclasses.replace(getattr(_DEFAULT, valve),
                                             **{f: v[f"{valve}.{f}"] for f, *_ in _VALVE_FIELDS})

@@ -273,10 +273,26 @@ static int make_slave(Inst *I, PyObject **slave, PyObject **queue) {
     return 0;
 }
 
+/* Freed instances and states are kept a while before their memory is reused, so that a
+ * host's stale pointer does not soon name a new instance or state (it finds none: fmi2Error). */
+#define QUARANTINE 64
+static void *quarantine[QUARANTINE];
+static unsigned quarantine_next;
+
+static void retire(void *block) {
+    pthread_mutex_lock(&reg_lock);
+    void *old = quarantine[quarantine_next % QUARANTINE];
+    quarantine[quarantine_next++ % QUARANTINE] = block;
+    pthread_mutex_unlock(&reg_lock);
+    free(old);
+}
+
 static void free_inst(Inst *I) { /* under the GIL, unregistered */
     Py_XDECREF(I->slave); Py_XDECREF(I->queue); Py_XDECREF(I->strings); Py_XDECREF(I->raw);
     Py_XDECREF(I->categories); Py_XDECREF(I->get_cache.list); Py_XDECREF(I->set_cache.list);
-    free(I->get_cache.vr); free(I->set_cache.vr); free(I->name); free(I);
+    free(I->get_cache.vr); free(I->set_cache.vr); free(I->name);
+    memset(I, 0, sizeof *I);
+    retire(I);
 }
 
 static fmi2Component instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String location,
@@ -356,7 +372,7 @@ static void freeInstance(fmi2Component c) {
     while (mine) {
         State *s = mine;
         mine = s->next;
-        Py_XDECREF(s->obj); Py_XDECREF(s->bytes); free(s);
+        Py_XDECREF(s->obj); Py_XDECREF(s->bytes); retire(s);
     }
     free_inst(I);
     PyGILState_Release(gil);
@@ -704,7 +720,7 @@ static fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     CHECK((s = find_state(*state)), "fmi2FreeFMUstate", "*FMUstate is not a state of this FMU");
     unlink_state(s);
     Py_XDECREF(s->obj); Py_XDECREF(s->bytes);
-    free(s);
+    retire(s);
     *state = NULL;
 out:
     END
