@@ -11,7 +11,13 @@ the flexible model with the periodic solver, ~14 us of physics per step, the ste
 reference), ``pinned`` (the pressure through the input port; its numpy physics costs
 ~400 us per step and varies by +-100 us, which buries the overhead), ``flexible`` (Radau).
 
+Then the FMI layer alone (``--layers`` only runs this part): the same calls on a no-physics
+pythonfmu slave (do_step returns True; 2 inputs, 48 outputs) with our native binary (fmu_support/native) and with pythonfmu 0.7's stock binary put
+back into a copy of the same FMU (fmu_support.native.build.install_stock), interleaved,
+best of --repeat: the native layer must not cost more than 1 us per step above the stock one.
+
     PYTHONPATH=fmu_src:. python benchmarks/bench_fmu_overhead.py [--steps N] [--model periodic|pinned|flexible]
+                                                                  [--layers]
 """
 from __future__ import annotations
 
@@ -126,14 +132,119 @@ def bench_floor(n, h, io):
     return elapsed
 
 
+_NULL_SLAVE = '''
+from pythonfmu import Fmi2Slave, Fmi2Causality, Real
+
+
+class NullSlave(Fmi2Slave):
+    """No physics: 2 Real inputs, 48 Real outputs, do_step returns True (the FMI layer's floor)."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        for name in ("F", "G"):
+            setattr(self, name, 0.0)
+            self.register_variable(Real(name, causality=Fmi2Causality.input))
+        for k in range(48):
+            setattr(self, f"y{k}", float(k))
+            self.register_variable(Real(f"y{k}", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        return True
+'''
+
+
+def plain_fmu(source: str, name: str, native: bool = True) -> Path:
+    """A plain pythonfmu FMU of the slave ``source`` (class ``name``), with the native layer."""
+    import subprocess
+
+    sys.path.insert(0, str(REPO / "fmu_src" / "fmu_support" / "native"))
+    import build as native_build
+
+    folder = Path(tempfile.mkdtemp(prefix=f"plain_{name}_"))
+    (folder / f"{name}.py").write_text(source)
+    code = "import sys\nfrom pythonfmu.builder import FmuBuilder\nprint(FmuBuilder.build_FMU(sys.argv[1], dest=sys.argv[2]))"
+    run = subprocess.run([sys.executable, "-c", code, str(folder / f"{name}.py"), str(folder)],
+                         capture_output=True, text=True, cwd=folder, check=True)
+    fmu = Path(run.stdout.strip().splitlines()[-1])
+    if native:
+        native_build.install_native(fmu)
+    return fmu
+
+
+def _null_fmu() -> Path:
+    return plain_fmu(_NULL_SLAVE, "NullSlave")
+
+
+def bench_layer_calls(fmu, n, h, what):
+    """us per step on the no-physics FMU: "step" = fmi2SetReal(2) + fmi2DoStep + fmi2GetReal(48)
+    with preallocated arrays, "doStep" = fmi2DoStep alone."""
+    inst, vr = _instance(fmu, "layer")
+    inst.exitInitializationMode()
+    put, get = _io(inst, [vr["F"], vr["G"]], [vr[f"y{k}"] for k in range(48)], "arrays")
+    do_step, c = inst.fmi2DoStep, inst.component
+    t = 0.0
+    start = time.perf_counter()
+    if what == "doStep":
+        for k in range(n):
+            do_step(c, t, h, 1)
+            t += h
+    else:
+        for k in range(n):
+            put([0.0, 0.0])
+            do_step(c, t, h, 1)
+            get()
+            t += h
+    elapsed = (time.perf_counter() - start) / n * 1e6
+    inst.terminate()
+    inst.freeInstance()
+    return elapsed
+
+
+def bench_layers(n, h, repeat) -> dict:
+    """Native vs stock binary on the same no-physics FMU: {what: (native, stock)} in us/step."""
+    import shutil
+
+    sys.path.insert(0, str(REPO / "fmu_src" / "fmu_support" / "native"))
+    import build as native_build
+
+    native = _null_fmu()
+    if not native_build.has_native(native):
+        raise SystemExit("the FMU was built without the native layer (no C compiler?)")
+    stock = native.with_name("NullSlave_stock.fmu")
+    shutil.copy(native, stock)
+    native_build.install_stock(stock)
+    out = {}
+    for what in ("step", "doStep"):
+        best = {"native": math.inf, "stock": math.inf}
+        for _ in range(repeat):
+            for label, fmu in (("native", native), ("stock", stock)):
+                best[label] = min(best[label], bench_layer_calls(fmu, n, h, what))
+        out[what] = (best["native"], best["stock"])
+    return out
+
+
+def print_layers(n, h, repeat) -> None:
+    res = bench_layers(n, h, repeat)
+    print(f"FMI layer alone: a no-physics pythonfmu slave through fmpy (preallocated arrays), {n} steps, "
+          f"best of {repeat}:")
+    for what, (nat, stock) in res.items():
+        call = "setReal(2) + doStep + getReal(48)" if what == "step" else "doStep alone"
+        print(f"  {call:36s} native {nat:6.2f} us, pythonfmu stock {stock:6.2f} us: "
+              f"native - stock = {nat - stock:+6.2f} us/step (target <= +1)")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--repeat", type=int, default=5, help="runs of each measurement; the best is reported")
     ap.add_argument("--model", default="periodic", choices=("periodic", "pinned", "flexible"))
     ap.add_argument("--out-dir", type=Path, default=None, help="FMU build folder (default: a temp dir)")
+    ap.add_argument("--layers", action="store_true", help="only the native vs stock FMI layer comparison")
     args = ap.parse_args(argv)
     h, omega = 1e-4, 3261 * 2 * math.pi / 60
+    if args.layers:
+        print_layers(args.steps, h, args.repeat)
+        return 0
     cycle = gas.IdealCycle(parameters.preset("kurka2012"))
     out_dir = args.out_dir or Path(tempfile.mkdtemp(prefix="bench_fmu_"))
     fmu = build_one("CompressorDynamics", out_dir)
@@ -148,6 +259,7 @@ def main(argv=None) -> int:
         print(f"{how}: setReal + doStep + getReal (all outputs): {via_fmu:7.1f} us/step; above the library "
               f"{via_fmu - direct:6.1f} us/step (target <= 20); same final outputs: {same}; "
               f"trivial ToyOscillator FMU, same calls: {floor:6.1f} us/step")
+    print_layers(args.steps, h, args.repeat)
     return 0
 
 

@@ -386,9 +386,11 @@ class Facade(Fmi2Slave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         # Failures return False (fmi2Discard): the only non-fatal failure status
         # pythonfmu 0.7 can produce, and the instance stays usable.
+        if self.phase != STEPPING:  # a call in the wrong state: fmi2Error, not a discarded step
+            self._fail(f"fmi2DoStep(t={current_time!r}, h={step_size!r})", FmuError(
+                f"not allowed in {self.phase} (expected {STEPPING})"))
         snap = self._snapshot(deep=self.copy_state_on_step, outputs_only=True)
         try:
-            self._expect_phase(STEPPING)
             if not (math.isfinite(step_size) and step_size > 0.0):
                 raise FmuError(f"communication step size must be > 0, got {step_size!r}")
             self._check_step_values()
