@@ -5,6 +5,8 @@ or a facade script (the FMU would use that copy).
 """
 from __future__ import annotations
 
+import itertools
+import weakref
 from ctypes import byref
 from pathlib import Path
 
@@ -17,6 +19,19 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 from fmpy.logging import addLoggerProxy
 
 NON_OK = (2, 3, 4)  # discard, error, fatal: every non-ok status pythonfmu can return
+
+
+_BY_ENV: "weakref.WeakValueDictionary[int, Instance]" = weakref.WeakValueDictionary()
+_ENVS = itertools.count(1)
+
+
+def _log_to_instance(env, instance, status, category, message):
+    target = _BY_ENV.get(env or 0)
+    if target is not None:
+        target._log(env, instance, status, category, message)
+
+
+_dispatch_log = fmi2CallbackLoggerTYPE(_log_to_instance)
 
 
 class Instance:
@@ -43,10 +58,15 @@ class Instance:
             n in self.vr for n in self.output_names) else []
         self.messages: list = [] if messages is None else messages
         self._cb = fmi2CallbackFunctions()  # must outlive the instance
-        self._cb.logger = fmi2CallbackLoggerTYPE(self._log)
+        # fmpy's native proxy formats the variadic message (the FMU logs "%s", text) and
+        # calls one process-wide Python logger: it finds the instance by componentEnvironment
+        self._env = next(_ENVS)
+        _BY_ENV[self._env] = self
+        self._cb.logger = _dispatch_log
+        self._cb.componentEnvironment = self._env
         self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(self._cb))  # (formats the variadic message: the FMU logs "%s", text)
+        addLoggerProxy(byref(self._cb))
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._extracted[fmu],
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate(loggingOn=logging_on, callbacks=self._cb)

@@ -127,11 +127,15 @@ def test_c_host_runs_each_fmu_like_fmpy_with_nothing_preloaded(fmus, unzipped, h
         assert run.returncode == 0, (name, run.returncode, run.stderr[-2000:])
         got = _outputs(run.stdout)[0]
         assert got == _fmpy_outputs(fmus[name], start, stop, step), name
-    for k in range(4):
-        for name in NAMES:
-            run = _run_host(host, 0.0, 10 * 1e-4, 1e-4, "rev" if k % 2 else "fwd", _host_args(name, unzipped[name]))
-            runs += 1
-            assert run.returncode == 0 and "OUT 0" in run.stdout, (name, run.returncode, run.stderr[-2000:])
+    from concurrent.futures import ThreadPoolExecutor
+
+    short = [(name, "rev" if k % 2 else "fwd") for k in range(4) for name in NAMES]
+    with ThreadPoolExecutor(2) as pool:  # (two host processes at a time)
+        done = list(pool.map(lambda job: (job[0], _run_host(host, 0.0, 10 * 1e-4, 1e-4, job[1],
+                                                            _host_args(job[0], unzipped[job[0]]))), short))
+    for name, run in done:
+        runs += 1
+        assert run.returncode == 0 and "OUT 0" in run.stdout, (name, run.returncode, run.stderr[-2000:])
     assert runs == 20
     for order in ("fwd", "rev"):
         run = _run_host(host, 0.0, 5e-4, 1e-4, order, *[_host_args(n, unzipped[n]) for n in NAMES])
@@ -233,11 +237,11 @@ def test_serialized_state_garbage_foreign_truncated_refused(fmus):
                 pickle.dumps({"values": {}}), b"FMUSTATE"):
         ptr = c_void_p()
         buf = (c_char * len(bad)).from_buffer_copy(bad)
-        assert a.fmu.fmi2DeSerializeFMUstate(a.fmu.component, buf, len(bad), byref(ptr)) == 3
+        assert _status(a.fmu.fmi2DeSerializeFMUstate, a.fmu.component, buf, len(bad), byref(ptr)) == 3
         assert not ptr.value
     assert "not of this FMU" in a.error_text() and "checksum" in a.error_text()
     # a state pointer that is not one: fmi2Error, never a crash
-    assert a.fmu.fmi2SetFMUstate(a.fmu.component, c_void_p(0x1234560)) == 3
+    assert _status(a.fmu.fmi2SetFMUstate, a.fmu.component, c_void_p(0x1234560)) == 3
     # the good blob still works, in a fresh instance too
     b = Instance(fmus["GasCycle"], logging_on=False)
     b.init()
@@ -265,7 +269,7 @@ def test_a_state_blob_never_runs_code(fmus, tmp_path):
     inst = Instance(fmus["InductionMotor"], logging_on=False)
     ptr = c_void_p()
     buf = (c_char * len(payload)).from_buffer_copy(payload)
-    assert inst.fmu.fmi2DeSerializeFMUstate(inst.fmu.component, buf, len(payload), byref(ptr)) == 3
+    assert _status(inst.fmu.fmi2DeSerializeFMUstate, inst.fmu.component, buf, len(payload), byref(ptr)) == 3
     assert not marker.exists()
     inst.fmu.freeInstance()
 
@@ -346,10 +350,19 @@ def test_internal_failure_is_fatal_then_every_call_is_error(tmp_path, host):
             inst.step(0.1)
         except FMICallException as exc:
             assert exc.status == 4, exc.status
-        c = inst.fmu.component
-        statuses = [inst.fmu.fmi2DoStep(c, 0.1, 0.1, 1), inst.fmu.fmi2SetFMUstate(c, c_void_p(1)),
-                    inst.fmu.fmi2GetRealStatus(c, 2, byref(c_double())), inst.fmu.fmi2Terminate(c),
-                    inst.fmu.fmi2Reset(c)]
+        else:
+            raise AssertionError("the internal failure was not reported")
+        c, f = inst.fmu.component, inst.fmu
+
+        def status(call, *args):
+            try:
+                return call(*args)
+            except FMICallException as exc:
+                return exc.status
+
+        statuses = [status(f.fmi2DoStep, c, 0.1, 0.1, 1), status(f.fmi2SetFMUstate, c, c_void_p(1)),
+                    status(f.fmi2GetRealStatus, c, 2, byref(c_double())), status(f.fmi2Terminate, c),
+                    status(f.fmi2Reset, c)]
         assert statuses == [3] * 5, statuses
         assert any("internal failure %s%n" in m[2] for m in inst.messages), inst.messages
         inst.fmu.freeInstance()
