@@ -723,7 +723,7 @@ def _foreign_blob(fmu: str) -> bytes | None:
 
 
 def fuzz(fmus: list, sequences: int, seed: int = 0, calls: int = 30, jobs: int = 2, timeout: float = 60.0,
-         replay_dir: Path | None = None, log=print) -> dict:
+         replay_dir: Path | None = None, log=print, progress: int = 500) -> dict:
     """Run ``sequences`` sequences per FMU (seeds seed, seed+1, ...); returns the summary."""
     fmus = [str(Path(f).resolve()) for f in fmus]
     t0 = time.monotonic()
@@ -781,6 +781,9 @@ def fuzz(fmus: list, sequences: int, seed: int = 0, calls: int = 30, jobs: int =
                 line, w["buf"] = w["buf"].split(b"\n", 1)
                 res = json.loads(line)
                 results.append(res)
+                if len(results) % progress == 0:
+                    log(f"{len(results)} sequences, {time.monotonic() - t0:.0f} s, "
+                        f"{sum(r['class'] != 'ok' for r in results)} not ok")
                 w["busy"] = False
                 del active[fd]
                 if res["class"] != "ok":

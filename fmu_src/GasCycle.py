@@ -72,8 +72,10 @@ class GasCycle(SimulatorFacade):
             info = _CP_INFO[name]
             d(name, "parameter", float(flat[name]), info.unit, info.description, min=info.min, max=info.max)
         for fmi, field, unit, desc, hi in _GAS:
-            lo = 1.0 if field == "gamma" else 0.0
-            d(fmi, "parameter", float(getattr(_DEFAULT, field)), unit, desc, min=lo, strict=True, max=hi)
+            if field == "gamma":  # (1, 1.7]: FMI [1, 1.7], the library refuses 1 with its own message
+                d(fmi, "parameter", float(getattr(_DEFAULT, field)), unit, desc, min=1.0, max=hi)
+            else:
+                d(fmi, "parameter", float(getattr(_DEFAULT, field)), unit, desc, min=0.0, strict=True, max=hi)
         for valve in ("suction", "discharge"):
             vp = getattr(_DEFAULT, valve)
             for field, unit, desc, lo, strict, hi in _VALVE_FIELDS:

@@ -512,7 +512,7 @@ def test_out_of_range_input_discards_the_step(fmu, clean_run, name, bad, message
     inst = Instance(fmu).init(model=model)
     if model == "pinned":  # only the message and the rollback matter here
         inst.set(**{name: bad})
-        assert expect_failure(inst.fmu.doStep, 0.0, H) == 2
+        assert expect_failure(inst.fmu.doStep, 0.0, H) == 3  # fmi2Error: not in step mode (fmu_support.native)
         assert message in inst.error_text()
         inst.close()
         return
@@ -595,7 +595,7 @@ def test_bad_parameters_fail_initialization_and_can_be_fixed(fmu, bad_tables, va
 
 def test_calls_out_of_order_are_rejected(fmu):
     inst = Instance(fmu)
-    assert expect_failure(inst.fmu.doStep, 0.0, H) == 2
+    assert expect_failure(inst.fmu.doStep, 0.0, H) == 3  # fmi2Error: not in step mode (fmu_support.native)
     assert "not allowed in instantiated" in inst.error_text()
     expect_failure(inst.fmu.exitInitializationMode)
     inst.init()

@@ -272,7 +272,7 @@ def test_bad_communication_step_is_discarded(toy_fmu, h):
 def test_calls_out_of_order_are_rejected(toy_fmu):
     inst = Instance(toy_fmu)
     # pythonfmu itself does not guard this: fmi2DoStep before initialization would return OK
-    assert _expect_failure(inst.fmu.doStep, 0.0, 0.01) == 2
+    assert _expect_failure(inst.fmu.doStep, 0.0, 0.01) == 3  # fmi2Error: not in step mode (fmu_support.native)
     assert any("not allowed in instantiated" in m[2] for m in inst.errors())
     _expect_failure(inst.fmu.exitInitializationMode)
     inst.init()

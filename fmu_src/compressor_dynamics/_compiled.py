@@ -20,6 +20,20 @@ except ImportError:  # pragma: no cover - exercised where numba is missing
     numba = None
 
 
+# radau_advance gives up (returns 2) after RADAU_SPARE_STEPS + interval / RADAU_MIN_MEAN_STEP
+# accepted steps: a mean step below 0.1 us is outside every model here, and without a bound
+# a stiff parameter set (e.g. a very light reed) makes one doStep run for hours
+RADAU_MIN_MEAN_STEP, RADAU_SPARE_STEPS = 1e-7, 100_000
+
+
+def radau_failure(code: int, t: float) -> str:
+    """The StepFailure message of a non-zero radau_advance return code."""
+    if code == 2:
+        return (f"the integrator's step budget ran out at t = {t:.9g} s (a mean step below "
+                f"{RADAU_MIN_MEAN_STEP:g} s: the parameters make the model too stiff to integrate)")
+    return f"step size fell below the minimum at t = {t:.9g} s"
+
+
 def available() -> bool:
     return numba is not None
 
@@ -875,6 +889,7 @@ if numba is not None:
     FL_F, FL_JAC, FL_JAC_CURRENT, FL_LU, FL_Q = range(5)
     CN_NFEV, CN_NJEV, CN_NLU, CN_NSTEP, CN_NREJECT = range(5)
 
+
     @njit(cache=True)
     def _rms(x):
         acc = 0.0
@@ -933,7 +948,8 @@ if numba is not None:
 
     @njit(cache=True)
     def radau_advance(t_end, sc, fl, cnt, y, f, jac, LUr, pivr, LUc, pivc, y_old, Q, md, rtol, atol, max_step, newton_tol, jac_rate):
-        """Integrate in place to exactly t_end. Returns 0 on success, 1 on step-size underflow.
+        """Integrate in place to exactly t_end. Returns 0 on success, 1 on step-size underflow,
+        2 when the step budget (RADAU_MIN_MEAN_STEP, RADAU_SPARE_STEPS) is spent.
 
         The model is chosen by the type of ``md`` at compile time (model_rhs, model_jacobian,
         model_factor, model_solve below): the flexible model's tuple, or the gas cycle's
@@ -960,7 +976,10 @@ if numba is not None:
         f_cplx = np.empty(n, dtype=np.complex128)
         y_new = np.empty(n)
         err_v = np.empty(n)
+        budget = cnt[CN_NSTEP] + RADAU_SPARE_STEPS + (t_end - sc[SC_T]) / RADAU_MIN_MEAN_STEP
         while sc[SC_T] < t_end:
+            if cnt[CN_NSTEP] >= budget:
+                return 2
             t = sc[SC_T]
             min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
             h = min(sc[SC_H], max_step)

@@ -1043,7 +1043,7 @@ class Simulator:
             st.y_old, st.Q, md, it.rtol, it.atol, it.max_step, it.newton_tol, it.jac_rate,
         )
         if code != 0:
-            raise StepFailure(f"step size fell below the minimum at t = {st.t:.9g} s")
+            raise StepFailure(_compiled.radau_failure(code, st.t))
 
     # ------------------------------------------------------------------------------------
     def outputs(self, state: SimState, inputs: Inputs, t_in: float | None = None) -> np.ndarray:

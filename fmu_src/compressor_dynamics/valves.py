@@ -605,7 +605,7 @@ class GasCycleModel:
         code = _compiled.radau_advance(t_end, st.sc, st.fl, st.cnt, st.y, st.f, st.jac, st.lu_r, st.piv_r, st.lu_c,
                              st.piv_c, st.y_old, st.Q, gm, it.rtol, it.atol, it.max_step, it.newton_tol, it.jac_rate)
         if code != 0:
-            raise StepFailure(f"step size fell below the minimum at t = {st.t:.9g} s")
+            raise StepFailure(_compiled.radau_failure(code, st.t))
 
     def _volume_jump(self, y, v_from: float, v_to: float, volume_rate: float) -> None:
         """Take up, in place, the mismatch between the extrapolated volume at the end of the
