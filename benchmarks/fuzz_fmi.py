@@ -644,6 +644,7 @@ def _zygote(fmu: str, jobs_r, results_w, calls_per_seq: int, foreign: str | None
         warm.run([["instantiate", "good"], ["setup", "good"], ["enter"], ["exit"], ["step", "good"], ["free"]])
     except Violation:
         pass
+    os.write(results_w, b'{"ready": true}\n')
     rfile = os.fdopen(jobs_r, "r")
     for line in rfile:
         job = json.loads(line)
@@ -751,6 +752,15 @@ def fuzz(fmus: list, sequences: int, seed: int = 0, calls: int = 30, jobs: int =
             os.close(rw)
             workers.append({"fmu": f, "pid": pid, "jobs": os.fdopen(jw, "w"), "results": rr, "busy": False,
                             "buf": b""})
+    for w in workers:  # the zygotes load and warm up their FMU (numba may compile: no deadline)
+        while b"\n" not in w["buf"]:
+            chunk = os.read(w["results"], 4096)
+            if not chunk:
+                raise RuntimeError(f"fuzzer: the worker of {w['fmu']} died while loading it")
+            w["buf"] += chunk
+        line, w["buf"] = w["buf"].split(b"\n", 1)
+        assert json.loads(line) == {"ready": True}, line
+    t0 = time.monotonic()
     results, active = [], {}
     limit = max(1, jobs)
     queue = list(pending)
@@ -768,7 +778,7 @@ def fuzz(fmus: list, sequences: int, seed: int = 0, calls: int = 30, jobs: int =
             active[w["results"]] = w
         if not active:
             break
-        ready, _, _ = select.select(list(active), [], [], timeout * 2 + 120)
+        ready, _, _ = select.select(list(active), [], [], timeout + 300)
         if not ready:  # a zygote itself is stuck
             raise RuntimeError("fuzzer: no result from any worker")
         for fd in ready:
