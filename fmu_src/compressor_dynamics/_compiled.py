@@ -21,9 +21,8 @@ except ImportError:  # pragma: no cover - exercised where numba is missing
 
 
 # radau_advance gives up (returns 2) after RADAU_SPARE_STEPS + interval / RADAU_MIN_MEAN_STEP
-# accepted steps: a mean step below 0.1 us is outside every model here, and without a bound
-# a stiff parameter set (e.g. a very light reed) makes one doStep run for hours
-RADAU_MIN_MEAN_STEP, RADAU_SPARE_STEPS = 1e-7, 100_000
+# accepted steps (the same budget as stepping.Radau5's)
+from .stepping import RADAU_MIN_MEAN_STEP, RADAU_SPARE_STEPS  # noqa: E402
 
 
 def radau_failure(code: int, t: float) -> str:

@@ -85,6 +85,12 @@ _MIN_FACTOR = 0.2
 _MAX_FACTOR = 10.0
 
 
+# An advance gives up (StepFailure) after RADAU_SPARE_STEPS + interval / RADAU_MIN_MEAN_STEP
+# accepted steps: a mean step below 0.1 us is outside every model here, and without a bound a
+# stiff parameter set (e.g. a very light valve reed) makes one step run for hours.
+RADAU_MIN_MEAN_STEP, RADAU_SPARE_STEPS = 1e-7, 100_000
+
+
 class StepFailure(RuntimeError):
     """The integrator could not advance (step size underflow, non-finite right-hand side)."""
 
@@ -204,8 +210,14 @@ class Radau5:
             st.counters.njev += 1
             st.jac_current = True
         eye = np.eye(n)
+        budget = RADAU_SPARE_STEPS + (t_end - st.t) / RADAU_MIN_MEAN_STEP
+        taken = 0
         while st.t < t_end:
+            if taken >= budget:
+                raise StepFailure(f"the integrator's step budget ran out at t = {st.t:.9g} s (a mean step below "
+                                  f"{RADAU_MIN_MEAN_STEP:g} s: the parameters make the model too stiff to integrate)")
             self._step(st, t_end, fun, jac, eye)
+            taken += 1
         return st
 
     def _step(self, st, t_end, fun, jac, eye):
