@@ -420,3 +420,31 @@ def test_libcosim_reports_the_bad_step_and_carries_on(fmus):
     ref_oks, ref_rows = run(bad=False)  # the good value at the same time, no bad step
     assert ref_oks == [True] * 6
     assert rows == ref_rows[:5]  # the same values at the same times: the bad step left no trace
+
+
+def test_no_gascycle_parameter_makes_a_step_run_without_end(fmus):
+    """discharge.preload = 1e300 hung the first doStep (issue 17): now outside its range, refused
+    at initialization with its name; a very light reed (inside the range, 1e-5 kg) used to
+    run for more than a minute per 20 ms: the integrator's step budget discards the step."""
+    import time
+
+    inst = Instance(fmus["GasCycle"], logging_on=False)
+    inst.enter(**{"discharge.preload": 1e300})
+    assert _status(inst.fmu.exitInitializationMode) == 3
+    assert "discharge.preload must be <= 1000" in inst.error_text()
+    inst.set(**{"discharge.preload": 1000.0})
+    inst.fmu.exitInitializationMode()
+    inst.step(1e-3)  # (the valve stays shut; the step ends)
+    inst.fmu.freeInstance()
+    light = Instance(fmus["GasCycle"], logging_on=False)
+    light.init(**{"discharge.mass": 1e-5, "suction.mass": 1e-5})
+    start = time.monotonic()
+    status = 0
+    for _ in range(20):
+        status = _status(light.fmu.doStep, light.t, 1e-3)
+        if status:
+            break
+        light.t += 1e-3
+    assert status == 2 and "step budget ran out" in light.error_text()
+    assert time.monotonic() - start < 60
+    light.fmu.freeInstance()
