@@ -32,7 +32,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(REPO), str(REPO / "fmu_src")]
 
 from compressor_dynamics import gas, parameters, simulation  # noqa: E402
-from harness.build import build_one  # noqa: E402
+from compressor_dynamics_harness.build import build_one  # noqa: E402
 
 
 def _setup(model, omega, cycle):
@@ -78,7 +78,7 @@ def _instance(fmu, name):
 def _io(inst, in_vrs, out_vrs, io):
     """(set(values), get()) of fmi2SetReal/fmi2GetReal: fmpy's wrappers or preallocated arrays."""
     if io == "arrays":
-        from harness.run import RealIO
+        from compressor_dynamics_harness.run import RealIO
 
         i, o = RealIO(inst, in_vrs), RealIO(inst, out_vrs)
         return i.set, o.get
@@ -113,7 +113,7 @@ def bench_floor(n, h, io):
     """The importer's floor: the trivial ToyOscillator FMU (same facade base) driven the same
     way, fmi2SetReal(2 inputs) + fmi2DoStep + fmi2GetReal(48 values) -- what fmpy, pythonfmu
     and the facade cost with no physics to speak of."""
-    from harness.fmu_build import build_fmu
+    from compressor_dynamics_harness.fmu_build import build_fmu
 
     fmu = build_fmu(REPO / "fmu_src" / "ToyOscillator.py", Path(tempfile.mkdtemp(prefix="bench_toy_")), [], ["numpy"])
     inst, vr = _instance(fmu, "toy")

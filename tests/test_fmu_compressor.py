@@ -28,8 +28,8 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
         sys.path.insert(0, _p)
 from compressor_dynamics import gas, parameters, simulation  # noqa: E402
 from compressor_dynamics.flexible import Frame  # noqa: E402
-from harness.build import build_one, interface_markdown  # noqa: E402
-from harness.fmu_build import build_fmu  # noqa: E402
+from compressor_dynamics_harness.build import build_one, interface_markdown  # noqa: E402
+from compressor_dynamics_harness.fmu_build import build_fmu  # noqa: E402
 from _fmi import expect_failure  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
 from _fmi import Instance as _Instance  # noqa: E402
 
@@ -224,11 +224,11 @@ def test_interface_document_is_generated_from_the_fmu(fmu):
 def test_build_skips_unchanged_fmu_and_cli(fmu, capsys):
     mtime = fmu.stat().st_mtime_ns
     assert build_one("CompressorDynamics", fmu.parent) == fmu and fmu.stat().st_mtime_ns == mtime
-    from harness.cli import main
+    from compressor_dynamics_harness.cli import main
 
     assert main(["build", "-o", str(fmu.parent)]) == 0
     assert "up to date" in capsys.readouterr().out
-    run = subprocess.run([sys.executable, "-m", "harness", "build", "--help"], cwd=REPO,
+    run = subprocess.run([sys.executable, "-m", "compressor_dynamics_harness", "build", "--help"], cwd=REPO,
                          capture_output=True, text=True)
     assert run.returncode == 0 and "--force" in run.stdout
 
@@ -333,7 +333,7 @@ def test_table_source_and_initial_crank_angle(fmu):
     (400, {"pressure_source": "input", "solver.method": "periodic"}),
 ], ids=["radau", "periodic-input"])
 def test_libcosim_gives_the_same_outputs_as_fmpy(fmu, n, settings):
-    from harness.cosim_libcosim import run_with_libcosim
+    from compressor_dynamics_harness.cosim_libcosim import run_with_libcosim
 
     def pressure(t):
         return CYCLE.pressure(OMEGA * t)
@@ -414,9 +414,9 @@ def test_get_real_of_any_list_of_references(fmu):
 
 
 def test_the_harness_reader_into_rows_gives_what_get_gives(fmu):
-    """harness.run.RealIO.get_into (fmi2GetReal into a row of the caller's array, a lean
+    """compressor_dynamics_harness.run.RealIO.get_into (fmi2GetReal into a row of the caller's array, a lean
     master's storage: bench_speed) reads what get reads; row_views names what it needs."""
-    from harness.run import RealIO
+    from compressor_dynamics_harness.run import RealIO
 
     inst = Instance(fmu).enter(speed=OMEGA, pressure=2e5)
     inst.fmu.exitInitializationMode()

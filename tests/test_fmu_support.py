@@ -21,7 +21,7 @@ from fmpy.validation import validate_fmu
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-from harness.fmu_build import build_fmu, fmu_up_to_date  # noqa: E402
+from compressor_dynamics_harness.fmu_build import build_fmu, fmu_up_to_date  # noqa: E402
 from _fmi import Instance as _Instance  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
 from _fmi import expect_failure as _expect_failure  # noqa: E402
 
@@ -418,7 +418,7 @@ def test_fmu_up_to_date(toy_fmu, gain_script, gain_fmu, tmp_path):
 
 
 def test_libcosim_gives_same_outputs_as_fmpy(toy_fmu):
-    from harness.cosim_libcosim import run_with_libcosim
+    from compressor_dynamics_harness.cosim_libcosim import run_with_libcosim
 
     start = {"mass": 2.0, "damping": 0.3}
     lib = run_with_libcosim(toy_fmu, 0.01, 0.5, start, {"F": lambda t: 1.0 + t})

@@ -30,7 +30,7 @@ from fmpy.fmi1 import FMICallException
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
-from harness.build import PRODUCT_FMUS, build_all  # noqa: E402
+from compressor_dynamics_harness.build import PRODUCT_FMUS, build_all  # noqa: E402
 from _fmi import Instance  # noqa: E402
 
 NAMES = ("CompressorDynamics", "InductionMotor", "Suspension", "GasCycle")
