@@ -294,7 +294,7 @@ def _install_native_layer(fmu: Path) -> None:
     loaded by path: it ships in the FMU too); without a C compiler it says so and keeps it."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("_fmu_native_build", FMU_SUPPORT / "native" / "build.py")
+    spec = importlib.util.spec_from_file_location("_fmu_native_build", support_dir() / "native" / "build.py")
     native = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(native)
     native.install_native(fmu, log=lambda msg: print(msg, file=sys.stderr))
@@ -304,8 +304,9 @@ def _postprocess(src: Path, dst: Path, requirements: list[str], info: dict) -> N
     """The FMU pythonfmu built, completed: requirements, build info, model description
     stamps and the content GUID; written to ``dst`` atomically.
 
-    Every change to the built FMU's files happens here, in one pass over its entries
-    (issue 17's native layer swaps the files under ``binaries/`` at the marked place)."""
+    Every change to the built FMU's sources happens here, in one pass over its entries; the
+    native layer (:func:`_install_native_layer`) then replaces the files under ``binaries/``
+    and compiles this GUID into them."""
     import pythonfmu
 
     files = {}
@@ -315,9 +316,6 @@ def _postprocess(src: Path, dst: Path, requirements: list[str], info: dict) -> N
                 continue
             files[item.filename] = zin.read(item)
     files["resources/requirements.txt"] = "".join(f"{r}\n" for r in requirements).encode()
-    # -- binaries/: pythonfmu's generic C++ wrapper, as built. Issue 17's native layer swaps
-    #    files["binaries/<platform>/<model identifier>.<ext>"] here, before the GUID (which
-    #    covers every file) is computed below.
     # the build info does not enter the GUID (it holds digests of the same sources)
     info_bytes = json.dumps({**info, "pythonfmu": pythonfmu.__version__}, indent=1).encode()
     files["modelDescription.xml"] = _stamp_model_description(files["modelDescription.xml"], files)
@@ -334,14 +332,16 @@ def _postprocess(src: Path, dst: Path, requirements: list[str], info: dict) -> N
 
 def content_guid(model_description: bytes, files: dict) -> str:
     """The GUID of an FMU from its content: a uuid5 of the SHA-256 of the model description
-    without its GUID and generation time, and of every other file (name and bytes) except
-    the build info; identical sources give identical GUIDs."""
+    without its GUID and generation time, and of every shipped source (name and bytes: the
+    files but the build info and the binaries, which are built from those sources -- the
+    native layer's C sources ship in resources/ -- and carry the GUID themselves);
+    identical sources give identical GUIDs."""
     root = ET.fromstring(model_description)
     for attr in ("guid", "generationDateAndTime"):
         root.attrib.pop(attr, None)
     h = hashlib.sha256(ET.tostring(root, encoding="UTF-8"))
     for name in sorted(files):
-        if name not in ("modelDescription.xml", BUILD_INFO):
+        if name not in ("modelDescription.xml", BUILD_INFO) and not name.startswith("binaries/"):
             h.update(name.encode() + b"\0" + files[name] + b"\0")
     return "{" + str(uuid.uuid5(_GUID_NAMESPACE, h.hexdigest())) + "}"
 
