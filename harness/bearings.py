@@ -22,6 +22,8 @@ import numpy as np
 
 from compressor_dynamics import film, parameters
 
+from .results import atomic_write
+
 JOURNALS = ("primary", "secondary", "eccentric")
 LAWS = ("short", "finite")
 # the paper gives no diameters: D = 18 mm, L = 9 mm (its L/D 0.5) and mu = 2.85 mPa s are our
@@ -297,10 +299,7 @@ def write_params(res: dict, path) -> Path:
                     lines.append(f'"bearing.{b}.{kind}.{"xy"[i]}{"xy"[k]}" = {float(m[i][k])!r}')
         lines.append(f'"bearing.{b}.clearance" = {float(r["clearance_m"])!r}')
     text = "\n".join(lines) + "\n"
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-    return path
+    return atomic_write(path, text)
 
 
 def parse_load(text: str) -> tuple[str, float]:

@@ -388,7 +388,9 @@ def test_shipped_table_is_the_default_ideal_cycle():
     t = gas.CrankAngleTable.from_csv(gas.IDEAL_CYCLE_CSV)
     ref = CYC.to_table(360)
     assert np.array_equal(t.angles_deg, np.arange(361.0))
-    assert np.array_equal(t.pressures, ref.pressures)
+    # the file holds the cycle's own floats; numpy's power rounds the last bit differently
+    # between builds (numpy 2.4.6: 8 of the 361 entries 1 ulp from the shipped ones)
+    np.testing.assert_array_max_ulp(t.pressures, ref.pressures, maxulp=1)
     # within the 1° interpolation error of the cycle everywhere
     phi = np.linspace(0, 2 * math.pi, 20001)
     assert np.abs(t.pressure(phi) - CYC.pressure(phi)).max() < 0.005 * PD

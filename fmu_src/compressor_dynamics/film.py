@@ -234,6 +234,33 @@ def _couette_torque(eps, omega_j, omega_s, R, L, c, mu):
 _couette_torque = _jit(_couette_torque)
 
 
+def _squeeze(ex, ey, vx, vy, omega_j, omega_s, c):
+    """(eps_raw, eps, cos phi, sin phi, w_r, w_t): the displacement in polar form
+    (:func:`_polar`) and the squeeze velocity w = v - omega_bar z x e seen in the frame rotating
+    at omega_bar = (omega_j + omega_s)/2, along (w_r) and across (w_t) the displacement
+    (bearings.md §2)."""
+    eps_raw, eps, cp, sp = _polar(ex, ey, c)
+    wb = 0.5 * (omega_j + omega_s)
+    wx = vx + wb * ey
+    wy = vy - wb * ex
+    return eps_raw, eps, cp, sp, wx * cp + wy * sp, -wx * sp + wy * cp
+
+
+_squeeze = _jit(_squeeze)
+
+
+def _contract(fr, ft, cp, sp, eps_raw, eps, omega_j, omega_s, R, L, c, mu, p_max):
+    """The laws' common result (fx, fy, tj, ts, h_min, p_max) from the film force's polar
+    components: Couette torque plus the pressure part -(e/2) F_t, h_min = c (1 - eps_raw)
+    (bearings.md §5)."""
+    tc = _couette_torque(eps, omega_j, omega_s, R, L, c, mu)
+    tp = -0.5 * (eps * c) * ft
+    return fr * cp - ft * sp, fr * sp + ft * cp, tc + tp, -tc + tp, c * (1.0 - eps_raw), p_max
+
+
+_contract = _jit(_contract)
+
+
 def film_short(ex, ey, vx, vy, omega_j, omega_s, R, L, c, mu):
     """Short (Ocvirk) bearing with dynamic Gumbel cavitation (bearings.md §2, §5).
 
@@ -241,14 +268,7 @@ def film_short(ex, ey, vx, vy, omega_j, omega_s, R, L, c, mu):
     the friction torques -(e/2) F_t and the peak pressure are closed forms.
     Returns (fx, fy, tj, ts, h_min, p_max).
     """
-    eps_raw, eps, cp, sp = _polar(ex, ey, c)
-    e = eps * c
-    wb = 0.5 * (omega_j + omega_s)
-    # squeeze velocity in the frame rotating at omega_bar: w = v - omega_bar z x e
-    wx = vx + wb * ey
-    wy = vy - wb * ex
-    wr = wx * cp + wy * sp
-    wt = -wx * sp + wy * cp
+    eps_raw, eps, cp, sp, wr, wt = _squeeze(ex, ey, vx, vy, omega_j, omega_s, c)
     scale = mu * R * L * L * L / (c * c * c)
     fr = 0.0
     ft = 0.0
@@ -259,13 +279,7 @@ def film_short(ex, ey, vx, vy, omega_j, omega_s, R, L, c, mu):
         fr = -scale * (wr * ia + wt * ib)
         ft = -scale * (wr * ib + wt * ic)
         p_max = 1.5 * mu * L * L / (c * c * c) * _peak_between(eps, wr, wt, g1, g2)
-    fx = fr * cp - ft * sp
-    fy = fr * sp + ft * cp
-    tc = _couette_torque(eps, omega_j, omega_s, R, L, c, mu)
-    tp = -0.5 * e * ft
-    tj = tc + tp
-    ts = -tc + tp
-    return fx, fy, tj, ts, c * (1.0 - eps_raw), p_max
+    return _contract(fr, ft, cp, sp, eps_raw, eps, omega_j, omega_s, R, L, c, mu, p_max)
 
 
 film_short = _jit(film_short)
@@ -275,12 +289,7 @@ def short_dissipation(ex, ey, vx, vy, omega_j, omega_s, R, L, c, mu):
     """The short film's dissipation [W] from its parts: Couette mu R^3 L (dw)^2 int dtheta/h plus
     squeeze mu R L^3/c^3 int_+ (w . n)^2 / (1 - eps cos psi)^3 (bearings.md eq. 5.5): the film
     power of :func:`film_short` must equal it."""
-    eps_raw, eps, cp, sp = _polar(ex, ey, c)
-    wb = 0.5 * (omega_j + omega_s)
-    wx = vx + wb * ey
-    wy = vy - wb * ex
-    wr = wx * cp + wy * sp
-    wt = -wx * sp + wy * cp
+    eps_raw, eps, cp, sp, wr, wt = _squeeze(ex, ey, vx, vy, omega_j, omega_s, c)
     dw = omega_j - omega_s
     pc = mu * R**3 * L * dw * dw * 2.0 * math.pi / (c * math.sqrt(1.0 - eps * eps))
     if wr == 0.0 and wt == 0.0:
@@ -429,13 +438,7 @@ def film_finite(ex, ey, vx, vy, omega_j, omega_s, R, L, c, mu, table):
     """
     if abs(table[1] - 0.5 * L / R) > 1e-8:
         raise ValueError("film_finite: the impedance table is not that of this bearing's L/D")
-    eps_raw, eps, cp, sp = _polar(ex, ey, c)
-    e = eps * c
-    wb = 0.5 * (omega_j + omega_s)
-    wx = vx + wb * ey
-    wy = vy - wb * ex
-    wr = wx * cp + wy * sp
-    wt = -wx * sp + wy * cp
+    eps_raw, eps, cp, sp, wr, wt = _squeeze(ex, ey, vx, vy, omega_j, omega_s, c)
     fr = 0.0
     ft = 0.0
     p_max = 0.0
@@ -451,11 +454,7 @@ def film_finite(ex, ey, vx, vy, omega_j, omega_s, R, L, c, mu, table):
         p_max = 1.5 * mu * L * L / (c * c * c) * _peak_between(eps, wr, wt, g1, g2) * gp
         if p_max < 0.0:
             p_max = 0.0
-    fx = fr * cp - ft * sp
-    fy = fr * sp + ft * cp
-    tc = _couette_torque(eps, omega_j, omega_s, R, L, c, mu)
-    tp = -0.5 * e * ft
-    return fx, fy, tc + tp, -tc + tp, c * (1.0 - eps_raw), p_max
+    return _contract(fr, ft, cp, sp, eps_raw, eps, omega_j, omega_s, R, L, c, mu, p_max)
 
 
 film_finite = _jit(film_finite)

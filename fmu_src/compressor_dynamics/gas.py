@@ -22,13 +22,12 @@ from __future__ import annotations
 
 import bisect
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from . import kinematics
+from ._files import atomic_write_text
 from .parameters import CompressorParams
 
 __all__ = [
@@ -543,17 +542,7 @@ class CrankAngleTable(PressureSource):
         path = Path(path)
         body = "".join(f"{_fmt(a)},{_fmt(p)}\n" for a, p in zip(self.angles_deg.tolist(), self.pressures.tolist()))
         text = ",".join(CSV_HEADER) + "\n" + body
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-                fh.write(text)
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+        atomic_write_text(path, text)
 
 
 def _fmt(v: float) -> str:

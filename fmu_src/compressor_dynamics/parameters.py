@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._files import atomic_write_text
+
 try:  # Python >= 3.11
     import tomllib as _toml
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
@@ -708,6 +710,4 @@ def save(params: CompressorParams, path) -> None:
         text = "".join(f'"{k}" = {json.dumps(v) if isinstance(v, str) else repr(v)}\n' for k, v in flat.items())
     else:
         raise ValueError(f"{path}: parameter files must end in .json or .toml")
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    atomic_write_text(path, text)

@@ -36,6 +36,8 @@ import os
 
 import numpy as np
 
+from ._files import atomic_write_text
+
 try:
     from numba import njit
 except ImportError:  # pragma: no cover
@@ -262,24 +264,8 @@ def packaged_path(l_over_d):
 def save_table(table, path):
     """Write the table as text (full precision), atomically: a temporary file in the same
     folder renamed over the target, so concurrent writers and readers never see half a file."""
-    import tempfile
-
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".csv", dir=folder)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(f"# compressor_dynamics impedance table (reynolds.py layout v{int(TABLE_VERSION)}): header then values\n")
-            for v in table:
-                fh.write(repr(float(v)) + "\n")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    atomic_write_text(path, f"# compressor_dynamics impedance table (reynolds.py layout v{int(TABLE_VERSION)}): "
+                      "header then values\n" + "".join(repr(float(v)) + "\n" for v in table))
 
 
 def load_table(path):

@@ -1385,16 +1385,10 @@ def _load_orbit(key: str):
 def _save_orbit(key: str, orbit) -> None:
     """Store a film orbit's (Y, Z) atomically (a failure to write only costs the next run the
     orbit's computation: logged, never raised)."""
-    import os
-    import tempfile
+    from ._files import atomic_write
 
-    path = _orbit_path(key)
     try:
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), suffix=".tmp.npz")
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, Y=orbit.Y, Z=orbit.Z)
-        os.replace(tmp, path)
+        atomic_write(_orbit_path(key), lambda fh: np.savez(fh, Y=orbit.Y, Z=orbit.Z))
     except OSError as exc:
         _log.info("periodic solver: the orbit is not stored (%s)", exc)
 
