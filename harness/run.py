@@ -312,7 +312,7 @@ def run_model(fmu: Path, model: str, values: dict, *, drive: str = "speed",
             writer.writerow(csv_header())
 
         # one % format per row (the csv writer's bytes: same digits, \r\n): about half the cost of
-        # formatting each of the ~50 values on its own (docs/performance.md item 17)
+        # formatting each of the ~50 values on its own (docs/performance.md item 18)
         line = "%.9g,%.6f," + ",".join(["%.9g"] * len(OUTPUT_NAMES)) + "\r\n"
 
         def record(t, row):
