@@ -5,6 +5,7 @@
   failing call raising :class:`RunError` with the FMU's own message;
 * :class:`RealIO` -- per-step fmi2GetReal / fmi2SetReal of a fixed list of Real
   variables through preallocated arrays;
+* :func:`fmi2_callbacks` -- the callbacks of an instance, its logger fed formatted messages;
 * :func:`quiet_stderr` -- hold back what the FMU echoes on stderr;
 * :func:`library_params` -- the library's ``CompressorParams`` of CompressorDynamics start
   values (the FMU's parameter names, :data:`LIB_TO_FMI`).
@@ -15,7 +16,9 @@ from __future__ import annotations
 
 import contextlib
 import io
+import itertools
 import re
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +31,49 @@ LIB_TO_FMI = {"speed": "nominal_speed"}
 
 class RunError(Exception):
     """A run could not be done; the message is one line for the user."""
+
+
+_LOG_TARGETS: dict = {}  # componentEnvironment -> weak reference to the logging function
+_ENVS = itertools.count(1)
+_DISPATCH = []  # the one C logger (fmi2CallbackLoggerTYPE), made at first use
+
+
+def _dispatch_log(env, instance, status, category, message):
+    ref = _LOG_TARGETS.get(env or 0)
+    log = ref() if ref is not None else None
+    if log is not None:
+        log(env, instance, status, category, message)
+
+
+def fmi2_callbacks(log):
+    """The fmi2CallbackFunctions of an instance whose messages go to ``log(env, instance,
+    status, category, message)``, the message formatted.
+
+    An FMU hands its messages to the logger as printf format and arguments (ours log
+    ``"%s", text``: a ``%`` in a value is data), which a Python callback cannot read; fmpy's
+    native logger proxy formats them and calls one process-wide logger, which finds ``log``
+    by the callbacks' componentEnvironment. ``log`` is held weakly (a bound method lives as
+    long as its object); keep the returned structure alive as long as the instance."""
+    from ctypes import byref
+
+    from fmpy import calloc, free
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+    from fmpy.logging import addLoggerProxy
+
+    if not _DISPATCH:
+        _DISPATCH.append(fmi2CallbackLoggerTYPE(_dispatch_log))
+    env = next(_ENVS)
+    forget = lambda _ref, env=env: _LOG_TARGETS.pop(env, None)  # noqa: E731
+    _LOG_TARGETS[env] = (weakref.WeakMethod(log, forget) if hasattr(log, "__self__")
+                         else weakref.ref(log, forget))
+    cb = fmi2CallbackFunctions()
+    cb.logger = _DISPATCH[0]
+    cb.componentEnvironment = env
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    addLoggerProxy(byref(cb))
+    return cb
 
 
 def library_params(values: dict):
@@ -47,9 +93,8 @@ class FmuInstance:
     _extracted: dict = {}
 
     def __init__(self, fmu: Path, name: str = "compressor"):
-        from fmpy import calloc, extract, free, read_model_description
-        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
 
         fmu = Path(fmu).resolve()
         self.md = read_model_description(str(fmu))
@@ -59,10 +104,7 @@ class FmuInstance:
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.types = {v.name: v.type for v in self.md.modelVariables}
         self.messages: list[tuple[int, str]] = []
-        self._cb = fmi2CallbackFunctions()  # must outlive the instance
-        self._cb.logger = fmi2CallbackLoggerTYPE(self._log)
-        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._cb = fmi2_callbacks(self._log)  # must outlive the instance
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._extracted[key],
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         self._call("fmi2Instantiate", self.fmu.instantiate, loggingOn=True, callbacks=self._cb)

@@ -5,33 +5,17 @@ or a facade script (the FMU would use that copy).
 """
 from __future__ import annotations
 
-import itertools
-import weakref
-from ctypes import byref
 from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import calloc, extract, free, read_model_description
+from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-from fmpy.logging import addLoggerProxy
+from fmpy.fmi2 import FMU2Slave
+
+from compressor_dynamics_harness.fmu import fmi2_callbacks
 
 NON_OK = (2, 3, 4)  # discard, error, fatal: every non-ok status pythonfmu can return
-
-
-_BY_ENV: "weakref.WeakValueDictionary[int, Instance]" = weakref.WeakValueDictionary()
-_ENVS = itertools.count(1)
-
-
-def _log_to_instance(env, instance, status, category, message):
-    target = _BY_ENV.get(env or 0)
-    if target is not None:
-        target._log(env, instance, status, category, message)
-
-
-_dispatch_log = fmi2CallbackLoggerTYPE(_log_to_instance)
 
 
 class Instance:
@@ -57,16 +41,7 @@ class Instance:
         self.out_vrs = [self.vr[n] for n in self.output_names] if all(
             n in self.vr for n in self.output_names) else []
         self.messages: list = [] if messages is None else messages
-        self._cb = fmi2CallbackFunctions()  # must outlive the instance
-        # fmpy's native proxy formats the variadic message (the FMU logs "%s", text) and
-        # calls one process-wide Python logger: it finds the instance by componentEnvironment
-        self._env = next(_ENVS)
-        _BY_ENV[self._env] = self
-        self._cb.logger = _dispatch_log
-        self._cb.componentEnvironment = self._env
-        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(self._cb))
+        self._cb = fmi2_callbacks(self._log)  # must outlive the instance (formatted messages)
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._extracted[fmu],
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate(loggingOn=logging_on, callbacks=self._cb)

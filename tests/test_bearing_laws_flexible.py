@@ -377,7 +377,8 @@ def test_the_fmu_takes_the_laws_as_string_parameters(fmu):
     names = simulation.OUTPUT_NAMES
     Instance.output_names = names
     values = {f"bearing.{b}.law": "short" for b in JOURNALS}
-    inst = Instance(fmu, name="films").init(pressure_source="cycle", **values)
+    # the library's Simulator defaults to the adaptive Radau; the FMU's solver.method to auto
+    inst = Instance(fmu, name="films").init(pressure_source="cycle", **{"solver.method": "radau"}, **values)
     try:
         for _ in range(20):
             inst.step(1e-4)

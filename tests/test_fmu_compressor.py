@@ -545,7 +545,7 @@ def test_out_of_range_input_discards_the_step(fmu, clean_run, name, bad, message
     inst = Instance(fmu).init(model=model)
     if model == "pinned":  # only the message and the rollback matter here
         inst.set(**{name: bad})
-        assert expect_failure(inst.fmu.doStep, 0.0, H) == 3  # fmi2Error: not in step mode (fmu_support.native)
+        assert expect_failure(inst.fmu.doStep, 0.0, H) == 2  # fmi2Discard: the input is refused, the step not taken
         assert message in inst.error_text()
         inst.close()
         return

@@ -164,15 +164,17 @@ def _terminated(inst) -> bool:
     return bool(v.value)
 
 
-@pytest.mark.parametrize("name, var, nonfinite, out_of_range, good", [
-    ("InductionMotor", "load_torque", float("nan"), 1000.0, 0.5),
-    ("CompressorDynamics", "speed", float("-inf"), -5.0, 340.0),
-    ("GasCycle", "cylinder.volume", float("inf"), -1e-6, 1.1e-5),
-    ("Suspension", "block.force.x", float("nan"), None, 1.0),
+@pytest.mark.parametrize("name, var, nonfinite, out_of_range, good, setting", [
+    ("InductionMotor", "load_torque", float("nan"), 1000.0, 0.5, {}),
+    ("CompressorDynamics", "speed", float("-inf"), -5.0, 340.0, {}),
+    # the volume inputs drive the cycle only with volume_source = input (the default moves its own crank)
+    ("GasCycle", "cylinder.volume", float("inf"), -1e-6, 1.1e-5, {"volume_source": "input"}),
+    ("Suspension", "block.force.x", float("nan"), None, 1.0, {}),
 ])
-def test_bad_value_is_refused_state_intact_and_the_instance_goes_on(fmus, name, var, nonfinite, out_of_range, good):
+def test_bad_value_is_refused_state_intact_and_the_instance_goes_on(fmus, name, var, nonfinite, out_of_range, good,
+                                                                    setting):
     inst = Instance(fmus[name], logging_on=False)
-    inst.init()
+    inst.init(**setting)
     for _ in range(3):
         inst.step()
     outs = [u.variable.valueReference for u in inst.md.outputs]
@@ -437,7 +439,7 @@ def test_no_gascycle_parameter_makes_a_step_run_without_end(fmus):
     inst.step(1e-3)  # (the valve stays shut; the step ends)
     inst.fmu.freeInstance()
     light = Instance(fmus["GasCycle"], logging_on=False)
-    light.init(**{"discharge.mass": 1e-5, "suction.mass": 1e-5})
+    light.init(**{"discharge.mass": 1e-5, "suction.mass": 1e-5, "volume_source": "input"})  # the piston held
     start = time.monotonic()
     status = 0
     for _ in range(20):

@@ -25,6 +25,7 @@ for _p in (str(REPO), str(REPO / "fmu_src")):
         sys.path.insert(0, _p)
 from compressor_dynamics import suspension as sus  # noqa: E402
 from compressor_dynamics.stepping import Radau5  # noqa: E402
+from compressor_dynamics_harness.build import REQUIREMENTS  # noqa: E402
 from _fmi import Instance as _Instance  # noqa: E402  (tests/_fmi.py: the shared fmpy driver)
 
 P = sus.suspension_preset("hermetic")
@@ -235,7 +236,7 @@ def test_fmu_validates_with_units_and_descriptions(fmu):
     assert validate_fmu(str(fmu)) == []
     with zipfile.ZipFile(fmu) as z:
         root = ET.fromstring(z.read("modelDescription.xml"))
-        assert z.read("resources/requirements.txt").decode() == "numpy\nscipy\n"
+        assert z.read("resources/requirements.txt").decode() == "".join(f"{r}\n" for r in REQUIREMENTS)
     svs = {sv.get("name"): sv for sv in root.find("ModelVariables")}
     for name, sv in svs.items():
         assert sv.get("description"), name
