@@ -66,8 +66,9 @@ def summarize(outputs: np.ndarray, model: str, clearances: dict | None = None, l
             if e.max() > 1.0 and law == "linear":
                 s["warnings"].append(
                     f"{b}: eccentricity ratio reaches {e.max():.3f} > 1 -- the linear bearing law lets the "
-                    "journal pass the bearing wall; loads stay meaningful, orbits do not; the journals' "
-                    "hydrodynamic laws keep them inside: bearing.<name>.law = finite, or run --bearings finite"
+                    "journal pass the bearing wall; loads stay meaningful, orbits do not"
+                    + ("; a hydrodynamic law keeps it inside (bearing.<name>.law = finite, or run --bearings "
+                       "finite)" if b in JOURNALS else " (the piston supports have no film law yet)")
                 )
             elif e.max() > 0.95 and b in JOURNALS:
                 h = float(outputs[:, OUT[f"bearing.{b}.min_film"]].min() * 1e6)
