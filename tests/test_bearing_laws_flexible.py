@@ -311,14 +311,38 @@ def test_periodic_solver_with_the_finite_law_runs_on_its_grid():
     sim = Simulator(p, pressure=gas.IdealCycle(p), solver="periodic")
     inp = Inputs(speed=p.speed)
     st, _ = sim.trajectory(sim.initial_state(inp), [0.1], inp)
-    start = sim.periodic_solver._fallbacks  # (the start transient's grid steps too far from the orbit: Radau, logged)
-    assert start < 20
+    # (the start transient's grid steps too far from the orbit for its tabulated Newton matrices:
+    # Newton with matrices built at them, on the grid; they once went to the adaptive Radau)
+    assert sim.periodic_solver._fallbacks == 0
     st, out = sim.trajectory(st, np.linspace(0.11, 0.3, 20), inp)
     c = st.stepper.counters
     assert c["radau"] is None and c["linear"] and c["grid_steps"] > 900
-    assert sim.periodic_solver._fallbacks == start
+    assert sim.periodic_solver._fallbacks == 0
     for b in JOURNALS:
         assert out[:, OUT[f"bearing.{b}.eccentricity_ratio"]].max() < 0.95
+
+
+@needs_numba
+def test_the_start_transient_of_the_finite_law_on_the_grid_is_the_exact_one():
+    """The first three revolutions from the quasi-static start with the finite law, at the grid
+    points (where Radau IIA is of order 5): the grid steps whose tabulated Newton fails take
+    Newton matrices built at the step (kernels.periodic_grid._fresh_newton), and the transient
+    is the adaptive Radau's at rtol 1e-9 to the accuracy of the orbit itself."""
+    p = with_law("finite")
+    inp = Inputs(speed=p.speed)
+    sim = Simulator(p, pressure=gas.IdealCycle(p), solver="periodic")
+    orb = sim.orbit(p.speed)
+    T = 2 * math.pi / p.speed
+    times = np.concatenate([r * T + orb.phi[:-1] / p.speed for r in range(3)])
+    times = times[times > 0]
+    _, got = sim.trajectory(sim.initial_state(inp), times, inp)
+    exact = Simulator(p, pressure=gas.IdealCycle(p), rtol=1e-9, backend="numba")
+    _, want = exact.trajectory(exact.initial_state(inp), times, inp)
+    assert sim.periodic_solver._fallbacks == 0
+    forces = slice(OUT["bearing.primary.force.x"], OUT["pin.force.z"] + 1)
+    err = np.max(np.abs(got[:, forces] - want[:, forces]), axis=1) / np.max(np.abs(want[:, :3]))
+    assert err[:orb.n].max() < 1e-3  # the first revolution, the fresh Newton's: measured 4.3e-4
+    assert err.max() < 1e-3  # measured 4.4e-4, the orbit's own error at its grid points
 
 
 @needs_numba
@@ -403,8 +427,9 @@ def test_the_fmu_takes_the_laws_as_string_parameters(fmu):
 @needs_numba
 def test_a_film_orbit_is_stored_and_checked_before_it_is_taken(tmp_path, caplog):
     """The film orbit's disk cache (derivation §6.8): a second simulator of the same model takes
-    the stored orbit after its Newton confirms it (one iteration, tables at it); another model's
-    key differs; a stored orbit that is not the model's is refused and the orbit computed anew."""
+    the stored orbit and its Newton matrices after its Newton confirms it (one iteration);
+    stored matrices of another grid are rebuilt at the orbit; another model's key differs; a
+    stored orbit that is not the model's is refused and the orbit computed anew."""
     p = with_law("finite")
     cyc = gas.IdealCycle(p)
     first = Simulator(p, pressure=cyc, solver="periodic")
@@ -414,14 +439,20 @@ def test_a_film_orbit_is_stored_and_checked_before_it_is_taken(tmp_path, caplog)
     b = second.orbit(p.speed)
     assert b.tables == 1 and b.iterations <= 2
     assert np.max(np.abs(b.Y[:, FIDX] - a.Y[:, FIDX]) / b._scale) < 1.0
+    assert np.array_equal(b.Minv, a.Minv) and np.array_equal(b.S, a.S)  # (the matrices stored, not rebuilt)
+    (path,) = tmp_path.glob("orbit-*.npz")
+    np.savez(path, Y=a.Y, Z=a.Z, Minv=a.Minv[:, :-1])  # matrices of another shape: rebuilt at the orbit
+    c = Simulator(p, pressure=cyc, solver="periodic").orbit(p.speed)
+    assert c.tables == 1 and c.iterations <= 2 and not np.array_equal(c.Minv, a.Minv)
+    # (the Jacobians at the orbit, not at the cold run's last iterate: close, measured 3e-6)
+    assert np.max(np.abs(c.Minv - a.Minv)) < 1e-4 * np.max(np.abs(a.Minv))
     md = first._model_data(Inputs(speed=p.speed), 0.0)
     other = Simulator(p.replace(**{"bearing.primary.viscosity": 3e-3}), pressure=cyc, solver="periodic")
     assert other.periodic_solver._orbit_key(other._model_data(Inputs(speed=p.speed), 0.0), p.speed, cyc) != first.periodic_solver._orbit_key(md, p.speed, cyc)
     # a wrong orbit under this model's key: refused by its Newton, the orbit computed again
-    (path,) = tmp_path.glob("orbit-*.npz")
     Y, Z = a.Y.copy(), a.Z.copy()
     Y[:, FIDX] += 50 * a._scale  # 50 tolerance units off everywhere
-    np.savez(path, Y=Y, Z=Z)
+    np.savez(path, Y=Y, Z=Z, Minv=a.Minv)
     with caplog.at_level("INFO", logger="compressor_dynamics.simulation"):
         c = Simulator(p, pressure=cyc, solver="periodic").orbit(p.speed)
     assert "stored orbit" in caplog.text and "not taken" in caplog.text

@@ -285,10 +285,13 @@ class PeriodicOrbit:
         phi_s = phi_k[:, None] + self.dphi[:, None] * C_RADAU[None, :]  # (N, 3) stage angles
         self.phi_stage = phi_s
         if start is not None:
-            Y0, Z0 = (np.array(a, dtype=float) for a in start)
+            Y0, Z0, *tables = (np.array(a, dtype=float) for a in start)
             if Y0.shape != (N + 1, 2 * NQ) or Z0.shape != (N, 3, NF):
                 raise OrbitDidNotConverge("the stored orbit has another grid")
-            self._tabulate(params, atol, Y0)
+            if tables and tables[0].shape == (N, 3 * NF, 3 * NF) and np.all(np.isfinite(tables[0])):
+                self._set_tables(np.ascontiguousarray(tables[0]))  # (the Newton matrices stored with it)
+            else:
+                self._tabulate(params, atol, Y0)
             self.iterations, first = self._solve_orbit(params, tol, 4, Y0, np.ascontiguousarray(Z0), first=True)
             if not first < 10 * tol:
                 raise OrbitDidNotConverge(f"the stored orbit is {first:.3g} atol units off")
@@ -338,9 +341,13 @@ class PeriodicOrbit:
 
     def _tabulate(self, params, atol, states):
         """Newton matrices M_k⁻¹, S_k and R_k from the Jacobians at ``states`` (None: the rigid ones)."""
+        self._set_tables(_newton_inverse(_stage_jacobians(params, self.md, self.omega, atol, self.phi, self.phi_stage,
+                                                          states), self.h))
+
+    def _set_tables(self, Minv):
+        """The Newton matrices' inverses M_k⁻¹ (N, 3NF, 3NF) and the S_k and R_k they give."""
         N = self.n
-        self.Minv = _newton_inverse(_stage_jacobians(params, self.md, self.omega, atol, self.phi, self.phi_stage, states),
-                                    self.h)
+        self.Minv = Minv
         S = self.Minv @ np.tile(np.eye(NF), (3, 1))  # (N, 3NF, NF): stage values of e per e_k
         self.S = np.ascontiguousarray(S.reshape(N, 3, NF, NF))
         self.R = np.ascontiguousarray(self.S[:, 2])

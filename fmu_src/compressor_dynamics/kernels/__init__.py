@@ -46,6 +46,7 @@ def available() -> bool:
     return numba is not None
 
 
+
 CACHE_PATH = None
 if numba is not None:
     from . import cache as _cache
@@ -62,7 +63,7 @@ if numba is not None:
     from .jacobian import hybrid_jacobian  # noqa: F401
     from .mechanism import evaluate, evaluate_at, flex_rhs, frame_now  # noqa: F401
     from .mechanism_outputs import flex_outputs, flex_outputs_rhs  # noqa: F401
-    from .periodic_grid import (grid_newton_step, grid_residuals, newton_inverses, orbit_newton_update,  # noqa: F401
+    from .periodic_grid import (grid_residuals, newton_inverses, orbit_newton_update,  # noqa: F401
                                 periodic_advance, periodic_advance_out, periodic_trajectory, rigid_jacobians)
     from .radau import radau_advance  # noqa: F401
     from .sources import source_pressure, source_pressures  # noqa: F401

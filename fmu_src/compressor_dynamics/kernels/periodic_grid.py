@@ -60,11 +60,9 @@ def _newton_update(Minv, G, Z, scale):
 
 
 @njit(cache=True)
-def grid_newton_step(k, rev, e, Z, theta, tab, md, scale, tol, max_iter):
-    """Solve grid step k's stage equations for Z in place (Newton with the tabulated M_k⁻¹),
-    from the predictor Z̄_k + (S_k - 1) e. Returns (iterations or -1 if not converged,
-    size of the first correction in atol units: the predictor's, i.e. linearisation's, error)."""
-    phi, Y, Zbar, S, Minv, h, phi_stage, fidx, a_radau, lag, omega = tab
+def _predictor(k, e, Z, tab):
+    """Z = Z̄_k + (S_k - 1) e: grid step k's stage values from the orbit's, linearised."""
+    Zbar, S, fidx = tab[2], tab[3], tab[7]
     nf = fidx.shape[0]
     for i in range(3):
         for j in range(nf):
@@ -72,6 +70,16 @@ def grid_newton_step(k, rev, e, Z, theta, tab, md, scale, tol, max_iter):
             for m in range(nf):
                 acc += S[k, i, j, m] * e[m]
             Z[i, j] = acc
+
+
+@njit(cache=True)
+def _grid_newton(k, e, Z, theta, tab, md, Mk, scale, tol, max_iter, give_up):
+    """Solve grid step k's stage equations for Z in place, from Z, with the Newton matrix
+    inverse Mk. Returns (iterations, converged, size of the first correction in atol units:
+    the start's error). Not converged: after ``max_iter`` iterations, at a correction that is
+    not finite, or from the second iteration on as soon as the contraction exceeds ``give_up``."""
+    phi, Y, Zbar, S, Minv, h, phi_stage, fidx, a_radau, lag, omega = tab
+    nf = fidx.shape[0]
     F = np.empty((3, nf))
     G = np.empty(3 * nf)
     ys = np.empty(2 * NQ)
@@ -80,9 +88,9 @@ def grid_newton_step(k, rev, e, Z, theta, tab, md, scale, tol, max_iter):
     prev = 0.0
     for it in range(max_iter):
         _grid_stage_residual_at(k, Y[k], e, Z, tab, md, F, G, ys, fs)
-        corr = _newton_update(Minv[k], G, Z, scale)
+        corr = _newton_update(Mk, G, Z, scale)
         if not math.isfinite(corr):
-            return -1, first
+            return it + 1, False, first
         # converged when the correction, or from the second iteration on the error it
         # leaves, θ/(1 - θ) c_k with θ = c_k / c_(k-1) (Hairer & Wanner IV.8), is below tol
         if it == 0:
@@ -92,9 +100,75 @@ def grid_newton_step(k, rev, e, Z, theta, tab, md, scale, tol, max_iter):
             th = corr / prev if prev > 0.0 else 0.0
             theta[0] = th
         if corr < tol or (th < 0.5 and th / (1.0 - th) * corr < tol):
-            return it + 1, first
+            return it + 1, True, first
+        if it > 0 and th > give_up:
+            return it + 1, False, first
         prev = corr
-    return -1, first
+    return max_iter, False, first
+
+
+FRESH_NEWTON_MATRICES = 4
+"""Newton matrices :func:`_fresh_newton` builds at most for one grid step."""
+FRESH_REBUILD = 0.2
+"""The contraction above which :func:`_fresh_newton` builds its matrix anew."""
+FRESH_GIVE_UP = 0.5
+"""In the fresh mode: the contraction at which the tabulated matrices are given up for a step."""
+FRESH_JACOBIAN_RHS = 24
+"""Right-hand-side evaluations of one such matrix (three Jacobians: f, the model's matrices and
+six differenced angle columns each), for the counters."""
+
+
+@njit(cache=True)
+def _fresh_newton(k, e, Z, tab, md, scale, tol, max_iter):
+    """Grid step k's stage equations solved where Newton with the tabulated M_k⁻¹ failed (a
+    deviation from the orbit large enough that the Jacobians there are not the orbit's: a
+    film's stiffness grows steeply with the eccentricity), by Newton's method itself: the
+    stage equations' Jacobian I - h_k (A ⊗ I) diag(J_1, J_2, J_3) is exact with each J_i at
+    stage i's state (the stages' right-hand sides are separate). Built from the predictor,
+    and anew at the current stage values whenever Newton contracts by less than
+    FRESH_REBUILD, at most FRESH_NEWTON_MATRICES times (derivation §6.9). Returns
+    (right-hand-side evaluations, converged)."""
+    phi, Y, Zbar, S, Minv, h, phi_stage, fidx, a_radau, lag, omega = tab
+    nf = fidx.shape[0]
+    n = Y.shape[1]
+    _predictor(k, e, Z, tab)
+    ys = np.empty((3, n))
+    T = np.empty(3)
+    atol = np.full(n, 1.0)  # (the differenced columns' step sizes; only the free ones are kept)
+    for j in range(nf):
+        atol[fidx[j]] = scale[j]
+    Jg = np.zeros((4, nf, nf))  # (Jg[3]: the interpolation's right end, weight 0)
+    kk = np.zeros((1, 3), dtype=np.int64)
+    for i in range(3):
+        kk[0, i] = i
+    w = np.zeros((1, 3))
+    hk = np.empty(1)
+    hk[0] = h[k]
+    Mk = np.empty((1, 3 * nf, 3 * nf))
+    th = np.zeros(1)
+    rhs = 0
+    for _ in range(FRESH_NEWTON_MATRICES):
+        for i in range(3):
+            for j in range(n):
+                ys[i, j] = Y[k, j]
+            for j in range(nf):
+                ys[i, fidx[j]] += e[j] + Z[i, j]
+            ys[i, I_PHI] = phi_stage[k, i]
+            ys[i, NQ + I_PHI] = omega
+            T[i] = phi_stage[k, i] / omega
+        rigid_jacobians(ys, T, md, atol, fidx, Jg)
+        rhs += FRESH_JACOBIAN_RHS
+        if not np.all(np.isfinite(Jg[:3])):  # (stage values where the model has no Jacobian)
+            return rhs, False
+        newton_inverses(Jg, kk, w, hk, a_radau, Mk)
+        th[0] = 0.0
+        n_it, ok, _ = _grid_newton(k, e, Z, th, tab, md, Mk[0], scale, tol, max_iter, FRESH_REBUILD)
+        rhs += 3 * n_it
+        if ok:
+            return rhs, True
+        if not (th[0] < 1.0 and np.all(np.isfinite(Z))):
+            return rhs, False  # diverging: no better stage values for another matrix
+    return rhs, False
 
 
 @njit(cache=True)
@@ -116,16 +190,29 @@ def periodic_advance(phi_end, ist, e, Z, theta, y, tab, md, scale, newton_tol, m
         phi_k1 = phi[k + 1] + rev * two_pi
         need_step = phi_k1 <= phi_end + 1e-12 * max(1.0, abs(phi_end))
         if ist[IST_LINEAR] == 0 and (need_step or phi_end > phi[k] + rev * two_pi) and ist[IST_Z_VALID] == 0:
-            n_it, first = grid_newton_step(k, rev, e, Z, theta, tab, md, scale, newton_tol, max_iter)
+            # Newton with the tabulated matrices; where they fail (in the fresh mode, IST_CALM
+            # = -1, as soon as they contract poorly), with matrices built at the step
+            fresh_mode = ist[IST_CALM] < 0
+            _predictor(k, e, Z, tab)
+            n_it, ok, first = _grid_newton(k, e, Z, theta, tab, md, Minv[k], scale, newton_tol, max_iter,
+                                           FRESH_GIVE_UP if fresh_mode else np.inf)
             ist[IST_NEWTON_STEPS] += 1
-            ist[IST_RHS_CALLS] += 3 * (n_it if n_it > 0 else max_iter)
-            if n_it < 0:
-                return 1
-            ist[IST_Z_VALID] = 1
-            if first < switch_tol:
-                ist[IST_CALM] += 1
-            else:
+            ist[IST_RHS_CALLS] += 3 * n_it
+            if not ok:
+                rhs, ok = _fresh_newton(k, e, Z, tab, md, scale, newton_tol, max_iter)
+                ist[IST_RHS_CALLS] += rhs
+                theta[0] = 0.0  # (not the tabulated matrices' contraction: the next step's first iteration must converge alone)
+                if not ok:
+                    return 1
+                ist[IST_CALM] = -1  # the fresh mode: the next step gives the tabulated matrices up sooner
+            elif fresh_mode:
                 ist[IST_CALM] = 0
+            ist[IST_Z_VALID] = 1
+            if ist[IST_CALM] >= 0:
+                if first < switch_tol:
+                    ist[IST_CALM] += 1
+                else:
+                    ist[IST_CALM] = 0
         if not need_step:
             break
         if ist[IST_LINEAR] == 0:

@@ -25,8 +25,8 @@ CN_N = 5
 # periodic.PeriodicStepperState.ist): the absolute grid index K of the last grid point, the
 # phase (0 Newton, 1 linear deviation), the stage values Z are valid for step K (the table
 # steps: the predictor from the last step is valid), calm steps in a row (the predictor's
-# error below the switch tolerance), grid (or table) steps taken, Newton steps, right-hand
-# side calls.
+# error below the switch tolerance; -1: the grid's fresh mode, the last step needed Newton
+# matrices built at it), grid (or table) steps taken, Newton steps, right-hand side calls.
 IST_K, IST_LINEAR, IST_Z_VALID, IST_CALM, IST_GRID_STEPS, IST_NEWTON_STEPS, IST_RHS_CALLS = range(7)
 IST_N = 7
 

@@ -220,20 +220,21 @@ def _orbit_path(key: str) -> str:
 
 
 def _load_orbit(key: str):
-    """(Y, Z) of a film orbit stored under ``key``, or None (none, or unreadable)."""
+    """(Y, Z, M⁻¹) of a film orbit stored under ``key`` (its grid states, stage values and the
+    Newton matrices' inverses its grid steps use), or None (none, or unreadable)."""
     try:
         with np.load(_orbit_path(key)) as f:
-            return f["Y"], f["Z"]
-    except (OSError, KeyError, ValueError):
+            return f["Y"], f["Z"], f["Minv"]
+    except (OSError, KeyError, ValueError, EOFError):
         return None
 
 
 def _save_orbit(key: str, orbit) -> None:
-    """Store a film orbit's (Y, Z) atomically (a failure to write only costs the next run the
-    orbit's computation: logged, never raised)."""
+    """Store a film orbit's (Y, Z, M⁻¹) atomically (a failure to write only costs the next run
+    the orbit's computation: logged, never raised)."""
     from .._files import atomic_write
 
     try:
-        atomic_write(_orbit_path(key), lambda fh: np.savez(fh, Y=orbit.Y, Z=orbit.Z))
+        atomic_write(_orbit_path(key), lambda fh: np.savez(fh, Y=orbit.Y, Z=orbit.Z, Minv=orbit.Minv))
     except OSError as exc:
         _log.info("periodic solver: the orbit is not stored (%s)", exc)
