@@ -366,6 +366,7 @@ class Simulator:
             return q, v
         # A film law (§4.9, 5.1): its force grows without bound as ε -> 1, so a full Newton step
         # from the centred journal overshoots past the wall; halve it until the residual drops
+        # (the trials need only the residual: the Jacobian is differenced where one is taken)
         r, Jr = residual(q)
         norm = np.linalg.norm(r)
         for _ in range(60):
@@ -374,15 +375,16 @@ class Simulator:
             while lam > 1e-4:
                 trial = q.copy()
                 trial[FREE] += lam * dq
-                r_t, J_t = residual(trial)
+                r_t = residual(trial, jacobian=False)
                 if np.linalg.norm(r_t) < norm:
                     break
                 lam *= 0.5
             else:
                 break  # no descent left: as close as the law's resolution allows
-            q, r, Jr, norm = trial, r_t, J_t, np.linalg.norm(r_t)
+            q, r, norm = trial, r_t, np.linalg.norm(r_t)
             if np.max(np.abs(lam * dq)) < 1e-14:
                 break
+            Jr = residual(q)[1]
         return q, v
 
     def _qs_residual(self, q, v, a, p):
@@ -399,23 +401,26 @@ class Simulator:
             Y[:, NQ:] = v
             F = np.empty_like(Y)
 
-            def res(qq):
+            def res(qq, rows):
                 Y[:, :NQ] = qq
                 Y[1:, FREE] += shift
-                kernels.rhs_batch(0.0, Y, md, F)  # (flex_rhs at each: the same numbers, one call)
-                return F[:, NQ + FREE] - a[FREE]
+                kernels.rhs_batch(0.0, Y[:rows], md, F[:rows])  # (flex_rhs at each: the same numbers, one call)
+                return F[:rows, NQ + FREE] - a[FREE]
         else:
             V = np.tile(v, (n, 1))
 
-            def res(qq):
-                qq = np.tile(qq, (n, 1))
-                qq[1:, FREE] += shift
-                ev = self.flex.evaluate(qq, V, p)
+            def res(qq, rows):
+                qq = np.tile(qq, (rows, 1))
+                qq[1:, FREE] += shift[:rows - 1]
+                ev = self.flex.evaluate(qq, V[:rows], p)
                 qdd, _ = self.flex.accelerations_speed(ev, a[I_PHI])
                 return (qdd - a)[:, FREE]
 
-        def residual(qq):
-            R = res(qq)
+        def residual(qq, jacobian=True):
+            """The residual at ``qq`` and (``jacobian``) its Jacobian, else the residual alone."""
+            if not jacobian:
+                return res(qq, 1)[0]
+            R = res(qq, n)
             return R[0], ((R[1:] - R[0]) / step).T
 
         return residual
