@@ -128,6 +128,11 @@ def test_advance_held_is_advance_bit_for_bit_and_declines_untouched():
         assert np.array_equal(out, sim.outputs(b, inp)) and np.array_equal(a.y, b.y)
         assert a.t == b.t and a.t_in == b.t_in and a.held == b.held and _same(_arrays(a), _arrays(b))
     assert taken >= 395, taken
+    # two states stepped in turn: the kernel's bound entry point follows the state it is given
+    twin = a.copy()
+    for t_end in (a.t + H, a.t + 2 * H):
+        assert np.array_equal(sim.advance_held(twin, t_end), sim.advance_held(a, t_end))
+        assert _same(_arrays(twin), _arrays(a))
     c = a.stepper.counters  # (both kinds of grid step: the start transient's Newton ones, then linear)
     assert 0 < c["newton_steps"] < c["grid_steps"]
     before = _arrays(a)

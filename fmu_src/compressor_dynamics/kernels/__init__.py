@@ -46,6 +46,17 @@ def available() -> bool:
     return numba is not None
 
 
+def entry_point(kernel, args):
+    """``kernel``'s compiled entry point for the types of ``args`` (loaded or compiled where
+    needed), or ``kernel`` itself where numba has no such interface. Calling it skips the
+    dispatcher's typing of every argument at every call (the model data's named tuple alone
+    costs more than a steady grid step's own work: docs/performance.md item 22); the caller
+    must pass arguments of exactly those types: keep the objects, compare them by identity."""
+    try:
+        return kernel.compile(tuple(kernel.typeof_pyval(a) for a in args))
+    except AttributeError:  # pragma: no cover - numba changed its dispatcher
+        return kernel
+
 
 CACHE_PATH = None
 if numba is not None:

@@ -14,6 +14,7 @@ in one kernel call.
 from __future__ import annotations
 
 import math
+import operator
 
 import numpy as np
 
@@ -186,9 +187,12 @@ class GridSolver(PeriodicSolver):
         partly written)."""
         orb = self.orbit(st.omega)
         out = np.empty(self.n_outputs)
-        if kernels.periodic_advance_out(
-                st.phi_ref + st.omega * (t_end - st.t_ref), st.ist, st.e, st.Z, st.theta, st.yg, orb.table, orb.md,
-                orb._scale, self._newton_tol, self._newton_maxiter, self._switch_tol, self._vol, self._clear, out) != 0:
+        held = (st.ist, st.e, st.Z, st.theta, st.yg, orb.table, orb.md, orb._scale, self._newton_tol,
+                self._newton_maxiter, self._switch_tol, self._vol, self._clear)
+        bound = self.__dict__.get("_bound_advance_out")  # (the kernel's entry point for these objects)
+        if bound is None or not all(map(operator.is_, bound[0], held)):
+            bound = self._bound_advance_out = (held, kernels.entry_point(kernels.periodic_advance_out, (0.0, *held, out)))
+        if bound[1](st.phi_ref + st.omega * (t_end - st.t_ref), *held, out) != 0:
             return None
         st._t = t_end
         return out
