@@ -346,6 +346,22 @@ def test_the_start_transient_of_the_finite_law_on_the_grid_is_the_exact_one():
 
 
 @needs_numba
+def test_a_state_copied_in_the_fresh_mode_continues_identically():
+    """A state copied while the start transient's grid steps build their own Newton matrices
+    (the fresh mode, derivation §6.9) continues with the same numbers as the original."""
+    p = with_law("finite")
+    inp = Inputs(speed=p.speed)
+    sim = Simulator(p, pressure=gas.IdealCycle(p), solver="periodic")
+    st = sim.advance(sim.initial_state(inp), 4e-4, inp)
+    assert st.stepper.radau is None and st.stepper.ist[kernels.IST_CALM] == -1
+    twin = st.copy()
+    for k in range(1, 30):
+        st, twin = (sim.advance(s, 4e-4 + k * 1e-4, inp) for s in (st, twin))
+        assert np.array_equal(st.y, twin.y) and np.array_equal(sim.outputs(st, inp), sim.outputs(twin, inp))
+    assert st.stepper.ist[kernels.IST_CALM] >= 0  # (back on the tabulated matrices)
+
+
+@needs_numba
 @pytest.mark.parametrize("law, solver", [("short", "radau"), ("finite", "periodic")])
 def test_energy_over_a_steady_cycle_with_a_film_law(law, solver):
     """Shaft work = gas work + film dissipation (Σ -F·ḋ) + friction work (Σ -(t_j ω_j + t_s ω_s)),
