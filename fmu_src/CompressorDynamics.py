@@ -25,34 +25,37 @@ for _name, _base in (("m/s3", dict(m=1, s=-3)), ("rad/s3", dict(rad=1, s=-3))): 
 _DEFAULT = parameters.preset("kurka2012")
 _AXES = "xyz"
 
-# (name, start, unit, description); the order is the order of the key given to build_inputs()
+# (name, start, unit, description, (min, max)); the order is the order of the key given to
+# build_inputs(). The bounds are the library's input limits (simulation.Simulator.check_inputs;
+# pressure: 1 Pa, the floor of a pressure ramp, to 1000 bar, inside its (0, 1e9) Pa);
+# tests/test_declared_ranges.py takes each bound and refuses a value just outside.
 INPUTS = (
-    ("speed", _DEFAULT.speed, "rad/s",
-     "shaft speed imposed by the motor (drive = speed); must be >= 0"),
+    ("speed", _DEFAULT.speed, "rad/s", "shaft speed imposed by the motor (drive = speed)", (0.0, 2e3)),
     ("pressure", _DEFAULT.cycle.suction_pressure, "Pa",
-     "cylinder gas pressure, absolute (used when pressure_source = input); 0 < p < 1e9 Pa"),
-    ("torque", 0.0, "N.m", "drive torque the motor applies to the shaft about +z (drive = torque)"),
+     "cylinder gas pressure, absolute (used when pressure_source = input)", (1.0, 1e8)),
+    ("torque", 0.0, "N.m", "drive torque the motor applies to the shaft about +z (drive = torque)", (-1e3, 1e3)),
     *((f"block.acceleration.{a}", 0.0, "m/s2",
-       f"linear acceleration of the block (housing) origin, {a} component, block axes") for a in _AXES),
+       f"linear acceleration of the block (housing) origin, {a} component, block axes", (-1e4, 1e4)) for a in _AXES),
     *((f"block.angular_velocity.{a}", 0.0, "rad/s",
-       f"angular velocity of the block, {a} component, block axes (flexible model only)") for a in _AXES),
+       f"angular velocity of the block, {a} component, block axes (flexible model only)", (-1e3, 1e3)) for a in _AXES),
     *((f"block.angular_acceleration.{a}", 0.0, "rad/s2",
-       f"angular acceleration of the block, {a} component, block axes (flexible model only)") for a in _AXES),
+       f"angular acceleration of the block, {a} component, block axes (flexible model only)", (-1e6, 1e6))
+      for a in _AXES),
     # First-order hold: FMI 2.0's fmi2SetRealInputDerivatives as plain inputs (pythonfmu
     # cannot receive input derivatives). 0 holds the value over the step.
     ("speed_rate", 0.0, "rad/s2",
-     "rate of the speed input over the coming step (crank acceleration; 0 = speed held)"),
+     "rate of the speed input over the coming step (crank acceleration; 0 = speed held)", (-1e6, 1e6)),
     ("pressure_rate", 0.0, "Pa/s",
-     "rate of the pressure input over the coming step (0 = pressure held; see docs/coupling.md)"),
-    ("torque_rate", 0.0, "N.m/s", "rate of the torque input over the coming step (0 = torque held)"),
+     "rate of the pressure input over the coming step (0 = pressure held; see docs/coupling.md)", (-1e12, 1e12)),
+    ("torque_rate", 0.0, "N.m/s", "rate of the torque input over the coming step (0 = torque held)", (-1e7, 1e7)),
     # the block motion's first-order hold (simulation.Inputs.frame_rate): value + rate (t - t_step_start)
     *((f"block.acceleration_rate.{a}", 0.0, "m/s3",
-       f"rate of block.acceleration.{a} over the coming step (jerk; 0 = held)") for a in _AXES),
+       f"rate of block.acceleration.{a} over the coming step (jerk; 0 = held)", (-1e8, 1e8)) for a in _AXES),
     *((f"block.angular_velocity_rate.{a}", 0.0, "rad/s2",
        f"rate of block.angular_velocity.{a} over the coming step (0 = held; its own input, not "
-       f"block.angular_acceleration.{a}: a master sets the slope of its own prediction)") for a in _AXES),
+       f"block.angular_acceleration.{a}: a master sets the slope of its own prediction)", (-1e6, 1e6)) for a in _AXES),
     *((f"block.angular_acceleration_rate.{a}", 0.0, "rad/s3",
-       f"rate of block.angular_acceleration.{a} over the coming step (0 = held)") for a in _AXES),
+       f"rate of block.angular_acceleration.{a} over the coming step (0 = held)", (-1e10, 1e10)) for a in _AXES),
 )
 INPUT_NAMES = tuple(i[0] for i in INPUTS)
 BLOCK_INPUTS = INPUT_NAMES[3:12]
@@ -97,11 +100,11 @@ PARAMETERS = tuple((_RENAMED.get(i.name, i.name), i) for i in parameters.PARAMET
 
 PRESSURE_SOURCES = ("input", "table", "cycle")
 _SIM_DEFAULTS = {k: p.default for k, p in inspect.signature(simulation.Simulator).parameters.items()}
-SOLVER = (  # name, Simulator keyword, start (the library's default), unit, description, bounds (exclusive)
-    ("solver.rtol", "rtol", _SIM_DEFAULTS["rtol"], "1", "integrator relative tolerance", 0.0, 1.0),
+SOLVER = (  # name, Simulator keyword, start (the library's default), unit, description, bounds (inclusive)
+    ("solver.rtol", "rtol", _SIM_DEFAULTS["rtol"], "1", "integrator relative tolerance", 1e-10, 1e-2),
     ("solver.atol", "atol", _SIM_DEFAULTS["atol"], "1",
-     "integrator absolute tolerance, relative to each state's natural scale", 0.0, None),
-    ("solver.max_step", "max_step", _SIM_DEFAULTS["max_step"], "s", "largest internal integrator step", 0.0, None),
+     "integrator absolute tolerance, relative to each state's natural scale", 1e-10, 1.0),
+    ("solver.max_step", "max_step", _SIM_DEFAULTS["max_step"], "s", "largest internal integrator step", 1e-6, 1.0),
 )
 
 
@@ -123,10 +126,13 @@ class CompressorDynamics(SimulatorFacade):
         for name, info in PARAMETERS:
             desc = info.description + (" (initial speed in torque drive; tolerance scaling)"
                                        if info.name == "speed" else "")
+            if info.fixed:
+                desc += f" (fixed: {info.fixed})"
             if info.is_string:  # (the bearing laws)
                 d(name, "parameter", defaults[info.name], None, desc)
             else:
-                d(name, "parameter", float(defaults[info.name]), info.unit, desc, min=info.min, max=info.max)
+                d(name, "parameter", float(defaults[info.name]), info.unit, desc,
+                  min=info.declared_min, max=info.declared_max)
         d("model", "parameter", "flexible", None,
           "mechanism model: 'flexible' (11 DOF, bearings as springs/dampers) or 'pinned' (rigid joints)")
         d("drive", "parameter", "speed", None,
@@ -140,7 +146,7 @@ class CompressorDynamics(SimulatorFacade):
         d("initial_crank_angle", "parameter", 0.0, "rad", "crank angle at the start time (0 = top dead centre)",
           min=-simulation.MAX_CRANK_ANGLE, max=simulation.MAX_CRANK_ANGLE)
         for name, _, start, unit, desc, lo, hi in SOLVER:
-            d(name, "parameter", start, unit, desc, min=lo, max=hi, strict=True)
+            d(name, "parameter", start, unit, desc, min=lo, max=hi)
         d("solver.method", "parameter", "auto", None,
           "'auto' (default): 'periodic' where it applies (flexible model, speed drive, numba), its grid or "
           "tables at a speed held for a third of a revolution (or the start speed), the adaptive Radau "
@@ -156,12 +162,12 @@ class CompressorDynamics(SimulatorFacade):
           "'exact' (exact fixed-size steps throughout)")
         d("solver.grid_steps", "parameter", _SIM_DEFAULTS["n_grid"], None,
           "periodic method: grid steps per revolution (refined at the pressure kinks; with the pressure "
-          "input, steps of at most 1/(2 grid_steps) revolution), 8..4096")
+          "input, steps of at most 1/(2 grid_steps) revolution)", min=8, max=4096)  # (the library's n_grid range)
         d("initial_state", "parameter", "quasi-static", None,
           "start: 'quasi-static' (bearings deflected under the rigid loads), 'rigid' (undeflected) "
           "or 'periodic' (on the periodic orbit at the start speed; periodic method only)")
-        for name, start, unit, desc in INPUTS:
-            d(name, "input", start, unit, desc)
+        for name, start, unit, desc, (lo, hi) in INPUTS:
+            d(name, "input", start, unit, desc, min=lo, max=hi)
         for name, unit, desc in zip(simulation.OUTPUT_NAMES, simulation.OUTPUT_UNITS,
                                     simulation.OUTPUT_DESCRIPTIONS):
             d(name, "output", 0.0, unit, desc, depends_on=OUTPUT_DEPENDENCIES[name])

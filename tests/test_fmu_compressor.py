@@ -160,7 +160,7 @@ def test_model_description_units_descriptions_bounds(fmu):
              "solver.max_step", "solver.method", "solver.grid_steps", "solver.input_response", "initial_state"}
     assert len(causality["parameter"]) == len(parameters.PARAMETER_INFO) + len(extra)
     assert extra <= set(causality["parameter"])
-    assert svs["solver.grid_steps"].find("Integer").get("start") == "48"
+    assert svs["solver.grid_steps"].find("Integer").attrib == {"start": "48", "min": "8", "max": "4096"}
     assert svs["solver.method"].find("String").get("start") == "auto"
     for info in parameters.PARAMETER_INFO:
         name = "nominal_speed" if info.name == "speed" else info.name
@@ -171,7 +171,7 @@ def test_model_description_units_descriptions_bounds(fmu):
         assert real.get("unit") == info.unit, name
         assert float(real.get("start")) == P0.to_flat()[info.name], name
         for bound in ("min", "max"):
-            want = getattr(info, bound)
+            want = getattr(info, f"declared_{bound}")  # (the library's, or the FMUs' narrower)
             assert (real.get(bound) is None) == (want is None), (name, bound)
             if want is not None:
                 assert float(real.get(bound)) == want
@@ -534,10 +534,10 @@ def test_non_finite_input_is_rejected(fmu, clean_run, name, bad):
 
 
 @pytest.mark.parametrize("name,bad,message", [
-    ("speed", -1.0, "speed must be within [0, 2000], got -1"),
-    ("pressure", -1.0, "pressure must be finite, > 0 and < 1e+09 Pa"),
-    ("pressure", 0.0, "pressure must be finite, > 0 and < 1e+09 Pa"),
-    ("pressure", 2e9, "pressure must be finite, > 0 and < 1e+09 Pa"),
+    ("speed", -1.0, "speed must be >= 0, got -1"),  # (the declared bounds: the library's)
+    ("pressure", -1.0, "pressure must be >= 1, got -1"),
+    ("pressure", 0.0, "pressure must be >= 1, got 0"),
+    ("pressure", 2e9, "pressure must be <= 1e+08, got 2e+09"),
     ("block.acceleration.x", 1.0, "block motion inputs need the flexible model"),
 ])
 def test_out_of_range_input_discards_the_step(fmu, clean_run, name, bad, message):
@@ -592,20 +592,20 @@ def bad_tables(tmp_path):
 
 
 @pytest.mark.parametrize("values,message", [
-    ({"rotor.mass": -1.0}, "rotor.mass must be >= 0.001"),
-    ({"rotor.inertia.xy": 0.01}, "positive definite"),
+    ({"rotor.mass": -1.0}, "rotor.mass must be >= 0.01"),
+    ({"rotor.inertia.zz": 1e-5, "rotor.inertia.xz": 3.5e-4}, "positive definite"),  # (each within its range)
     ({"bearing.primary.clearance": 0.0}, "bearing.primary.clearance must be >= 1e-07"),
-    ({"nominal_speed": 0.0}, "nominal_speed must be >= 0.001"),
-    ({"speed": -10.0}, "fmi2ExitInitializationMode: speed must be within [0, 2000], got -10"),  # (the input)
+    ({"nominal_speed": 0.0}, "nominal_speed must be >= 10"),
+    ({"speed": -10.0}, "fmi2ExitInitializationMode: speed must be >= 0, got -10"),  # (the input)
     ({"initial_crank_angle": 1e300}, "initial_crank_angle must be <= 10000"),  # (overflowed in every step)
     ({"model": "rigid"}, "model must be one of"),
     ({"drive": "power"}, "drive must be one of"),
     ({"pressure_source": "file"}, "pressure_source must be one of 'input', 'table', 'cycle', got 'file'"),
-    ({"solver.rtol": 0.0}, "solver.rtol must be > 0"),
+    ({"solver.rtol": 0.0}, "solver.rtol must be >= 1e-10, got 0"),
     ({"solver.method": "euler"}, "solver.method must be 'auto', 'radau' or 'periodic', got 'euler'"),
     ({"solver.input_response": "fast"}, "solver.input_response must be 'linear' or 'exact', got 'fast'"),
     ({"pressure_source": "cycle", "solver.method": "periodic", "solver.grid_steps": 2},
-     "solver.grid_steps must be an integer within [8, 4096], got 2"),
+     "solver.grid_steps must be >= 8, got 2"),
     ({"initial_state": "periodic"}, "initial_state must be one of ('quasi-static', 'rigid'), got 'periodic'"),
     ({"solver.method": "periodic", "initial_state": "periodic"}, "initial_state 'periodic' needs an internal pressure source"),
     ({"pressure_source": "table", "pressure_table": "missing"}, "pressure table file not found"),
@@ -616,7 +616,7 @@ def test_bad_parameters_fail_initialization_and_can_be_fixed(fmu, bad_tables, va
     inst = Instance(fmu).enter(**values)
     expect_failure(inst.fmu.exitInitializationMode)
     assert "fmi2ExitInitializationMode" in inst.error_text() and message in inst.error_text(), inst.error_text()
-    defaults = {"rotor.mass": P0.rotor.mass, "rotor.inertia.xy": 0.0, "bearing.primary.clearance": 12e-6,
+    defaults = {"rotor.mass": P0.rotor.mass, "rotor.inertia.zz": P0.rotor.inertia[2, 2], "rotor.inertia.xz": P0.rotor.inertia[0, 2], "bearing.primary.clearance": 12e-6,
                 "nominal_speed": P0.speed, "speed": P0.speed, "initial_crank_angle": 0.0, "model": "flexible", "drive": "speed", "pressure_source": "input",
                 "solver.rtol": 1e-6, "solver.method": "radau", "solver.grid_steps": 48, "initial_state": "quasi-static",
                 "solver.input_response": "linear"}
@@ -679,7 +679,7 @@ def test_errors_do_not_crash_the_process(fmu):
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr[-3000:]
     assert "survived" in run.stdout
-    assert "rotor.mass must be >= 0.001" in run.stderr
+    assert "rotor.mass must be >= 0.01" in run.stderr
 
 
 # ---------------------------------------------------------------------- periodic solver

@@ -150,7 +150,7 @@ def test_partial_files_on_top_of_a_preset(tmp_path):
 @pytest.mark.parametrize(
     "name,value,rule",
     [
-        ("rotor.mass", -1.0, r">= 0\.001"),
+        ("rotor.mass", -1.0, r">= 0\.01"),
         ("piston.mass", 0.0, ">="),
         ("rotor.mass", float("nan"), "finite"),
         ("rod.inertia.yy", float("inf"), "finite"),
@@ -158,7 +158,7 @@ def test_partial_files_on_top_of_a_preset(tmp_path):
         ("bearing.primary.clearance", 0.0, ">="),
         ("bearing.eccentric.clearance", -1e-6, ">="),
         ("cycle.clearance_fraction", 0.0, ">="),
-        ("bearing.primary.damping.xx", -1.0, ">= 0"),
+        ("bearing.primary.damping.xx", -1.0, ">= 10000"),
         ("cycle.polytropic_exponent", 2.0, "<= 1.7"),
         ("rotor.mass", "heavy", "must be a number"),
         ("rotor.mass", True, "must be a number"),
@@ -183,16 +183,22 @@ def test_inertia_not_symmetric():
         dataclasses.replace(r, inertia=bad)
 
 
-@pytest.mark.parametrize("changes", [{"rotor.inertia.xz": 5e-3}, {"rod.inertia.xx": 0.0}, {"piston.inertia.yy": 0.0}])
+# each value within its declared range, the pair not (the ranges are per variable, the rule is not)
+@pytest.mark.parametrize("changes", [{"rotor.inertia.zz": 1e-5, "rotor.inertia.xz": 3.5e-4},
+                                     {"rod.inertia.xx": 6e-7, "rod.inertia.xy": 2.3e-6},
+                                     {"piston.inertia.yy": 1.4e-6, "piston.inertia.yz": 2.2e-6}])
 def test_inertia_not_positive_definite(changes):
     body = next(iter(changes)).split(".")[0]
-    with pytest.raises(ValueError, match=rf"{body}\.inertia must be symmetric positive definite"):
+    with pytest.raises(ValueError, match=rf"{body}\.inertia must be symmetric positive definite") as info:
         preset().replace(**changes)
+    assert all(n in str(info.value) for n in changes)  # the message names both
 
 
 def test_inertia_triangle_inequality():
-    with pytest.raises(ValueError, match=r"rod\.inertia must satisfy the triangle inequality"):
-        preset().replace(**{"rod.inertia.zz": 1e-4})
+    changes = {"rod.inertia.xx": 1.6e-5, "rod.inertia.zz": 7.1e-6}  # xx > yy + zz
+    with pytest.raises(ValueError, match=r"rod\.inertia must satisfy the triangle inequality") as info:
+        preset().replace(**changes)
+    assert all(n in str(info.value) for n in changes)
 
 
 def test_zero_clearance_direct():
@@ -212,14 +218,19 @@ def test_damping_that_would_create_energy():
 
 def test_other_structural_rules():
     p = preset()
+    # each value within its declared range, the set not
     with pytest.raises(ValueError, match=r"cycle\.discharge_pressure must be > cycle\.suction_pressure"):
-        p.replace(**{"cycle.discharge_pressure": 100e3})
-    with pytest.raises(ValueError, match=r"cylinder\.height must close the mechanism"):
-        p.replace(**{"cylinder.height": 0.07})
-    with pytest.raises(ValueError, match=r"cylinder\.offset must satisfy"):
-        p.replace(**{"cylinder.offset": 0.03})
+        p.replace(**{"cycle.discharge_pressure": 3e5, "cycle.suction_pressure": 5e5})
+    with pytest.raises(ValueError, match=r"cylinder\.offset must satisfy \|cylinder\.offset \+ piston\.pin\.y\| "
+                                         r"\+ rotor\.eccentric\.x < 0\.95 \(rod\.pin\.x - rod\.big_end\.x\)"):
+        p.replace(**{"cylinder.offset": 0.02, "piston.pin.y": 0.01})
     with pytest.raises(ValueError, match=r"rotor\.primary\.z and rotor\.secondary\.z must differ"):
-        p.replace(**{"rotor.secondary.z": 0.0382})
+        p.replace(**{"rotor.primary.z": 0.01, "rotor.secondary.z": 0.01})
+    # the mechanism's closure fixes cylinder.height (declared min = max): the class still checks it
+    with pytest.raises(ValueError, match=r"cylinder\.height must be 0\.0636 m \(the mechanism closes: "):
+        p.replace(**{"cylinder.height": 0.07})
+    with pytest.raises(ValueError, match=r"cylinder\.height must close the mechanism"):
+        dataclasses.replace(p, cylinder=P.Cylinder(p.cylinder.bore, p.cylinder.offset, 0.07))
 
 
 def test_unknown_names_suggest():
@@ -248,7 +259,7 @@ def test_file_errors(tmp_path):
     bad("f.json", '{"rotor.mass": "0.9"}', r"f\.json: rotor\.mass must be a number")
     bad("g.json", '{"rotor.mass": NaN}', r"g\.json: rotor\.mass must be finite")
     bad("h.toml", '"bearing.top.clearance" = 1e-6\n', r"h\.toml: unknown parameter")
-    bad("i.json", '{"rotor.mass": -2}', r"i\.json: rotor\.mass must be >= 0\.001")
+    bad("i.json", '{"rotor.mass": -2}', r"i\.json: rotor\.mass must be >= 0\.01")
     bad("j.json", '{"preset": "nope"}', r"j\.json: unknown preset 'nope'")
     bad("k.json", '{"preset": ["kurka2012"]}', r"k\.json: preset must be a preset name")
     bad("l.json", '{"rotor.mass": 0.9, "rotor": {"mass": 0.8}}', r"l\.json: parameter 'rotor\.mass' is given twice")

@@ -107,12 +107,16 @@ def _inertia(name: str, value) -> np.ndarray:
     arr = check_array(name, value, (3, 3))
     if not np.allclose(arr, arr.T, rtol=0, atol=1e-12 * max(1.0, np.abs(arr).max())):
         raise ValueError(f"{name} must be symmetric positive definite (it is not symmetric)")
+    # the rules below tie the six flat parameters together: the message names them all
+    jointly = ", ".join(f"{name}.{k}" for k in ("xx", "yy", "zz", "xy", "xz", "yz"))
     eig = np.linalg.eigvalsh(arr)
     if eig.min() <= 0:
-        raise ValueError(f"{name} must be symmetric positive definite (smallest eigenvalue {eig.min():.3g})")
+        raise ValueError(f"{name} must be symmetric positive definite (smallest eigenvalue {eig.min():.3g}; "
+                         f"{jointly} jointly)")
     # A rigid body's principal moments obey the triangle inequality.
     if eig[0] + eig[1] < eig[2] * (1 - 1e-9):
-        raise ValueError(f"{name} must satisfy the triangle inequality of principal moments, got {eig.tolist()}")
+        raise ValueError(f"{name} must satisfy the triangle inequality of principal moments (the largest at most "
+                         f"the sum of the other two; {jointly} jointly), got {eig.tolist()}")
     return arr
 
 
@@ -231,7 +235,10 @@ class Bearing:
         # Energy can only be dissipated: the symmetric part of C must be positive semidefinite.
         cs = 0.5 * (self.damping + self.damping.T)
         if np.linalg.eigvalsh(cs).min() < -1e-9 * max(1.0, np.abs(cs).max()):
-            raise ValueError(f"{p}.damping must have a positive semidefinite symmetric part (it would create energy)")
+            loaded = [a for a in range(3) if np.any(cs[a] != 0)]  # (the axes the bearing carries)
+            terms = ", ".join(f"{p}.damping.{_AXES[a]}{_AXES[b]}" for a in loaded for b in loaded)
+            raise ValueError(f"{p}.damping must have a positive semidefinite symmetric part (it would create "
+                             f"energy): {terms} jointly, e.g. C_xx C_yy >= ((C_xy + C_yx)/2)^2")
         # A journal bearing carries no axial (z) load; a piston support none along the bore (x).
         free = {"primary": 2, "secondary": 2, "eccentric": 2, "piston_skirt": 0, "piston_top": 0}.get(self.name)
         if free is not None:
@@ -322,11 +329,14 @@ class CompressorParams:
         object.__setattr__(self, "shell_pressure", _positive("shell_pressure", self.shell_pressure, allow_zero=True))
         object.__setattr__(self, "gravity", _finite("gravity", self.gravity))
         e, L = self.crank_radius, self.rod.length
-        # The crank must be able to turn: |Δy| + e < L, with margin so the rod angle stays < 90°.
-        if abs(self.cylinder.offset) + e >= 0.95 * L:
+        # The crank must be able to turn: |Δy'| + e < L for the pin line Δy' = Δy + r4p_y
+        # (kinematics.slider_crank), with margin so the rod angle stays < 90°.
+        y_pin = self.cylinder.offset + self.piston.pin[1]
+        if abs(y_pin) + e >= 0.95 * L:
             raise ValueError(
-                f"cylinder.offset must satisfy |Δy| + e < 0.95 L for the crank to turn "
-                f"(|Δy|={abs(self.cylinder.offset):.4g} m, e={e:.4g} m, L={L:.4g} m)"
+                f"cylinder.offset must satisfy |cylinder.offset + piston.pin.y| + rotor.eccentric.x < "
+                f"0.95 (rod.pin.x - rod.big_end.x) for the crank to turn "
+                f"(|Δy + r4p_y|={abs(y_pin):.4g} m, e={e:.4g} m, L={L:.4g} m)"
             )
         dz = self.rotor.eccentric[2] - self.rod.big_end[2] + self.rod.pin[2] - self.piston.pin[2]
         if abs(dz - self.cylinder.height) > 1e-6:
@@ -390,6 +400,17 @@ class ParamInfo:
     min: float | None = None
     max: float | None = None
     choices: tuple = ()  # a string parameter's values (empty: a real parameter)
+    fixed: str = ""  # why a rule fixes it (min = max, its kurka2012 value); "" if free
+    declared: tuple | None = None  # the FMUs' (min, max) where narrower than the library's (see _DAMPING)
+
+    @property
+    def declared_min(self):
+        """The FMUs' declared min: :attr:`min` unless a narrower one is given."""
+        return self.min if self.declared is None else self.declared[0]
+
+    @property
+    def declared_max(self):
+        return self.max if self.declared is None else self.declared[1]
 
     @property
     def is_string(self) -> bool:
@@ -405,12 +426,91 @@ class ParamInfo:
         return obj[last] if isinstance(obj, dict) else getattr(obj, last)
 
 
+# Declared ranges (docs/parameters.md, "Declared ranges"): physically meaningful for a hermetic
+# refrigeration compressor, generous (about a factor 10-100 around kurka2012) where the rules
+# allow. Where a rule ties several parameters (the inertia tensors' positive definiteness and
+# triangle inequality, the dampers' positive semidefinite symmetric part, the crank's turning,
+# the two journals, the two piston supports), each range is such that either bound, with every
+# other parameter at its kurka2012 value, is accepted; the rule itself stays in the classes
+# above (a message naming every parameter it involves). A parameter that a rule fixes -- alone
+# (a journal on the shaft axis) or with others (the rod axis, the closed mechanism) -- is
+# declared at its kurka2012 value (min = max; ``ParamInfo.fixed`` says why).
+_FIXED = {  # name: kurka2012 value (tests/test_parameters.py: the preset's)
+    "rotor.primary.x": 0.0, "rotor.primary.y": 0.0, "rotor.secondary.x": 0.0, "rotor.secondary.y": 0.0,
+    "rotor.eccentric.y": 0.0, "rotor.eccentric.z": 0.0636, "rod.big_end.y": 0.0, "rod.pin.y": 0.0,
+    "rod.big_end.z": 0.0004, "rod.pin.z": 0.0004, "piston.pin.z": 0.0, "cylinder.height": 0.0636,
+}
+_FIXED_WHY = {
+    "rotor.primary.x": "the journals lie on the shaft axis", "rotor.primary.y": "the journals lie on the shaft axis",
+    "rotor.secondary.x": "the journals lie on the shaft axis", "rotor.secondary.y": "the journals lie on the shaft axis",
+    "rotor.eccentric.y": "the crank angle is measured from the rotor x axis",
+    "rod.big_end.y": "the rod axis is the rod frame's x axis: rod.pin.y = rod.big_end.y",
+    "rod.pin.y": "the rod axis is the rod frame's x axis: rod.pin.y = rod.big_end.y",
+    "rod.big_end.z": "the rod axis is the rod frame's x axis: rod.pin.z = rod.big_end.z",
+    "rod.pin.z": "the rod axis is the rod frame's x axis: rod.pin.z = rod.big_end.z",
+    **{n: "the mechanism closes: cylinder.height = rotor.eccentric.z - rod.big_end.z + rod.pin.z - piston.pin.z"
+       for n in ("rotor.eccentric.z", "piston.pin.z", "cylinder.height")},
+}
+_RANGES = {
+    "rotor.mass": (0.01, 100.0), "rod.mass": (1e-3, 1.0), "piston.mass": (1e-3, 1.0),
+    # inertia tensors [kg m2]: positive definite, principal moments obeying the triangle inequality
+    "rotor.inertia.xx": (6.5e-4, 1.35e-3), "rotor.inertia.yy": (6.5e-4, 1.35e-3), "rotor.inertia.zz": (1e-5, 1.9e-3),
+    "rotor.inertia.xy": (-1.9e-4, 1.9e-4), "rotor.inertia.xz": (-3.5e-4, 3.5e-4), "rotor.inertia.yz": (-3.5e-4, 3.5e-4),
+    "rod.inertia.xx": (6e-7, 1.6e-5), "rod.inertia.yy": (7.6e-6, 9.4e-6), "rod.inertia.zz": (7.1e-6, 8.9e-6),
+    "rod.inertia.xy": (-2.3e-6, 2.3e-6), "rod.inertia.xz": (-1.3e-6, 1.3e-6), "rod.inertia.yz": (-4e-7, 4e-7),
+    "piston.inertia.xx": (7e-7, 7.1e-6), "piston.inertia.yy": (1.4e-6, 7.8e-6), "piston.inertia.zz": (8e-7, 8.4e-6),
+    "piston.inertia.xy": (-1.5e-6, 1.5e-6), "piston.inertia.xz": (-1.7e-6, 1.7e-6), "piston.inertia.yz": (-2.2e-6, 2.2e-6),
+    # points [m]: the journals apart (primary above secondary), the crank turning
+    # (|cylinder.offset + piston.pin.y| + rotor.eccentric.x < 0.95 (rod.pin.x - rod.big_end.x)),
+    # the piston supports apart (skirt below top)
+    "rotor.primary.z": (0.0, 0.3), "rotor.secondary.z": (-0.3, 0.03),
+    "rotor.eccentric.x": (1e-3, 0.03),
+    "rod.big_end.x": (-0.3, 0.01), "rod.pin.x": (1e-3, 0.3),
+    "piston.pin.x": (-0.02, 0.02), "piston.pin.y": (-0.02, 0.02),
+    "piston.skirt.x": (-0.05, 5e-3), "piston.skirt.y": (-0.02, 0.02), "piston.skirt.z": (-0.02, 0.02),
+    "piston.top.x": (-4e-3, 0.05), "piston.top.y": (-0.02, 0.02), "piston.top.z": (-0.02, 0.02),
+    "cylinder.bore": (5e-3, 0.2), "cylinder.offset": (-0.02, 0.02),
+    # cycle [Pa]: suction below discharge
+    "cycle.suction_pressure": (1e4, 1e6), "cycle.discharge_pressure": (2e5, 2e7),
+    "cycle.polytropic_exponent": (1.0, 1.7), "cycle.clearance_fraction": (2e-3, 1.0),
+    "speed": (10.0, 2e3), "shell_pressure": (0.0, 1e7), "gravity": (0.0, 100.0),
+}
+# The dampers' symmetric part must stay positive semidefinite: the lower bound of a direct term
+# and the FMUs' bounds of a cross term follow from the other kurka2012 terms of that bearing. The
+# library takes cross terms up to _C_CROSS (kurka2012-static has 4e5 with its larger direct
+# terms): the only ranges where the FMUs declare less than the library accepts.
+_DAMPING = {  # journal: (xx min, yy min, FMU |xy|, |yx| max) [N s/m]
+    "primary": (1e4, 1e4, 2.2e5), "secondary": (2e3, 1e3, 1.2e5), "eccentric": (2e3, 2e3, 1.5e5),
+}
+_C_CROSS = 1e7
+_K_MAX, _K_CROSS, _C_MAX = 1e10, 1e9, 1e8  # [N/m], [N/m], [N s/m]: ~10-100 x the static set of Table 2
+_PISTON_C_MAX, _PISTON_C_CROSS = 1e6, 1e4  # piston supports [N s/m] (kurka2012: 6e3 direct, 0 cross)
+_FILM = {"diameter": (2e-3, 0.2), "length": (1e-3, 0.2), "viscosity": (1e-4, 1.0)}
+_CLEARANCE = (1e-7, 1e-3)
+
+
+def _bearing_range(b: str, kind: str, i: int, j: int) -> tuple:
+    free = 2 if b in JOURNALS else 0  # the axis the bearing carries no load along
+    if free in (i, j):
+        return 0.0, 0.0
+    if kind == "stiffness":
+        return (0.0, _K_MAX) if i == j else (-_K_CROSS, _K_CROSS)
+    if b in JOURNALS:
+        lo_x, lo_y, cross = _DAMPING[b]
+        return ((lo_x if i == 0 else lo_y), _C_MAX) if i == j else (-_C_CROSS, _C_CROSS, (-cross, cross))
+    return (0.0, _PISTON_C_MAX) if i == j else (-_PISTON_C_CROSS, _PISTON_C_CROSS)
+
+
+def _bearing_fixed_why(b: str) -> str:
+    return f"the {b} bearing carries no {'z' if b in JOURNALS else 'x'} load"
+
+
 def _build_info() -> tuple:
     info = []
     bodies = {
-        "rotor": ("rotor/crankshaft", ("primary", "secondary", "eccentric"), (1e-3, 1e2)),
-        "rod": ("connecting rod", ("big_end", "pin"), (1e-4, 10.0)),
-        "piston": ("piston", ("pin", "skirt", "top"), (1e-4, 10.0)),
+        "rotor": ("rotor/crankshaft", ("primary", "secondary", "eccentric")),
+        "rod": ("connecting rod", ("big_end", "pin")),
+        "piston": ("piston", ("pin", "skirt", "top")),
     }
     points = {
         "rotor.primary": "primary journal centre r1r, rotor frame",
@@ -422,75 +522,63 @@ def _build_info() -> tuple:
         "piston.skirt": "skirt support r5p, piston frame",
         "piston.top": "top support r6p, piston frame",
     }
-    for body, (label, pts, (mmin, mmax)) in bodies.items():
-        info.append(ParamInfo(f"{body}.mass", "kg", f"mass of the {label}", (body, "mass"), mmin, mmax))
+
+    def real(name, unit, desc, path, rng=None, fixed=""):
+        if fixed:
+            rng = (_FIXED[name], _FIXED[name])
+        lo, hi = _RANGES[name] if rng is None else rng
+        info.append(ParamInfo(name, unit, desc, path, lo, hi, fixed=fixed))
+
+    for body, (label, pts) in bodies.items():
+        real(f"{body}.mass", "kg", f"mass of the {label}", (body, "mass"))
         for i in range(3):
             for j in range(i, 3):
                 k = _AXES[i] + _AXES[j]
-                lo = 0.0 if i == j else None
-                info.append(
-                    ParamInfo(
-                        f"{body}.inertia.{k}",
-                        "kg.m2",
-                        f"inertia tensor I_{k} of the {label} about its CG, body axes"
-                        + ("" if i == j else " (product of inertia; symmetric)"),
-                        (body, "inertia", (i, j)),
-                        lo,
-                        1.0,
-                    )
-                )
+                real(f"{body}.inertia.{k}", "kg.m2",
+                     f"inertia tensor I_{k} of the {label} about its CG, body axes"
+                     + ("" if i == j else " (product of inertia; symmetric)"), (body, "inertia", (i, j)))
         for pt in pts:
             for i in range(3):
-                info.append(
-                    ParamInfo(
-                        f"{body}.{pt}.{_AXES[i]}",
-                        "m",
-                        f"{points[body + '.' + pt]}, {_AXES[i]} component",
-                        (body, pt, i),
-                        -1.0,
-                        1.0,
-                    )
-                )
+                name = f"{body}.{pt}.{_AXES[i]}"
+                real(name, "m", f"{points[body + '.' + pt]}, {_AXES[i]} component", (body, pt, i),
+                     fixed=_FIXED_WHY.get(name, ""))
     for b in BEARINGS:
         for kind, unit, sym in (("stiffness", "N/m", "K"), ("damping", "N.s/m", "C")):
             for i in range(3):
                 for j in range(3):
                     k = _AXES[i] + _AXES[j]
-                    info.append(
-                        ParamInfo(
-                            f"bearing.{b}.{kind}.{k}",
-                            unit,
-                            f"{b} bearing {kind} {sym}_{k} (force {_AXES[i]} per {'displacement' if sym == 'K' else 'velocity'} {_AXES[j]})",
-                            ("bearings", b, kind, (i, j)),
-                            0.0 if i == j else None,
-                            None,
-                        )
-                    )
-        info.append(
-            ParamInfo(f"bearing.{b}.clearance", "m", f"{b} bearing radial clearance", ("bearings", b, "clearance"), 1e-7, 1e-2)
-        )
+                    lo, hi, *declared = _bearing_range(b, kind, i, j)
+                    info.append(ParamInfo(
+                        f"bearing.{b}.{kind}.{k}", unit,
+                        f"{b} bearing {kind} {sym}_{k} (force {_AXES[i]} per "
+                        f"{'displacement' if sym == 'K' else 'velocity'} {_AXES[j]})",
+                        ("bearings", b, kind, (i, j)), lo, hi, fixed=_bearing_fixed_why(b) if lo == hi else "",
+                        declared=declared[0] if declared else None))
+        info.append(ParamInfo(f"bearing.{b}.clearance", "m", f"{b} bearing radial clearance",
+                              ("bearings", b, "clearance"), *_CLEARANCE))
         if b in JOURNALS:
             info += [
                 ParamInfo(f"bearing.{b}.law", "", f"{b} journal-bearing law: 'linear' (the K/C matrices), 'short' "
                           "(short-bearing film, Guembel cavitation) or 'finite' (finite-length Reynolds film, "
                           "impedance tables)", ("bearings", b, "law"), choices=BEARING_LAWS),
-                ParamInfo(f"bearing.{b}.diameter", "m", f"{b} journal diameter D (film laws)", ("bearings", b, "diameter"), 1e-4, 1.0),
+                ParamInfo(f"bearing.{b}.diameter", "m", f"{b} journal diameter D (film laws)",
+                          ("bearings", b, "diameter"), *_FILM["diameter"]),
                 ParamInfo(f"bearing.{b}.length", "m", f"{b} bearing length L (film laws; finite: L/D within "
-                          f"[{FINITE_L_OVER_D[0]:g}, {FINITE_L_OVER_D[1]:g}])", ("bearings", b, "length"), 1e-4, 1.0),
-                ParamInfo(f"bearing.{b}.viscosity", "Pa.s", f"{b} oil dynamic viscosity mu (film laws)", ("bearings", b, "viscosity"), 1e-6, 10.0),
+                          f"[{FINITE_L_OVER_D[0]:g}, {FINITE_L_OVER_D[1]:g}])", ("bearings", b, "length"),
+                          *_FILM["length"]),
+                ParamInfo(f"bearing.{b}.viscosity", "Pa.s", f"{b} oil dynamic viscosity mu (film laws)",
+                          ("bearings", b, "viscosity"), *_FILM["viscosity"]),
             ]
-    info += [
-        ParamInfo("cylinder.bore", "m", "cylinder bore D", ("cylinder", "bore"), 1e-3, 0.5),
-        ParamInfo("cylinder.offset", "m", "piston axis offset Δy from the shaft axis", ("cylinder", "offset"), -0.1, 0.1),
-        ParamInfo("cylinder.height", "m", "piston axis height Δz", ("cylinder", "height"), -1.0, 1.0),
-        ParamInfo("cycle.suction_pressure", "Pa", "ideal cycle suction pressure p_s (absolute)", ("cycle", "suction_pressure"), 1e3, 1e8),
-        ParamInfo("cycle.discharge_pressure", "Pa", "ideal cycle discharge pressure p_d (absolute)", ("cycle", "discharge_pressure"), 1e3, 1e8),
-        ParamInfo("cycle.polytropic_exponent", "1", "ideal cycle polytropic exponent n", ("cycle", "polytropic_exponent"), 1.0, 1.7),
-        ParamInfo("cycle.clearance_fraction", "1", "clearance volume / swept volume", ("cycle", "clearance_fraction"), 1e-4, 1.0),
-        ParamInfo("speed", "rad/s", "nominal shaft speed Ω", ("speed",), 1e-3, 2e3),
-        ParamInfo("shell_pressure", "Pa", "shell pressure behind the piston p_shell (absolute)", ("shell_pressure",), 0.0, 1e8),
-        ParamInfo("gravity", "m/s2", "gravitational acceleration g, along -z", ("gravity",), 0.0, 100.0),
-    ]
+    real("cylinder.bore", "m", "cylinder bore D", ("cylinder", "bore"))
+    real("cylinder.offset", "m", "piston axis offset Δy from the shaft axis", ("cylinder", "offset"))
+    real("cylinder.height", "m", "piston axis height Δz", ("cylinder", "height"), fixed=_FIXED_WHY["cylinder.height"])
+    real("cycle.suction_pressure", "Pa", "ideal cycle suction pressure p_s (absolute)", ("cycle", "suction_pressure"))
+    real("cycle.discharge_pressure", "Pa", "ideal cycle discharge pressure p_d (absolute)", ("cycle", "discharge_pressure"))
+    real("cycle.polytropic_exponent", "1", "ideal cycle polytropic exponent n", ("cycle", "polytropic_exponent"))
+    real("cycle.clearance_fraction", "1", "clearance volume / swept volume", ("cycle", "clearance_fraction"))
+    real("speed", "rad/s", "nominal shaft speed Ω", ("speed",))
+    real("shell_pressure", "Pa", "shell pressure behind the piston p_shell (absolute)", ("shell_pressure",))
+    real("gravity", "m/s2", "gravitational acceleration g, along -z", ("gravity",))
     return tuple(info)
 
 
@@ -531,6 +619,8 @@ def from_flat(flat: dict) -> CompressorParams:
         v = float(v)
         if not math.isfinite(v):
             raise ValueError(f"{n} must be finite, got {v}")
+        if info.fixed and v != info.min:
+            raise ValueError(f"{n} must be {info.min:g} {info.unit} ({info.fixed}), got {v:g}")
         if info.min is not None and v < info.min:
             raise ValueError(f"{n} must be >= {info.min:g} {info.unit}, got {v:g}")
         if info.max is not None and v > info.max:

@@ -62,6 +62,11 @@ def complete(root: Element, specs: dict[str, VarSpec]) -> Element:
                 typed.set("min", _fmt(lo))
             if hi is not None:
                 typed.set("max", _fmt(hi))
+        typed = sv.find("Integer")
+        if typed is not None:  # (integer bounds are inclusive as declared)
+            for attr, bound in (("min", spec.min), ("max", spec.max)):
+                if bound is not None:
+                    typed.set(attr, str(int(bound)))
 
     used = [s.unit for s in specs.values() if s.is_real]
     if used:

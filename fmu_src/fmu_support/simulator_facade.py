@@ -28,6 +28,16 @@ from abc import abstractmethod
 from typing import Any, Callable, NamedTuple, Sequence
 
 from .facade import INITIALIZING, STEPPING, Facade, FmuError, values_getter
+from .variables import VarSpec
+
+
+def _inclusive(spec: VarSpec) -> tuple:
+    """A variable's declared bounds as an inclusive (lo, hi) pair (infinite where not declared)."""
+    lo = -math.inf if spec.min is None else float(spec.min)
+    hi = math.inf if spec.max is None else float(spec.max)
+    if spec.strict:
+        lo, hi = math.nextafter(lo, math.inf), math.nextafter(hi, -math.inf)
+    return lo, hi
 
 
 class _Published(NamedTuple):
@@ -259,8 +269,11 @@ class SimulatorFacade(Facade):
         self._step_key = key  # the inputs of the step that led to the state (the lane's premise)
         if "_lane_names" not in self.__dict__ and self.__dict__.get("_outputs_plain"):
             lane = self.lane_advance()
-            if lane is not None and not any(self.specs[n].bounded for n in lane[1]):
-                # (outputs without bounds and lane inputs without bounds: the lane checks neither)
+            if lane is not None:
+                # (outputs without bounds: the lane checks none; the lane inputs' declared bounds it
+                # checks, as inclusive (lo, hi) pairs: an exclusive bound as the double inside)
+                self._lane_bounds = tuple(
+                    (i, *_inclusive(self.specs[n])) for i, n in enumerate(lane[1]) if self.specs[n].bounded)
                 self._lane_names = frozenset(lane[1])
                 self._lane_advance, self._lane_reader = lane[0], values_getter(lane[1])
                 self._lane_validates = type(self).validate is not Facade.validate  # (else a no-op)
@@ -273,7 +286,7 @@ class SimulatorFacade(Facade):
 
     def _lane_step(self, t: float, dt: float) -> bool:
         """do_step's steady case, all of it: since the last step only the lane's inputs were set
-        (through fmi2SetReal, which rejected non-finite values; none of them bounded), or other
+        (through fmi2SetReal, which rejected non-finite values; within their declared bounds), or other
         inputs to the values the last step was taken with, the step size and time are valid,
         and the library's step (:meth:`lane_advance`) takes it. It changes the state only when
         it takes it, so there is no rollback snapshot. False, nothing changed: the general path
@@ -287,10 +300,14 @@ class SimulatorFacade(Facade):
         if not (0.0 < dt <= self.max_communication_step
                 and abs(t - self.time) <= self.time_tolerance * max(1.0, abs(t))):  # (NaN fails)
             return False
+        args = self._lane_reader(self.values)
+        for i, lo, hi in self._lane_bounds:  # (NaN fails; the general path reports the value)
+            if not lo <= args[i] <= hi:
+                return False
         try:
             if self._lane_validates:
                 self.validate()
-            out = self._lane_advance(self.state, t + dt, *self._lane_reader(self.values))
+            out = self._lane_advance(self.state, t + dt, *args)
         except Exception:  # the general path takes the step and reports it
             return False
         if out is None:

@@ -36,7 +36,7 @@ class VarSpec:
     description : str
         Mandatory, written to modelDescription.xml.
     min, max : float or None
-        Physical bounds; written as FMI min/max (inclusive).
+        Physical bounds (Real and Integer variables); written as FMI min/max (inclusive).
     strict : bool
         If True the bounds are exclusive when checked ("mass must be > 0").
     depends_on : sequence of str or None
@@ -104,8 +104,9 @@ class VarSpec:
     def check_value(self, value: Any) -> Optional[str]:
         """Return an error message if ``value`` breaks a rule, else None."""
         if not self.is_real:
-            return None
-        if not math.isfinite(value):
+            if not self.bounded or isinstance(self.start, (bool, str)):
+                return None  # (bounds: Real and Integer variables only)
+        elif not math.isfinite(value):
             return f"{self.name} must be finite, got {value!r}"
         lo_op, hi_op = (">", "<") if self.strict else (">=", "<=")
         if self.min is not None and not (value > self.min if self.strict else value >= self.min):
