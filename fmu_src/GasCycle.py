@@ -25,35 +25,22 @@ _CP = _DEFAULT.compressor
 _CP_INFO = {i.name: i for i in parameters.PARAMETER_INFO}
 _COMPRESSOR = ("cycle.suction_pressure", "cycle.discharge_pressure", "cycle.polytropic_exponent",
                "cycle.clearance_fraction", "cylinder.bore")
-_VALVE_FIELDS = (  # field, unit, description, min, strict, max (the model's validity range, docs/gascycle.md)
-    ("port_diameter", "m", "port diameter d (flow area C_d min(pi d x, pi d^2/4))", 0.0, True, 0.05),
-    ("max_lift", "m", "lift at the stop", 0.0, True, 0.01),
-    ("mass", "kg", "equivalent moving mass of the reed", 0.0, True, 0.1),
-    ("stiffness", "N/m", "equivalent reed stiffness", 0.0, True, 1e7),
-    ("damping_ratio", "1", "reed damping ratio", 0.0, False, 10.0),
-    # (1000 N: the pressure force on a 1 cm2 reed at 100 bar; more would keep the valve shut)
-    ("preload", "N", "force holding the reed on its seat at zero lift", 0.0, False, 1000.0),
-    ("discharge_coefficient", "1", "discharge coefficient of the flow area (0, 1]", 0.0, True, 1.0),
-    ("force_area", "m2", "effective force area: pressure force = force_area x pressure difference", 0.0, True,
-     0.01),
-    ("contact_stiffness", "N/m", "seat and stop contact stiffness (>= 10 x stiffness)", 0.0, True, 1e10),
-    ("contact_damping_ratio", "1", "seat and stop contact damping ratio", 0.0, False, 10.0),
-)
-_GAS = (  # FMI name, GasCycleParams field, unit, description, max
-    ("suction.temperature", "suction_temperature", "K", "suction plenum temperature", 1000.0),
-    ("discharge.temperature", "discharge_temperature", "K", "discharge plenum temperature (back-flow only)",
-     1000.0),
-    ("gas.gas_constant", "gas_constant", "J/(kg.K)", "specific gas constant R (R134a 81.49)", 5000.0),
-    ("gas.gamma", "gamma", "1", "ratio of specific heats cp/cv, in (1, 1.7] (R134a 1.12)", 1.7),
-)
+_VALVE_FIELDS = valves.VALVE_PARAMETER_INFO  # field, unit, description, min, max (the library's ranges)
+_GAS_NAMES = {"suction_temperature": "suction.temperature", "discharge_temperature": "discharge.temperature",
+              "gas_constant": "gas.gas_constant", "gamma": "gas.gamma"}
+_GAS = tuple((_GAS_NAMES[f], f, unit, desc, lo, hi) for f, unit, desc, lo, hi in valves.GAS_PARAMETER_INFO)
 SOLVER = (  # FMI name, field, start, unit, description, min, max
     ("solver.rtol", "rtol", 1e-7, "1", "integrator relative tolerance", 1e-12, 1e-2),
     ("solver.max_step", "max_step", 1e-3, "s", "largest internal integrator step", 1e-6, 1.0))
+# (name, start, unit, description, (min, max)): inside the library's input limits
+# (GasCycleModel.check_inputs: the volume above 1 % of the clearance volume -- a bound that moves
+# with the parameters, so the library checks it and names the volume -- and below 1 m3; |rate| < 10
+# m3/s): at most 10 litres and 1 m3/s (the kurka2012 cylinder: 11 cm3, 2e-3 m3/s).
 INPUTS = (
     ("cylinder.volume", float(valves.GasCycleModel(_DEFAULT, "ideal").cycle.v_max), "m3",
-     "cylinder volume at the start of the step (CompressorDynamics output cylinder.volume)"),
+     "cylinder volume at the start of the step (CompressorDynamics output cylinder.volume)", (None, 1e-2)),
     ("cylinder.volume_rate", 0.0, "m3/s",
-     "dV/dt at the start of the step = -(pi D^2/4) x CompressorDynamics output piston.velocity"),
+     "dV/dt at the start of the step = -(pi D^2/4) x CompressorDynamics output piston.velocity", (-1.0, 1.0)),
 )
 INPUT_NAMES = tuple(i[0] for i in INPUTS)
 VOLUME_SOURCES = ("crank", "input")
@@ -77,30 +64,27 @@ class GasCycle(SimulatorFacade):
         for name in _COMPRESSOR:
             info = _CP_INFO[name]
             d(name, "parameter", float(flat[name]), info.unit, info.description, min=info.min, max=info.max)
-        for fmi, field, unit, desc, hi in _GAS:
-            if field == "gamma":  # (1, 1.7]: FMI [1, 1.7], the library refuses 1 with its own message
-                d(fmi, "parameter", float(getattr(_DEFAULT, field)), unit, desc, min=1.0, max=hi)
-            else:
-                d(fmi, "parameter", float(getattr(_DEFAULT, field)), unit, desc, min=0.0, strict=True, max=hi)
+        for fmi, field, unit, desc, lo, hi in _GAS:
+            d(fmi, "parameter", float(getattr(_DEFAULT, field)), unit, desc, min=lo, max=hi)
         for valve in ("suction", "discharge"):
             vp = getattr(_DEFAULT, valve)
-            for field, unit, desc, lo, strict, hi in _VALVE_FIELDS:
+            for field, unit, desc, lo, hi in _VALVE_FIELDS:
                 d(f"{valve}.{field}", "parameter", float(getattr(vp, field)), unit, f"{valve} valve: {desc}",
-                  min=lo, strict=strict, max=hi)
+                  min=lo, max=hi)
         d("volume_source", "parameter", "crank", None,
           "cylinder volume from: 'crank' (default: the kurka2012 slider-crank with this cylinder.bore turning at "
           "crank.speed from initial_crank_angle; the volume inputs are ignored) or 'input' (the cylinder.volume "
           "and cylinder.volume_rate inputs: set it to 'input' when coupling to CompressorDynamics)")
         d("crank.speed", "parameter", float(_CP.speed), "rad/s",
-          "volume_source = crank: constant crank speed (default 3261 rpm, the paper's)", min=0.0, strict=True,
-          max=2000.0)
+          "volume_source = crank: constant crank speed (default 3261 rpm, the paper's)",
+          min=_CP_INFO["speed"].min, max=_CP_INFO["speed"].max)
         d("initial_crank_angle", "parameter", 0.0, "rad",
           "volume_source = crank: crank angle at the start time (0 = top dead centre)",
           min=-1000.0, max=1000.0)
         for name, _, start, unit, desc, lo, hi in SOLVER:
             d(name, "parameter", start, unit, desc, min=lo, max=hi)
-        for name, start, unit, desc in INPUTS:
-            d(name, "input", start, unit, desc)
+        for name, start, unit, desc, (lo, hi) in INPUTS:
+            d(name, "input", start, unit, desc, min=lo, max=hi)
         for name, unit, desc in zip(valves.OUTPUT_NAMES, valves.OUTPUT_UNITS, valves.OUTPUT_DESCRIPTIONS):
             d(name, "output", 0.0, unit, desc, depends_on=INPUT_NAMES if name in valves.FEEDTHROUGH else ())
 

@@ -24,12 +24,12 @@ if "var" not in UNITS:  # reactive power: dimensionally W
 _DEFAULT = motor.motor_preset("hermetic-60Hz")
 _TUNABLE = ("voltage", "frequency")  # the supply may change between communication steps
 _SIM_DEFAULTS = {k: p.default for k, p in inspect.signature(motor.InductionMotor).parameters.items()}
-SOLVER = (  # name, InductionMotor keyword, start (the library's default), unit, description, bounds (exclusive)
-    ("solver.rtol", "rtol", _SIM_DEFAULTS["rtol"], "1", "integrator relative tolerance", 0.0, 1.0),
+SOLVER = (  # name, InductionMotor keyword, start (the library's default), unit, description, bounds (inclusive)
+    ("solver.rtol", "rtol", _SIM_DEFAULTS["rtol"], "1", "integrator relative tolerance", 1e-10, 1e-2),
     ("solver.atol", "atol", _SIM_DEFAULTS["atol"], "1",
      "integrator absolute tolerance, relative to each state's natural scale (flux sqrt(2) V / omega_e, "
-     "synchronous speed)", 0.0, None),
-    ("solver.max_step", "max_step", _SIM_DEFAULTS["max_step"], "s", "largest internal integrator step", 0.0, None),
+     "synchronous speed)", 1e-10, 1.0),
+    ("solver.max_step", "max_step", _SIM_DEFAULTS["max_step"], "s", "largest internal integrator step", 1e-6, 1.0),
 )
 
 
@@ -64,9 +64,9 @@ class InductionMotor(SimulatorFacade):
         d("start_load_torque", "parameter", motor.COMPRESSOR_MEAN_LOAD, "N.m",
           "load torque the 'steady' start is computed for (default: the compressor's mean load at the "
           "paper's conditions, not its instantaneous value)",
-          min=-motor.LOAD_TORQUE_LIMIT, max=motor.LOAD_TORQUE_LIMIT)
+          min=motor.START_LOAD_TORQUE_RANGE[0], max=motor.START_LOAD_TORQUE_RANGE[1])
         for name, _, start, unit, desc, lo, hi in SOLVER:
-            d(name, "parameter", start, unit, desc, min=lo, max=hi, strict=True)
+            d(name, "parameter", start, unit, desc, min=lo, max=hi)
         d("load_torque", "input", motor.COMPRESSOR_MEAN_LOAD, "N.m",
           "load torque on the rotor, > 0 opposing rotation (the compressor's shaft.load_torque, "
           f"without the rotor's spin inertia term); |value| <= {motor.LOAD_TORQUE_LIMIT:g}",
@@ -91,7 +91,12 @@ class InductionMotor(SimulatorFacade):
 
     def initial_state(self, load_torque: float) -> motor.MotorState:
         v = self.values  # the start is computed for start_load_torque, not the input
-        return self.sim.initial_state(v["start_load_torque"], t0=self.time, start=v["start"], **self._supply())
+        try:
+            return self.sim.initial_state(v["start_load_torque"], t0=self.time, start=v["start"], **self._supply())
+        except ValueError as exc:  # (the library's load_torque is this FMU's start_load_torque here)
+            msg = str(exc)
+            raise ValueError("start_load_torque" + msg[len("load_torque"):] if msg.startswith("load_torque ")
+                             else msg) from None
 
     def advance(self, state: motor.MotorState, t_end: float, load_torque: float) -> motor.MotorState:
         return self.sim.advance(state, t_end, load_torque, **self._supply())

@@ -49,27 +49,29 @@ FEEDTHROUGH = {n: (LOAD_INPUTS if ".acceleration." in n or ".angular_acceleratio
 
 
 def _parameter_table():
-    p = _DEFAULT
-    rows = [("mass", p.mass, "kg", "block mass (frame + cylinder + stator; not the moving parts)", 0.0, True)]
-    rows += [(f"cg.{a}", p.cg[i], "m", f"block centre of mass from the block origin (rotor CG), {a}", None, False)
+    """(name, start, unit, description, min, max): the ranges are the library's (suspension.PARAMETER_RANGES)."""
+    p, R = _DEFAULT, suspension.PARAMETER_RANGES
+    rows = [("mass", p.mass, "kg", "block mass (frame + cylinder + stator; not the moving parts)", *R["mass"])]
+    rows += [(f"cg.{a}", p.cg[i], "m", f"block centre of mass from the block origin (rotor CG), {a}", *R["cg"])
              for i, a in enumerate(_AXES)]
     rows += [(f"inertia.{n}", p.inertia[i, j], "kg.m2", f"block inertia about its centre of mass, {n} (block axes)",
-              0.0 if i == j else None, i == j) for n, i, j in _INERTIA]
+              *R[f"inertia.{n}"]) for n, i, j in _INERTIA]
     rows += [(f"spring{k + 1}.position.{a}", p.springs[k, i], "m",
-              f"attachment point of spring {k + 1} on the block, {a} (from the block origin)", None, False)
+              f"attachment point of spring {k + 1} on the block, {a} (from the block origin)", *R["springs"])
              for k in range(_N_SPRINGS) for i, a in enumerate(_AXES)]
     rows += [
-        ("axial_stiffness", p.axial_stiffness, "N/m", "stiffness of each spring along its axis (z)", 0.0, True),
-        ("lateral_stiffness", p.lateral_stiffness, "N/m", "stiffness of each spring across its axis (x, y)", 0.0, True),
-        ("axial_damping", p.axial_damping, "N.s/m", "viscous damping of each spring along its axis", 0.0, False),
-        ("lateral_damping", p.lateral_damping, "N.s/m", "viscous damping of each spring across its axis", 0.0, False),
-        ("gravity", p.gravity, "m/s2", "gravity along -z (sets the static deflection and spring preloads only)", None, False),
+        ("axial_stiffness", p.axial_stiffness, "N/m", "stiffness of each spring along its axis (z)"),
+        ("lateral_stiffness", p.lateral_stiffness, "N/m", "stiffness of each spring across its axis (x, y)"),
+        ("axial_damping", p.axial_damping, "N.s/m", "viscous damping of each spring along its axis"),
+        ("lateral_damping", p.lateral_damping, "N.s/m", "viscous damping of each spring across its axis"),
+        ("gravity", p.gravity, "m/s2", "gravity along -z (sets the static deflection and spring preloads only)"),
     ]
+    rows[-5:] = [(*r, *R[r[0]]) for r in rows[-5:]]
     rows += [(f"reference_force.{a}", p.reference_force[i], "N",
               f"constant mechanism force included in the static equilibrium, {a} (default: moving parts' weight)",
-              None, False) for i, a in enumerate(_AXES)]
+              *R["reference_force"]) for i, a in enumerate(_AXES)]
     rows += [(f"reference_moment.{a}", p.reference_moment[i], "N.m",
-              f"constant mechanism moment included in the static equilibrium, {a}", None, False)
+              f"constant mechanism moment included in the static equilibrium, {a}", *R["reference_moment"])
              for i, a in enumerate(_AXES)]
     return tuple(rows)
 
@@ -99,8 +101,8 @@ class Suspension(SimulatorFacade):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         d = self.declare
-        for name, start, unit, desc, lo, strict in PARAMETERS:
-            d(name, "parameter", float(start), unit, desc, min=lo, strict=strict)
+        for name, start, unit, desc, lo, hi in PARAMETERS:
+            d(name, "parameter", float(start), unit, desc, min=lo, max=hi)
         for group, unit, desc in INITIAL_STATE:
             for a in _AXES:
                 d(f"{group}.{a}", "parameter", 0.0, unit, f"{desc}, {a} (start value of the state; default 0)")

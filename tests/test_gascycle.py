@@ -256,14 +256,14 @@ def test_valve_model_sampled_volume_input_is_second_order():
 
 
 @pytest.mark.parametrize("change,message", [
-    (dict(gamma=1.0), "gamma must be > 1"),
-    (dict(suction_temperature=-1.0), "suction_temperature must be > 0"),
+    (dict(gamma=1.0), "gamma must be >= 1.01"),
+    (dict(suction_temperature=-1.0), "suction_temperature must be >= 150"),
 ])
 def test_bad_parameters_are_named(change, message):
     with pytest.raises(ValueError, match=message):
         valves.GasCycleParams(**change)
     import dataclasses
-    with pytest.raises(ValueError, match="discharge.max_lift must be > 0"):
+    with pytest.raises(ValueError, match="discharge.max_lift must be >= 0.0001"):
         dataclasses.replace(valves.discharge_valve_default(), max_lift=0.0)
     with pytest.raises(ValueError, match="model must be one of"):
         valves.GasCycleModel(model="real")
@@ -439,8 +439,9 @@ def test_fmu_bad_input_discards_the_step_and_keeps_the_state(fmu):
 @pytest.mark.parametrize("values,message", [
     ({"model": "real"}, "model must be one of"),
     ({"gas.gamma": 2.0}, "gamma must be <= 1.7"),
-    ({"discharge.contact_stiffness": 100.0}, "discharge.contact_stiffness must be >= 10 x"),
-    ({"cycle.discharge_pressure": 1e5}, "cycle.discharge_pressure must be > cycle.suction_pressure"),
+    ({"discharge.contact_stiffness": 100.0}, "discharge.contact_stiffness must be >= 1e+06"),
+    ({"cycle.discharge_pressure": 3e5, "cycle.suction_pressure": 5e5},  # (each within its range)
+     "cycle.discharge_pressure must be > cycle.suction_pressure"),
 ])
 def test_fmu_bad_parameter_fails_initialization_with_its_name(fmu, values, message):
     inst = Instance(fmu)

@@ -193,13 +193,13 @@ def test_states_copy_and_pickle_exactly():
 
 
 @pytest.mark.parametrize("changes,message", [
-    ({"stator_resistance": -1.0}, "stator_resistance must be > 0"),
+    ({"stator_resistance": -1.0}, "stator_resistance must be >= 0.5"),
     ({"rotor_resistance": float("nan")}, "rotor_resistance must be finite"),
     ({"poles": 3.0}, "poles must be an even integer"),
     ({"poles": 0.0}, "poles must be >= 2"),
-    ({"frequency": 0.0}, "frequency must be > 0"),
-    ({"magnetizing_inductance": 1e3}, "magnetizing_inductance must be <= 100"),
-    ({"inertia": 0.0}, "inertia must be > 0"),
+    ({"frequency": 0.0}, "frequency must be >= 20"),
+    ({"magnetizing_inductance": 1e3}, "magnetizing_inductance must be <= 5"),
+    ({"inertia": 0.0}, "inertia must be >= 1e-05"),
     ({"friction": -1e-3}, "friction must be >= 0"),
     ({"voltage": "high"}, "voltage must be a number"),
     ({"typo": 1.0}, "unknown motor parameter"),
@@ -219,7 +219,7 @@ def test_bad_inputs_and_impossible_loads_raise_and_leave_the_state():
             m.advance(st, 0.01, bad)
     with pytest.raises(ValueError, match="end time must be"):
         m.advance(st, 0.0, T_MEAN)
-    with pytest.raises(ValueError, match="frequency must be > 0"):
+    with pytest.raises(ValueError, match="frequency must be >= 20"):
         m.advance(st, 0.01, T_MEAN, frequency=-1.0)
     assert np.array_equal(st.y, y0) and st.t == 0.0
     with pytest.raises(ValueError, match="exceeds the motor's pull-out torque"):
@@ -363,7 +363,7 @@ def test_tunable_supply(fmu):
     before, t = inst.outputs(), inst.t
     inst.set(frequency=0.0)
     assert expect_failure(inst.fmu.doStep, t, 1e-2) == 2
-    assert "frequency must be > 0" in inst.error_text()
+    assert "frequency must be >= 20" in inst.error_text()
     assert np.array_equal(inst.outputs(), before)
     inst.set(frequency=P.frequency)
     inst.run(5, h=1e-2)
@@ -437,7 +437,7 @@ def test_non_finite_load_is_rejected_and_the_state_kept(fmu, bad):
     (lambda i: (i.fmu.doStep, i.t, 0.0), "communication step size must be > 0"),
     (lambda i: (i.fmu.doStep, i.t, 2.0), "exceeds the maximum of 1 s"),
     (lambda i: (i.fmu.doStep, i.t + H, H), "does not match the FMU's time"),
-    (lambda i: (i.set(frequency=-5.0), (i.fmu.doStep, i.t, H))[1], "frequency must be > 0"),
+    (lambda i: (i.set(frequency=-5.0), (i.fmu.doStep, i.t, H))[1], "frequency must be >= 20"),
 ])
 def test_bad_steps_are_discarded_and_the_state_kept(fmu, call, message):
     inst = Instance(fmu).init()
@@ -454,14 +454,14 @@ def test_bad_steps_are_discarded_and_the_state_kept(fmu, call, message):
 
 
 @pytest.mark.parametrize("values,message", [
-    ({"stator_resistance": 0.0}, "stator_resistance must be > 0"),
+    ({"stator_resistance": 0.0}, "stator_resistance must be >= 0.5"),
     ({"poles": 3.0}, "poles must be an even integer"),
-    ({"inertia": -1.0}, "inertia must be > 0"),
-    ({"voltage": 5e3}, "voltage must be <= 1000"),
+    ({"inertia": -1.0}, "inertia must be >= 1e-05"),
+    ({"voltage": 5e3}, "voltage must be <= 300"),
     ({"model": "transient"}, "model must be one of"),
     ({"start": "running"}, "start must be one of"),
-    ({"solver.rtol": 0.0}, "solver.rtol must be > 0"),
-    ({"start_load_torque": 3.0}, "exceeds the motor's pull-out torque"),
+    ({"solver.rtol": 0.0}, "solver.rtol must be >= 1e-10"),
+    ({"start_load_torque": 0.9, "rotor_resistance": 100.0}, "start_load_torque 0.9 N.m exceeds the motor's pull-out torque"),  # (each within its range)
 ])
 def test_bad_parameters_fail_initialization_and_can_be_fixed(fmu, values, message):
     inst = Instance(fmu).enter(**values)

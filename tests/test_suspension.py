@@ -178,8 +178,8 @@ def test_harmonic_force_at_54_hz_matches_the_analytic_steady_state():
 
 
 @pytest.mark.parametrize("change,message", [
-    ({"mass": 0.0}, "mass must be > 0"),
-    ({"axial_stiffness": -1.0}, "axial_stiffness must be > 0"),
+    ({"mass": 0.0}, "mass must be >= 0.5"),
+    ({"axial_stiffness": -1.0}, "axial_stiffness must be >= 100"),
     ({"lateral_damping": -1.0}, "lateral_damping must be >= 0"),
     ({"inertia": np.diag([1e-3, 1e-3, 5e-3])}, "triangle inequality"),
     ({"springs": [(0, 0, 0), (0.1, 0, 0), (0.2, 0, 0)]}, "all six directions"),
@@ -369,7 +369,7 @@ def test_fmu_bad_parameter_fails_initialization_with_its_name(fmu):
     inst2.set(mass=-1.0)
     with pytest.raises(FMICallException):
         inst2.fmu.exitInitializationMode()
-    assert any("mass must be > 0" in m for m in inst2.messages), inst2.messages
+    assert any("mass must be >= 0.5" in m for m in inst2.messages), inst2.messages
 
 
 # ---------------------------------------------------------------------- first-order hold (ramped inputs)

@@ -84,19 +84,25 @@ class MotorInfo:
     strict_min: bool = False
 
 
+# Ranges (docs/parameters.md, "Declared ranges"): a fractional-hp hermetic-compressor motor, generous
+# around hermetic-60Hz; each bound, with every other parameter at hermetic-60Hz, still carries
+# the compressor's mean load (the 'steady' start: the pull-out torque, a rule of all of them
+# together, must exceed start_load_torque).
 MOTOR_PARAMETER_INFO = (
-    MotorInfo("voltage", "V", "supply voltage, RMS, of one phase of the two-phase equivalent (the main winding's)", 0.0, VOLTAGE_MAX),
-    MotorInfo("frequency", "Hz", "supply frequency", 0.0, FREQUENCY_MAX, True),
-    MotorInfo("poles", "1", "number of poles (even; 2 for a hermetic compressor motor)", 2.0, 24.0),
-    MotorInfo("stator_resistance", "Ohm", "stator (main winding) resistance per phase R_s", 0.0, 1e4, True),
-    MotorInfo("rotor_resistance", "Ohm", "rotor resistance per phase referred to the stator R_r'", 0.0, 1e4, True),
-    MotorInfo("stator_leakage_inductance", "H", "stator leakage inductance per phase L_ls", 0.0, 10.0, True),
-    MotorInfo("rotor_leakage_inductance", "H", "rotor leakage inductance per phase referred to the stator L_lr'", 0.0, 10.0, True),
-    MotorInfo("magnetizing_inductance", "H", "magnetizing (mutual) inductance per phase L_m", 0.0, 100.0, True),
-    MotorInfo("inertia", "kg.m2", "polar moment of inertia of the rotor and crankshaft (the motor carries it; default: the compressor's rotor.inertia.zz)", 0.0, 1.0, True),
-    MotorInfo("extra_inertia", "kg.m2", "additional inertia on the shaft (e.g. a test-rig coupling)", 0.0, 1.0),
-    MotorInfo("friction", "N.m.s/rad", "viscous friction coefficient B of the motor's own bearings/windage (loss B ω²)", 0.0, 1.0),
+    MotorInfo("voltage", "V", "supply voltage, RMS, of one phase of the two-phase equivalent (the main winding's)", 80.0, 300.0),
+    MotorInfo("frequency", "Hz", "supply frequency", 20.0, 90.0),
+    MotorInfo("poles", "1", "number of poles (even; 2 for a hermetic compressor motor)", 2.0, 8.0),
+    MotorInfo("stator_resistance", "Ohm", "stator (main winding) resistance per phase R_s", 0.5, 25.0),
+    MotorInfo("rotor_resistance", "Ohm", "rotor resistance per phase referred to the stator R_r'", 1.0, 100.0),
+    MotorInfo("stator_leakage_inductance", "H", "stator leakage inductance per phase L_ls", 3e-3, 0.1),
+    MotorInfo("rotor_leakage_inductance", "H", "rotor leakage inductance per phase referred to the stator L_lr'", 3e-3, 0.12),
+    MotorInfo("magnetizing_inductance", "H", "magnetizing (mutual) inductance per phase L_m", 0.05, 5.0),
+    MotorInfo("inertia", "kg.m2", "polar moment of inertia of the rotor and crankshaft (the motor carries it; default: the compressor's rotor.inertia.zz)", 1e-5, 0.1),
+    MotorInfo("extra_inertia", "kg.m2", "additional inertia on the shaft (e.g. a test-rig coupling)", 0.0, 0.1),
+    MotorInfo("friction", "N.m.s/rad", "viscous friction coefficient B of the motor's own bearings/windage (loss B ω²)", 0.0, 3e-3),
 )
+START_LOAD_TORQUE_RANGE = (-1.0, 1.0)
+"""N m: the 'steady' start's load within the hermetic-60Hz motor's breakdown torques (-1.4, 1.18 N m)."""
 MOTOR_INFO = {i.name: i for i in MOTOR_PARAMETER_INFO}
 
 
@@ -354,6 +360,10 @@ def kloss_torque(s, breakdown_torque: float, breakdown_slip: float, epsilon: flo
     return 2.0 * breakdown_torque * (1.0 + epsilon) * sm * s / (s * s + sm * sm + 2.0 * epsilon * sm * s)
 
 
+_PULL_OUT = ("(the breakdown torques follow from voltage, frequency, poles, stator_resistance, rotor_resistance, "
+             "the three inductances and friction together)")
+
+
 def steady_state_speed(params: MotorParams, load_torque: float, voltage=None, frequency=None) -> float:
     """The stable steady speed [rad/s] under ``load_torque`` [N m]: T_ec(ω) = T_load + B ω.
 
@@ -380,10 +390,10 @@ def steady_state_speed(params: MotorParams, load_torque: float, voltage=None, fr
     g_lo, g_hi = g(w_lo), g(w_hi)
     if g_lo < 0.0:
         raise ValueError(f"load_torque {load_torque:g} N.m exceeds the motor's pull-out torque "
-                         f"{g_lo + load_torque:.4g} N.m (net of friction): no stable steady state")
+                         f"{g_lo + load_torque:.4g} N.m (net of friction): no stable steady state {_PULL_OUT}")
     if g_hi > 0.0:
         raise ValueError(f"load_torque {load_torque:g} N.m exceeds the motor's generating breakdown "
-                         f"torque: no stable steady state")
+                         f"torque: no stable steady state {_PULL_OUT}")
     if g_lo == 0.0:
         return w_lo
     return brentq(g, w_lo, w_hi, xtol=1e-13, rtol=4 * np.finfo(float).eps, maxiter=200)

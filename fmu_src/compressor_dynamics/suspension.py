@@ -78,6 +78,32 @@ _arr = check_array  # the rule of every model's parameters
 
 _num = check_number  # one rule for every model's parameters
 
+# Ranges (docs/parameters.md, "Declared ranges"; the Suspension FMU declares them), inclusive, by
+# the FMU's flat name (a vector's components share one range): a hermetic compressor's block on
+# coil springs, generous around "hermetic"; the inertia's entries such that each bound, with the
+# other entries at "hermetic", keeps it positive definite with principal moments obeying the
+# triangle inequality (a rule of all six together).
+PARAMETER_RANGES = {
+    "mass": (0.5, 50.0), "cg": (-0.1, 0.1),
+    "inertia.xx": (5e-4, 0.02), "inertia.yy": (3e-3, 0.018), "inertia.zz": (2e-3, 0.018),
+    "inertia.xy": (-4.5e-3, 4.5e-3), "inertia.xz": (-4.5e-3, 4.5e-3), "inertia.yz": (-4e-3, 4e-3),
+    "springs": (-0.3, 0.3),
+    "axial_stiffness": (100.0, 5e5), "lateral_stiffness": (50.0, 2.5e5),
+    "axial_damping": (0.0, 500.0), "lateral_damping": (0.0, 500.0),
+    "gravity": (0.0, 100.0), "reference_force": (-1e3, 1e3), "reference_moment": (-100.0, 100.0),
+}
+_INERTIA_ENTRIES = (("xx", 0, 0), ("yy", 1, 1), ("zz", 2, 2), ("xy", 0, 1), ("xz", 0, 2), ("yz", 1, 2))
+
+
+def _in_range(name: str, values, key: str) -> None:
+    """Each component of ``values`` within PARAMETER_RANGES[key], else a ValueError naming it."""
+    lo, hi = PARAMETER_RANGES[key]
+    flat = np.ravel(values)
+    for k, v in enumerate(flat):
+        if not lo <= v <= hi:
+            part = name if flat.size == 1 else (f"{name}.{'xyz'[k]}" if flat.size == 3 else f"{name}[{k // 3}].{'xyz'[k % 3]}")
+            raise ValueError(f"{part} must be within [{lo:g}, {hi:g}], got {v:g}")
+
 
 # ---------------------------------------------------------------------------------- parameters
 @dataclass(frozen=True)
@@ -129,16 +155,23 @@ class SuspensionParams:
 
     def __post_init__(self):
         s = object.__setattr__
-        s(self, "mass", _num("mass", self.mass, 0.0, strict=True))
+        R = PARAMETER_RANGES
+        s(self, "mass", _num("mass", self.mass, R["mass"][0], hi=R["mass"][1]))
         s(self, "cg", _arr("cg", self.cg, (3,)))
+        _in_range("cg", self.cg, "cg")
         inertia = _arr("inertia", self.inertia, (3, 3))
         if not np.allclose(inertia, inertia.T, rtol=0, atol=1e-12 * max(1.0, np.abs(inertia).max())):
             raise ValueError("inertia must be symmetric positive definite (it is not symmetric)")
+        jointly = ", ".join(f"inertia.{k}" for k, _, _ in _INERTIA_ENTRIES)
         eig = np.linalg.eigvalsh(inertia)
         if eig[0] <= 0:
-            raise ValueError(f"inertia must be symmetric positive definite (smallest eigenvalue {eig[0]:.3g})")
+            raise ValueError(f"inertia must be symmetric positive definite (smallest eigenvalue {eig[0]:.3g}; "
+                             f"{jointly} jointly)")
         if eig[0] + eig[1] < eig[2] * (1 - 1e-9):
-            raise ValueError(f"inertia must satisfy the triangle inequality of principal moments, got {eig.tolist()}")
+            raise ValueError(f"inertia must satisfy the triangle inequality of principal moments (the largest at "
+                             f"most the sum of the other two; {jointly} jointly), got {eig.tolist()}")
+        for k, i, j in _INERTIA_ENTRIES:  # (after the joint rules: a tensor that is no inertia says so first)
+            _in_range(f"inertia.{k}", inertia[i, j], f"inertia.{k}")
         s(self, "inertia", inertia)
         try:
             n = np.shape(np.asarray(self.springs, dtype=float))[0]
@@ -147,13 +180,12 @@ class SuspensionParams:
         s(self, "springs", _arr("springs", self.springs, (n, 3)))
         if n < 3:
             raise ValueError(f"springs must have at least 3 rows (attachment points), got {n}")
-        s(self, "axial_stiffness", _num("axial_stiffness", self.axial_stiffness, 0.0, strict=True))
-        s(self, "lateral_stiffness", _num("lateral_stiffness", self.lateral_stiffness, 0.0, strict=True))
-        s(self, "axial_damping", _num("axial_damping", self.axial_damping, 0.0))
-        s(self, "lateral_damping", _num("lateral_damping", self.lateral_damping, 0.0))
-        s(self, "gravity", _num("gravity", self.gravity))
-        s(self, "reference_force", _arr("reference_force", self.reference_force, (3,)))
-        s(self, "reference_moment", _arr("reference_moment", self.reference_moment, (3,)))
+        _in_range("springs", self.springs, "springs")
+        for f in ("axial_stiffness", "lateral_stiffness", "axial_damping", "lateral_damping", "gravity"):
+            s(self, f, _num(f, getattr(self, f), R[f][0], hi=R[f][1]))
+        for f in ("reference_force", "reference_moment"):
+            s(self, f, _arr(f, getattr(self, f), (3,)))
+            _in_range(f, getattr(self, f), f)
         K = stiffness_matrix(self)
         if np.linalg.eigvalsh(K)[0] <= 1e-9 * np.abs(K).max():
             raise ValueError("springs must hold the block in all six directions (the stiffness matrix is singular: "

@@ -55,6 +55,8 @@ __all__ = [
     "nozzle_mass_flow",
     "suction_valve_default",
     "discharge_valve_default",
+    "VALVE_PARAMETER_INFO",
+    "GAS_PARAMETER_INFO",
     "MODELS",
     "OUTPUT_NAMES",
     "OUTPUT_UNITS",
@@ -74,6 +76,33 @@ _num = check_number  # one rule for every model's parameters
 
 
 # ---------------------------------------------------------------------------------- parameters
+# Ranges (docs/parameters.md, "Declared ranges"; the GasCycle FMU declares them): the reeds and
+# gas of a hermetic refrigeration compressor, generous around the defaults; the one rule between
+# parameters (contact_stiffness >= 10 x stiffness) holds at each bound with the other at its
+# default. (field, unit, description, min, max), inclusive.
+VALVE_PARAMETER_INFO = (
+    ("port_diameter", "m", "port diameter d (flow area C_d min(pi d x, pi d^2/4))", 1e-3, 0.03),
+    ("max_lift", "m", "lift at the stop", 1e-4, 5e-3),
+    ("mass", "kg", "equivalent moving mass of the reed", 1e-5, 1e-2),
+    ("stiffness", "N/m", "equivalent reed stiffness", 10.0, 1e5),
+    ("damping_ratio", "1", "reed damping ratio", 0.0, 10.0),
+    # (1000 N: the pressure force on a 1 cm2 reed at 100 bar; more would keep the valve shut)
+    ("preload", "N", "force holding the reed on its seat at zero lift", 0.0, 1000.0),
+    ("discharge_coefficient", "1", "discharge coefficient of the flow area", 0.1, 1.0),
+    ("force_area", "m2", "effective force area: pressure force = force_area x pressure difference", 5e-6, 1e-3),
+    ("contact_stiffness", "N/m", "seat and stop contact stiffness (>= 10 x stiffness)", 1e6, 1e10),
+    ("contact_damping_ratio", "1", "seat and stop contact damping ratio", 0.0, 10.0),
+)
+GAS_PARAMETER_INFO = (  # (GasCycleParams field, unit, description, min, max), inclusive
+    ("suction_temperature", "K", "suction plenum temperature", 150.0, 500.0),
+    ("discharge_temperature", "K", "discharge plenum temperature (back-flow only)", 150.0, 700.0),
+    ("gas_constant", "J/(kg.K)", "specific gas constant R (R134a 81.49; R600a 143, R744 189, R717 488)", 20.0, 2100.0),
+    ("gamma", "1", "ratio of specific heats cp/cv (R134a 1.12)", 1.01, 1.7),
+)
+_VALVE_INFO = {f: (lo, hi) for f, _, _, lo, hi in VALVE_PARAMETER_INFO}
+_GAS_INFO = {f: (lo, hi) for f, _, _, lo, hi in GAS_PARAMETER_INFO}
+
+
 @dataclass(frozen=True)
 class ValveParams:
     """A reed valve: port, reed (equivalent spring-mass), stops. SI units.
@@ -118,12 +147,8 @@ class ValveParams:
 
     def __post_init__(self):
         n = self.name
-        for f in ("port_diameter", "max_lift", "mass", "stiffness", "force_area", "contact_stiffness"):
-            object.__setattr__(self, f, _num(f"{n}.{f}", getattr(self, f), 0.0, strict=True))
-        for f in ("damping_ratio", "preload", "contact_damping_ratio"):
-            object.__setattr__(self, f, _num(f"{n}.{f}", getattr(self, f), 0.0))
-        object.__setattr__(self, "discharge_coefficient",
-                           _num(f"{n}.discharge_coefficient", self.discharge_coefficient, 0.0, strict=True, hi=1.0))
+        for f, (lo, hi) in _VALVE_INFO.items():
+            object.__setattr__(self, f, _num(f"{n}.{f}", getattr(self, f), lo, hi=hi))
         if self.contact_stiffness < 10 * self.stiffness:
             raise ValueError(f"{n}.contact_stiffness must be >= 10 x {n}.stiffness (a stop, not a second spring), "
                              f"got {self.contact_stiffness:g} < {10 * self.stiffness:g}")
@@ -199,10 +224,8 @@ class GasCycleParams:
     def __post_init__(self):
         if not isinstance(self.compressor, CompressorParams):
             raise ValueError("compressor must be a CompressorParams (parameters.preset(...))")
-        for f in ("suction_temperature", "discharge_temperature", "gas_constant"):
-            object.__setattr__(self, f, _num(f, getattr(self, f), 0.0, strict=True))
-        g = _num("gamma", self.gamma, 1.0, strict=True, hi=1.7)
-        object.__setattr__(self, "gamma", g)
+        for f, (lo, hi) in _GAS_INFO.items():
+            object.__setattr__(self, f, _num(f, getattr(self, f), lo, hi=hi))
         for f in ("suction", "discharge"):
             if not isinstance(getattr(self, f), ValveParams):
                 raise ValueError(f"{f} must be a ValveParams")
@@ -409,6 +432,8 @@ class GasCycleModel:
         m_ref = p.suction_pressure * self.cycle.v_max / (R * p.suction_temperature)
         h_ref = m_ref * p.cp * p.suction_temperature
         w_ref = self.cycle.work_per_cycle()
+        if not w_ref > 0.0:  # (a pressure ratio the clearance volume re-expands past V_max: no flow, no work)
+            w_ref = p.suction_pressure * self.cycle.v_max
         acc = [m_ref, m_ref, h_ref, h_ref, w_ref]
         if model == "valves":
             s, d = p.suction, p.discharge
