@@ -35,12 +35,13 @@ SOLVER = (  # FMI name, field, start, unit, description, min, max
 # (name, start, unit, description, (min, max)): inside the library's input limits
 # (GasCycleModel.check_inputs: the volume above 1 % of the clearance volume -- a bound that moves
 # with the parameters, so the library checks it and names the volume -- and below 1 m3; |rate| < 10
-# m3/s): at most 10 litres and 1 m3/s (the kurka2012 cylinder: 11 cm3, 2e-3 m3/s).
+# m3/s): at most 10 litres, and 0.05 m3/s, 25 x the kurka2012 cylinder's largest rate (11 cm3,
+# 2e-3 m3/s), which its gas takes over a step from V_max.
 INPUTS = (
     ("cylinder.volume", float(valves.GasCycleModel(_DEFAULT, "ideal").cycle.v_max), "m3",
      "cylinder volume at the start of the step (CompressorDynamics output cylinder.volume)", (None, 1e-2)),
     ("cylinder.volume_rate", 0.0, "m3/s",
-     "dV/dt at the start of the step = -(pi D^2/4) x CompressorDynamics output piston.velocity", (-1.0, 1.0)),
+     "dV/dt at the start of the step = -(pi D^2/4) x CompressorDynamics output piston.velocity", (-0.05, 0.05)),
 )
 INPUT_NAMES = tuple(i[0] for i in INPUTS)
 VOLUME_SOURCES = ("crank", "input")
