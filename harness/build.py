@@ -129,19 +129,48 @@ centre (x, y for the journal bearings, y, z for the piston supports).
 * The initial state (after `fmi2ExitInitializationMode`) is quasi-static: the mechanism
   at `initial_crank_angle` turning at `speed`, bearings deflected under the loads.
 * Errors: parameters are validated at `fmi2ExitInitializationMode` (a message names
-  the parameter and the rule); an invalid input (NaN, negative speed, pressure <= 0 or
-  >= 1e9 Pa, ...), a step size <= 0 or > 1 s, or an integrator failure make
+  the parameter and the rule); an invalid input (NaN, outside its declared range: a negative
+  speed, a pressure below 1 Pa or above 1e8 Pa, ...), a step size <= 0 or > 1 s, or an integrator failure make
   `fmi2DoStep` return `fmi2Discard` with a logged message, and leave the FMU as before
   the call (fix the input and repeat the step; the same step repeated unchanged is
   discarded at once with fmi2Terminated = true, docs/native.md). Enable logging to see the messages
   (they are also printed on the importer's stderr).
 * Ranges: `[a, b]` inclusive; `(a` or `b)` exclusive, written in the modelDescription as
   the nearest double inside (FMI's min/max are inclusive: the declared bound is accepted).
+* Every bound declared below is accepted: each one set alone, the other values at their
+  start, passes `fmi2ExitInitializationMode` and a step (tests/test_declared_ranges.py); a value
+  outside is refused naming the variable. How the ranges were chosen: docs/parameters.md,
+  "Declared ranges".
 * `canGetAndSetFMUstate` and `canSerializeFMUstate`: the state is the complete
   simulation state; restoring it reproduces the continuation bit for bit.
 * Requirements: the importing Python needs numpy and scipy, and numba for the compiled
   kernels (resources/requirements.txt; without numba the FMU warns once and runs the far slower numpy path,
   and `solver.method = periodic` is refused with a message naming numba).
+
+## Rules between parameters
+
+A declared range is per variable; these rules tie several together. Each range is chosen so
+that either bound, with every other value at its start, obeys them; a combination of values
+within their ranges may not, and is refused at `fmi2ExitInitializationMode` with a message
+naming every parameter involved:
+
+* `rotor.inertia.*`, `rod.inertia.*`, `piston.inertia.*` (each body's six entries): the tensor
+  positive definite, its principal moments obeying the triangle inequality.
+* `bearing.<journal>.damping.xx`, `.yy`, `.xy`, `.yx` (and the piston supports' `.yy`, `.zz`,
+  `.yz`, `.zy`): a positive semidefinite symmetric part (a damper creates no energy), e.g.
+  C_xx C_yy >= ((C_xy + C_yx)/2)^2. (The library also takes the larger cross terms of the
+  `kurka2012-static` set, with its larger direct terms; the FMU declares the range that holds with
+  the start values.)
+* `cylinder.offset`, `piston.pin.y`, `rotor.eccentric.x`, `rod.pin.x`, `rod.big_end.x`: the
+  crank turns, |cylinder.offset + piston.pin.y| + rotor.eccentric.x < 0.95 (rod.pin.x - rod.big_end.x).
+* `rotor.primary.z` != `rotor.secondary.z` (two journals), `piston.skirt.x` != `piston.top.x`
+  (two supports), `cycle.discharge_pressure` > `cycle.suction_pressure`, and with the finite
+  film law `bearing.<journal>.length` / `.diameter` within [0.05, 2].
+* Fixed by a rule (declared min = max, the kurka2012 value; the description says why): the
+  journal centres' x, y and the crank pin's y (on the shaft axis, the crank angle's reference),
+  the rod points' y and z (the rod axis is the rod frame's x axis), `rotor.eccentric.z`,
+  `piston.pin.z` and `cylinder.height` (the closed mechanism), the bearing matrices' rows and
+  columns of the unloaded axis (z for the journals, x for the piston supports).
 
 """
 
