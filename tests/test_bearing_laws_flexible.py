@@ -90,7 +90,8 @@ def test_linear_law_film_outputs():
         ({"bearing.primary.law": "shrot"}, r"bearing.primary.law must be one of .*did you mean 'short'"),
         ({"bearing.secondary.viscosity": 0.0}, r"bearing.secondary.viscosity must be"),
         ({"bearing.eccentric.viscosity": -1e-3}, r"bearing.eccentric.viscosity must be"),
-        ({"bearing.primary.law": "finite", "bearing.primary.length": 5e-4}, r"bearing.primary.length / bearing.primary.diameter \(L/D\)"),
+        ({"bearing.primary.law": "finite", "bearing.primary.length": 2e-3, "bearing.primary.diameter": 0.1},  # (each within its range)
+         r"bearing.primary.length / bearing.primary.diameter \(L/D\)"),
         ({"bearing.eccentric.law": "finite", "bearing.eccentric.length": 0.04}, r"L/D\) must be within"),
         ({"bearing.primary.law": 3.0}, r"bearing.primary.law must be one of"),
     ],

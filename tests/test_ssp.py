@@ -133,22 +133,16 @@ def test_stock_fmpy_runs_the_motor_compressor_one_step_late(built):
             assert np.max(np.abs(got - ref)) > on_time * span, v
 
 
-def test_stock_fmpy_does_not_apply_the_bindings_of_the_full_system(built):
-    """fmpy's simulate_ssp as shipped on CompressorSystem.ssp: the SSD's parameter bindings are
-    read but not applied (and fmpy could not set the String ones: its set_value takes Real,
-    Integer, Boolean only), the LinearTransformation factor is ignored. So the gas model runs
-    on its own crank (volume_source = crank, its default: the pressure of the GasCycle FMU
-    run alone), the compressor on its internal cycle, and the stator's reaction torque reaches
-    the suspension with the wrong sign (gain -1 not applied). Use libcosim, or the harness's
-    bridged runner ``harness.ssp.run_fmpy``, for this file."""
-    from fmpy import simulate_fmu
+def test_stock_fmpy_stops_at_the_zero_start_of_the_full_system(built, capfd):
+    """fmpy's simulate_ssp as shipped on CompressorSystem.ssp: it applies none of the SSD's
+    parameter bindings (and could not set the String ones: its set_value takes Real, Integer,
+    Boolean only), ignores the LinearTransformation factor, and starts every connector at 0: the
+    compressor's first step gets pressure = 0 Pa, outside the input's declared range [1, 1e8] Pa,
+    and is refused naming it (fmi2Discard: fmpy raises). Use libcosim, or the harness's bridged
+    runner ``harness.ssp.run_fmpy``, for this file."""
+    from fmpy.fmi1 import FMICallException
 
     _, path = built["CompressorSystem"]
-    stop = 0.005
-    fm = _stock_fmpy(path, stop)
-    alone = simulate_fmu(str(BUILD / "GasCycle.fmu"), stop_time=stop, output_interval=H,
-                         output=["cylinder.pressure"])
-    p = fm["gas.cylinder.pressure"]
-    np.testing.assert_allclose(p, alone["cylinder.pressure"][1:len(p) + 1], rtol=1e-6)  # (t += h vs n h: 1.4e-7)
-    np.testing.assert_array_equal(fm["suspension.motor.reaction_torque"], fm["motor.torque"])
-    assert np.all(fm["motor.torque"] > 0)
+    with pytest.raises(FMICallException, match="fmi2DoStep"):
+        _stock_fmpy(path, 0.005)
+    assert "pressure must be >= 1, got 0" in capfd.readouterr().err

@@ -59,11 +59,10 @@ from .stepping import Radau5, StepFailure, SteppedState, StepperState
 MODELS = ("dq", "steady")
 STARTS = ("steady", "standstill")
 
-# Torque and supply bounds beyond which an input is a mistake, not a motor (the compressor's
-# instantaneous load peaks at ~4 N m; a 1/5 hp motor's breakdown torque is ~1.2 N m).
+# The load-torque bound beyond which an input is a mistake, not a motor (the compressor's
+# instantaneous load peaks at ~4 N m; a 1/5 hp motor's breakdown torque is ~1.2 N m). The supply's
+# bounds are its parameters' (MOTOR_PARAMETER_INFO: voltage, frequency).
 LOAD_TORQUE_LIMIT = 100.0  # N m
-VOLTAGE_MAX = 1000.0  # V RMS
-FREQUENCY_MAX = 400.0  # Hz
 
 
 # --------------------------------------------------------------------------------------------
@@ -102,7 +101,7 @@ MOTOR_PARAMETER_INFO = (
     MotorInfo("friction", "N.m.s/rad", "viscous friction coefficient B of the motor's own bearings/windage (loss B ω²)", 0.0, 3e-3),
 )
 START_LOAD_TORQUE_RANGE = (-1.0, 1.0)
-"""N m: the 'steady' start's load within the hermetic-60Hz motor's breakdown torques (-1.4, 1.18 N m)."""
+"""N m: the 'steady' start's load, within the hermetic-60Hz motor's breakdown torques (-1.78, 1.18 N m)."""
 MOTOR_INFO = {i.name: i for i in MOTOR_PARAMETER_INFO}
 
 

@@ -435,7 +435,7 @@ class ParamInfo:
 # above (a message naming every parameter it involves). A parameter that a rule fixes -- alone
 # (a journal on the shaft axis) or with others (the rod axis, the closed mechanism) -- is
 # declared at its kurka2012 value (min = max; ``ParamInfo.fixed`` says why).
-_FIXED = {  # name: kurka2012 value (tests/test_parameters.py: the preset's)
+_FIXED = {  # name: kurka2012 value (tests/test_declared_ranges.py: the preset's)
     "rotor.primary.x": 0.0, "rotor.primary.y": 0.0, "rotor.secondary.x": 0.0, "rotor.secondary.y": 0.0,
     "rotor.eccentric.y": 0.0, "rotor.eccentric.z": 0.0636, "rod.big_end.y": 0.0, "rod.pin.y": 0.0,
     "rod.big_end.z": 0.0004, "rod.pin.z": 0.0004, "piston.pin.z": 0.0, "cylinder.height": 0.0636,
