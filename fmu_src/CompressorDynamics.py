@@ -132,7 +132,7 @@ class CompressorDynamics(SimulatorFacade):
                 d(name, "parameter", defaults[info.name], None, desc)
             else:
                 d(name, "parameter", float(defaults[info.name]), info.unit, desc,
-                  min=info.declared_min, max=info.declared_max)
+                  min=info.min, max=info.max)
         d("model", "parameter", "flexible", None,
           "mechanism model: 'flexible' (11 DOF, bearings as springs/dampers) or 'pinned' (rigid joints)")
         d("drive", "parameter", "speed", None,

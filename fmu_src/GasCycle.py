@@ -64,8 +64,7 @@ class GasCycle(SimulatorFacade):
         flat = _CP.to_flat()
         for name in _COMPRESSOR:
             info = _CP_INFO[name]
-            d(name, "parameter", float(flat[name]), info.unit, info.description, min=info.declared_min,
-              max=info.declared_max)
+            d(name, "parameter", float(flat[name]), info.unit, info.description, min=info.min, max=info.max)
         for fmi, field, unit, desc, lo, hi in _GAS:
             d(fmi, "parameter", float(getattr(_DEFAULT, field)), unit, desc, min=lo, max=hi)
         for valve in ("suction", "discharge"):

@@ -137,10 +137,11 @@ centre (x, y for the journal bearings, y, z for the piston supports).
   (they are also printed on the importer's stderr).
 * Ranges: `[a, b]` inclusive; `(a` or `b)` exclusive, written in the modelDescription as
   the nearest double inside (FMI's min/max are inclusive: the declared bound is accepted).
-* Every bound declared below is accepted: each one set alone, the other values at their
-  start, passes `fmi2ExitInitializationMode` and a step (tests/test_declared_ranges.py); a value
-  outside is refused naming the variable. How the ranges were chosen: docs/parameters.md,
-  "Declared ranges".
+* Every bound declared below is accepted, set alone with the other values at their start, by
+  `fmi2ExitInitializationMode` and a step -- except where a rule ties the parameter to others
+  (below): there a bound alone may break the rule and is refused naming the parameters
+  involved (tests/test_declared_ranges.py). A value outside is refused naming the variable. How
+  the ranges were chosen: docs/parameters.md, "Declared ranges".
 * `canGetAndSetFMUstate` and `canSerializeFMUstate`: the state is the complete
   simulation state; restoring it reproduces the continuation bit for bit.
 * Requirements: the importing Python needs numpy and scipy, and numba for the compiled
@@ -149,28 +150,35 @@ centre (x, y for the journal bearings, y, z for the piston supports).
 
 ## Rules between parameters
 
-A declared range is per variable; these rules tie several together. Each range is chosen so
-that either bound, with every other value at its start, obeys them; a combination of values
-within their ranges may not, and is refused at `fmi2ExitInitializationMode` with a message
-naming every parameter involved:
+A declared range is per variable; these rules tie several together. A combination of values
+within their ranges that breaks one is refused at `fmi2ExitInitializationMode` with a message
+naming every parameter involved.
 
-* `rotor.inertia.*`, `rod.inertia.*`, `piston.inertia.*` (each body's six entries): the tensor
-  positive definite, its principal moments obeying the triangle inequality.
-* `bearing.<journal>.damping.xx`, `.yy`, `.xy`, `.yx` (and the piston supports' `.yy`, `.zz`,
-  `.yz`, `.zy`): a positive semidefinite symmetric part (a damper creates no energy), e.g.
-  C_xx C_yy >= ((C_xy + C_yx)/2)^2. (The library also takes the larger cross terms of the
-  `kurka2012-static` set, with its larger direct terms; the FMU declares the range that holds with
-  the start values.)
+Rules kept at every bound (each range is such that either bound, with every other value at its
+start, obeys them):
+
 * `cylinder.offset`, `piston.pin.y`, `rotor.eccentric.x`, `rod.pin.x`, `rod.big_end.x`: the
   crank turns, |cylinder.offset + piston.pin.y| + rotor.eccentric.x < 0.95 (rod.pin.x - rod.big_end.x).
 * `rotor.primary.z` != `rotor.secondary.z` (two journals), `piston.skirt.x` != `piston.top.x`
   (two supports), `cycle.discharge_pressure` > `cycle.suction_pressure`, and with the finite
   film law `bearing.<journal>.length` / `.diameter` within [0.05, 2].
-* Fixed by a rule (declared min = max, the kurka2012 value; the description says why): the
-  journal centres' x, y and the crank pin's y (on the shaft axis, the crank angle's reference),
-  the rod points' y and z (the rod axis is the rod frame's x axis), `rotor.eccentric.z`,
-  `piston.pin.z` and `cylinder.height` (the closed mechanism), the bearing matrices' rows and
-  columns of the unloaded axis (z for the journals, x for the piston supports).
+
+Rules that tie a group (physical ranges, so that another compressor's consistent set is taken;
+a bound set alone, the others at their start, may break the rule and is refused):
+
+* `rotor.inertia.*`, `rod.inertia.*`, `piston.inertia.*` (each body's six entries): the tensor
+  positive definite, its principal moments obeying the triangle inequality.
+* `bearing.<journal>.damping.xx`, `.yy`, `.xy`, `.yx` (and the piston supports' `.yy`, `.zz`,
+  `.yz`, `.zy`): a positive semidefinite symmetric part (a damper creates no energy), e.g.
+  C_xx C_yy >= ((C_xy + C_yx)/2)^2.
+* `rod.big_end.y` = `rod.pin.y` and `rod.big_end.z` = `rod.pin.z` (the rod axis is the rod
+  frame's x axis).
+* `cylinder.height` = `rotor.eccentric.z` - `rod.big_end.z` + `rod.pin.z` - `piston.pin.z` (the
+  mechanism closes).
+
+Fixed (declared min = max; the description says why): the journal centres' x, y and the crank
+pin's y (on the shaft axis, the crank angle's reference), the bearing matrices' rows and columns
+of the unloaded axis (z for the journals, x for the piston supports).
 
 """
 

@@ -61,7 +61,18 @@ def _errors(f) -> str:
     return " | ".join(m.msg for m in f.log_queue if m.status.name == "error")
 
 
+def _rule_partners(model: str) -> dict:
+    """name: the other parameters a rule ties it to (compressor_dynamics.parameters.CROSS_RULES;
+    the CompressorDynamics FMU's parameters)."""
+    if model != "CompressorDynamics":
+        return {}
+    from compressor_dynamics.parameters import CROSS_RULES
+
+    return {n: [m for m in names if m != n] for _, names in CROSS_RULES for n in names}
+
+
 def check(model: str) -> dict:
+    partners = _rule_partners(model)
     mod = importlib.import_module(model)
     cls = getattr(mod, model)
     cls.echo_errors = False
@@ -70,7 +81,7 @@ def check(model: str) -> dict:
     cases = [(n, s, which, b) for n, s in proto.specs.items()
              if s.causality in ("parameter", "input") and (s.is_real or type(s.start) is int)
              for which, b in _bounds(s)]
-    accepted, refused, problems = 0, 0, []
+    accepted, by_rule, refused, problems = 0, 0, 0, []
     for name, spec, which, b in cases:
         strings = CONTEXT.get(model, {}).get(name, {})
         if b != spec.start or strings:  # (a bound equal to the start value is the default run's case)
@@ -87,7 +98,12 @@ def check(model: str) -> dict:
                     else:
                         accepted += 1
             except Exception as exc:  # (fmu_support's FmuError: the logged refusal)
-                problems.append(f"{name} = {b!r} ({which}): refused: {exc}")
+                # a bound alone may break a rule that ties it to others at their start values:
+                # refused at initialisation, the message naming the parameter and a partner
+                if name in str(exc) and any(m in str(exc) for m in partners.get(name, ())):
+                    by_rule += 1
+                else:
+                    problems.append(f"{name} = {b!r} ({which}): refused: {exc}")
         x = _outside(spec, which, b)
         f, _ = _instance(cls, name, strings, x)
         try:
@@ -105,7 +121,8 @@ def check(model: str) -> dict:
     f.exit_initialization_mode()
     if not f.do_step(0.0, H):
         problems.append(f"the default run's step failed: {_errors(f)}")
-    return {"bounds": len(cases), "stepped": accepted, "refused_outside": refused, "problems": problems}
+    return {"bounds": len(cases), "stepped": accepted, "refused_by_rule": by_rule, "refused_outside": refused,
+            "problems": problems}
 
 
 if __name__ == "__main__":

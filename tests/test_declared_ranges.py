@@ -2,7 +2,10 @@
 
 FMI importers (Dymola, Simulink, OMSimulator, libcosim) offer a variable's declared range; each
 bound of each parameter and input, set alone (the others at their start values), must pass
-fmi2ExitInitializationMode and one fmi2DoStep(0, 1e-4) with finite outputs; a value just
+fmi2ExitInitializationMode and one fmi2DoStep(0, 1e-4) with finite outputs -- or, for a parameter
+a rule ties to others (parameters.CROSS_RULES: an inertia tensor, a damper, the rod axis, the
+closed mechanism, whose ranges are physical so that another compressor's consistent set is
+accepted), be refused at initialisation with a message naming it and a partner; a value just
 outside a bound must be refused with a message naming the variable. Inputs a default run
 ignores are taken where the model uses them (the pressure input with pressure_source = input,
 the torque with drive = torque, the gas model's volume with volume_source = input). The cases
@@ -38,8 +41,10 @@ def test_every_declared_bound_is_accepted_and_just_outside_refused(results, mode
     r = results[model]
     assert r["problems"] == []
     assert r["refused_outside"] == r["bounds"]  # every bound: just outside is refused, naming the variable
-    assert r["stepped"] >= {"CompressorDynamics": 250, "GasCycle": 60, "InductionMotor": 25,
+    assert r["stepped"] >= {"CompressorDynamics": 190, "GasCycle": 60, "InductionMotor": 25,
                             "Suspension": 60}[model]  # (the others equal a start value: the default run)
+    # (the bounds a rule refuses alone: 67 of CompressorDynamics' 376, measured; none elsewhere)
+    assert r["refused_by_rule"] <= (70 if model == "CompressorDynamics" else 0)
 
 
 def test_every_preset_lies_in_the_library_ranges():
@@ -47,11 +52,11 @@ def test_every_preset_lies_in_the_library_ranges():
     for name in parameters.PRESETS:
         flat = parameters.preset(name).to_flat()
         assert parameters.from_flat(flat).to_flat() == flat
-    for info in parameters.PARAMETER_INFO:  # the FMUs declare within what the library accepts
-        if not info.is_string:
-            assert info.min <= info.declared_min <= info.declared_max <= info.max, info.name
-            if info.fixed:
-                assert info.min == info.max == parameters.preset().to_flat()[info.name], info.name
+    for info in parameters.PARAMETER_INFO:
+        if info.fixed:
+            assert info.min == info.max == parameters.preset().to_flat()[info.name], info.name
+    tied = {n for _, names in parameters.CROSS_RULES for n in names}
+    assert tied <= set(parameters.PARAMETER_NAMES) and not any(i.fixed for i in parameters.PARAMETER_INFO if i.name in tied)
     p = motor.motor_preset()
     for info in motor.MOTOR_PARAMETER_INFO:
         assert info.min <= getattr(p, info.name) <= info.max, info.name
@@ -76,10 +81,31 @@ def test_cross_rules_name_every_parameter_they_tie():
     for changes, names in cases:
         for n, v in changes.items():
             info = next(i for i in parameters.PARAMETER_INFO if i.name == n)
-            assert info.declared_min <= v <= info.declared_max, n
+            assert info.min <= v <= info.max, n
         with pytest.raises(ValueError) as err:
             p.replace(**changes)
         assert all(n in str(err.value) for n in names), str(err.value)
     slow = motor.motor_preset(rotor_resistance=100.0)  # within its range; 0.9 N m within start_load_torque's
     with pytest.raises(ValueError, match="exceeds the motor's pull-out torque .*rotor_resistance"):
         motor.steady_state_speed(slow, 0.9)
+
+
+def test_another_compressors_consistent_set_is_taken():
+    """The ranges of the parameters a rule ties are physical, not the preset's neighbourhood: a rod
+    ten times heavier in every inertia entry, a crank pin moved along the shaft with the cylinder,
+    a rod axis through the rod's centre of gravity, and kurka2012-static's dampers all pass the
+    library's validation (files, the FMU's parameters) within the declared ranges."""
+    p = parameters.preset()
+    flat = p.to_flat()
+    info = {i.name: i for i in parameters.PARAMETER_INFO}
+    sets = [
+        {f"rod.inertia.{k}": 10 * flat[f"rod.inertia.{k}"] for k in ("xx", "yy", "zz", "xy", "xz", "yz")},
+        {"rotor.eccentric.z": flat["rotor.eccentric.z"] + 0.01, "cylinder.height": flat["cylinder.height"] + 0.01},
+        {"rod.big_end.z": 0.0, "rod.pin.z": 0.0, "cylinder.height": flat["rotor.eccentric.z"] - flat["piston.pin.z"]},
+        {k: v for k, v in parameters.preset("kurka2012-static").to_flat().items() if ".damping." in k},
+    ]
+    for changes in sets:
+        for n, v in changes.items():
+            assert info[n].min <= v <= info[n].max, n
+        q = parameters.from_flat({**flat, **changes})
+        assert all(q.to_flat()[n] == v for n, v in changes.items())

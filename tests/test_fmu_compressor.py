@@ -171,7 +171,7 @@ def test_model_description_units_descriptions_bounds(fmu):
         assert real.get("unit") == info.unit, name
         assert float(real.get("start")) == P0.to_flat()[info.name], name
         for bound in ("min", "max"):
-            want = getattr(info, f"declared_{bound}")  # (the library's, or the FMUs' narrower)
+            want = getattr(info, bound)  # (the library's range, declared as it is)
             assert (real.get(bound) is None) == (want is None), (name, bound)
             if want is not None:
                 assert float(real.get(bound)) == want

@@ -158,7 +158,7 @@ def test_partial_files_on_top_of_a_preset(tmp_path):
         ("bearing.primary.clearance", 0.0, ">="),
         ("bearing.eccentric.clearance", -1e-6, ">="),
         ("cycle.clearance_fraction", 0.0, ">="),
-        ("bearing.primary.damping.xx", -1.0, ">= 10000"),
+        ("bearing.primary.damping.xx", -1.0, ">= 0"),
         ("cycle.polytropic_exponent", 2.0, "<= 1.7"),
         ("rotor.mass", "heavy", "must be a number"),
         ("rotor.mass", True, "must be a number"),
@@ -226,8 +226,9 @@ def test_other_structural_rules():
         p.replace(**{"cylinder.offset": 0.02, "piston.pin.y": 0.01})
     with pytest.raises(ValueError, match=r"rotor\.primary\.z and rotor\.secondary\.z must differ"):
         p.replace(**{"rotor.primary.z": 0.01, "rotor.secondary.z": 0.01})
-    # the mechanism's closure fixes cylinder.height (declared min = max): the class still checks it
-    with pytest.raises(ValueError, match=r"cylinder\.height must be 0\.0636 m \(the mechanism closes: "):
+    # the mechanism's closure ties cylinder.height to the points (parameters.CROSS_RULES)
+    with pytest.raises(ValueError, match=r"cylinder\.height must close the mechanism: rotor\.eccentric\.z - "
+                                         r"rod\.big_end\.z \+ rod\.pin\.z - piston\.pin\.z"):
         p.replace(**{"cylinder.height": 0.07})
     with pytest.raises(ValueError, match=r"cylinder\.height must close the mechanism"):
         dataclasses.replace(p, cylinder=P.Cylinder(p.cylinder.bore, p.cylinder.offset, 0.07))

@@ -163,8 +163,9 @@ class Rod:
         d = self.pin - self.big_end
         if d[0] <= 0 or abs(d[1]) > 0 or abs(d[2]) > 0:
             raise ValueError(
-                "rod.pin - rod.big_end must lie along the rod's +x axis "
-                f"(got {d.tolist()}); the rod frame's x axis is the rod axis"
+                "rod.pin - rod.big_end must lie along the rod's +x axis: rod.pin.x > rod.big_end.x, "
+                f"rod.pin.y = rod.big_end.y, rod.pin.z = rod.big_end.z (got {d.tolist()}); the rod frame's x axis "
+                "is the rod axis"
             )
 
     @property
@@ -400,17 +401,7 @@ class ParamInfo:
     min: float | None = None
     max: float | None = None
     choices: tuple = ()  # a string parameter's values (empty: a real parameter)
-    fixed: str = ""  # why a rule fixes it (min = max, its kurka2012 value); "" if free
-    declared: tuple | None = None  # the FMUs' (min, max) where narrower than the library's (see _DAMPING)
-
-    @property
-    def declared_min(self):
-        """The FMUs' declared min: :attr:`min` unless a narrower one is given."""
-        return self.min if self.declared is None else self.declared[0]
-
-    @property
-    def declared_max(self):
-        return self.max if self.declared is None else self.declared[1]
+    fixed: str = ""  # why a rule fixes it (min = max); "" if free
 
     @property
     def is_string(self) -> bool:
@@ -427,62 +418,48 @@ class ParamInfo:
 
 
 # Declared ranges (docs/parameters.md, "Declared ranges"): physically meaningful for a hermetic
-# refrigeration compressor, generous (about a factor 10-100 around kurka2012) where the rules
-# allow. Where a rule ties several parameters (the inertia tensors' positive definiteness and
-# triangle inequality, the dampers' positive semidefinite symmetric part, the crank's turning,
-# the two journals, the two piston supports), each range is such that either bound, with every
-# other parameter at its kurka2012 value, is accepted; the rule itself stays in the classes
-# above (a message naming every parameter it involves). A parameter that a rule fixes -- alone
-# (a journal on the shaft axis) or with others (the rod axis, the closed mechanism) -- is
-# declared at its kurka2012 value (min = max; ``ParamInfo.fixed`` says why).
-_FIXED = {  # name: kurka2012 value (tests/test_declared_ranges.py: the preset's)
+# refrigeration compressor, generous (about a factor 10-100 around kurka2012). A parameter that a
+# rule fixes alone (a journal on the shaft axis, the crank pin's y) is declared at that value
+# (min = max; ``ParamInfo.fixed`` says why). Where a rule ties several parameters (CROSS_RULES:
+# the inertia tensors, the dampers, the rod axis, the closed mechanism) each keeps its physical
+# range, so that any consistent set -- another compressor's -- is accepted; a bound set alone,
+# the others at their kurka2012 values, may break the rule and is then refused with a message
+# naming the parameters involved. Where a per-variable range can keep such a rule at both bounds
+# without excluding real compressors (the crank's turning, the journals apart) it does.
+_FIXED = {  # name: the value the rule fixes (tests/test_declared_ranges.py: the preset's)
     "rotor.primary.x": 0.0, "rotor.primary.y": 0.0, "rotor.secondary.x": 0.0, "rotor.secondary.y": 0.0,
-    "rotor.eccentric.y": 0.0, "rotor.eccentric.z": 0.0636, "rod.big_end.y": 0.0, "rod.pin.y": 0.0,
-    "rod.big_end.z": 0.0004, "rod.pin.z": 0.0004, "piston.pin.z": 0.0, "cylinder.height": 0.0636,
+    "rotor.eccentric.y": 0.0,
 }
 _FIXED_WHY = {
     "rotor.primary.x": "the journals lie on the shaft axis", "rotor.primary.y": "the journals lie on the shaft axis",
     "rotor.secondary.x": "the journals lie on the shaft axis", "rotor.secondary.y": "the journals lie on the shaft axis",
     "rotor.eccentric.y": "the crank angle is measured from the rotor x axis",
-    "rod.big_end.y": "the rod axis is the rod frame's x axis: rod.pin.y = rod.big_end.y",
-    "rod.pin.y": "the rod axis is the rod frame's x axis: rod.pin.y = rod.big_end.y",
-    "rod.big_end.z": "the rod axis is the rod frame's x axis: rod.pin.z = rod.big_end.z",
-    "rod.pin.z": "the rod axis is the rod frame's x axis: rod.pin.z = rod.big_end.z",
-    **{n: "the mechanism closes: cylinder.height = rotor.eccentric.z - rod.big_end.z + rod.pin.z - piston.pin.z"
-       for n in ("rotor.eccentric.z", "piston.pin.z", "cylinder.height")},
 }
 _RANGES = {
     "rotor.mass": (0.01, 100.0), "rod.mass": (1e-3, 1.0), "piston.mass": (1e-3, 1.0),
     # inertia tensors [kg m2]: positive definite, principal moments obeying the triangle inequality
-    "rotor.inertia.xx": (6.5e-4, 1.35e-3), "rotor.inertia.yy": (6.5e-4, 1.35e-3), "rotor.inertia.zz": (1e-5, 1.9e-3),
-    "rotor.inertia.xy": (-1.9e-4, 1.9e-4), "rotor.inertia.xz": (-3.5e-4, 3.5e-4), "rotor.inertia.yz": (-3.5e-4, 3.5e-4),
-    "rod.inertia.xx": (6e-7, 1.6e-5), "rod.inertia.yy": (7.6e-6, 9.4e-6), "rod.inertia.zz": (7.1e-6, 8.9e-6),
-    "rod.inertia.xy": (-2.3e-6, 2.3e-6), "rod.inertia.xz": (-1.3e-6, 1.3e-6), "rod.inertia.yz": (-4e-7, 4e-7),
-    "piston.inertia.xx": (7e-7, 7.1e-6), "piston.inertia.yy": (1.4e-6, 7.8e-6), "piston.inertia.zz": (8e-7, 8.4e-6),
-    "piston.inertia.xy": (-1.5e-6, 1.5e-6), "piston.inertia.xz": (-1.7e-6, 1.7e-6), "piston.inertia.yz": (-2.2e-6, 2.2e-6),
+    # (a rule ties each body's six entries, CROSS_RULES: the ranges are the body's, not the entry's)
+    **{f"rotor.inertia.{k}": (1e-6, 0.1) for k in ("xx", "yy", "zz")},
+    **{f"rotor.inertia.{k}": (-0.05, 0.05) for k in ("xy", "xz", "yz")},
+    **{f"{b}.inertia.{k}": (1e-9, 1e-3) for b in ("rod", "piston") for k in ("xx", "yy", "zz")},
+    **{f"{b}.inertia.{k}": (-5e-4, 5e-4) for b in ("rod", "piston") for k in ("xy", "xz", "yz")},
     # points [m]: the journals apart (primary above secondary), the crank turning
     # (|cylinder.offset + piston.pin.y| + rotor.eccentric.x < 0.95 (rod.pin.x - rod.big_end.x)),
     # the piston supports apart (skirt below top)
     "rotor.primary.z": (0.0, 0.3), "rotor.secondary.z": (-0.3, 0.03),
-    "rotor.eccentric.x": (1e-3, 0.03),
+    "rotor.eccentric.x": (1e-3, 0.03), "rotor.eccentric.z": (-0.3, 0.3),
     "rod.big_end.x": (-0.3, 0.01), "rod.pin.x": (1e-3, 0.3),
-    "piston.pin.x": (-0.02, 0.02), "piston.pin.y": (-0.02, 0.02),
+    **{f"rod.{pt}.{a}": (-0.02, 0.02) for pt in ("big_end", "pin") for a in "yz"},
+    "piston.pin.x": (-0.02, 0.02), "piston.pin.y": (-0.02, 0.02), "piston.pin.z": (-0.02, 0.02),
     "piston.skirt.x": (-0.05, 5e-3), "piston.skirt.y": (-0.02, 0.02), "piston.skirt.z": (-0.02, 0.02),
     "piston.top.x": (-4e-3, 0.05), "piston.top.y": (-0.02, 0.02), "piston.top.z": (-0.02, 0.02),
-    "cylinder.bore": (5e-3, 0.2), "cylinder.offset": (-0.02, 0.02),
+    "cylinder.bore": (5e-3, 0.2), "cylinder.offset": (-0.02, 0.02), "cylinder.height": (-0.3, 0.3),
     # cycle [Pa]: suction below discharge
     "cycle.suction_pressure": (1e4, 1e6), "cycle.discharge_pressure": (2e5, 2e7),
     "cycle.polytropic_exponent": (1.0, 1.7), "cycle.clearance_fraction": (2e-3, 1.0),
     "speed": (10.0, 2e3), "shell_pressure": (0.0, 1e7), "gravity": (0.0, 100.0),
 }
-# The dampers' symmetric part must stay positive semidefinite: the lower bound of a direct term
-# and the FMUs' bounds of a cross term follow from the other kurka2012 terms of that bearing. The
-# library takes cross terms up to _C_CROSS (kurka2012-static has 4e5 with its larger direct
-# terms): the only ranges where the FMUs declare less than the library accepts.
-_DAMPING = {  # journal: (xx min, yy min, FMU |xy|, |yx| max) [N s/m]
-    "primary": (1e4, 1e4, 2.2e5), "secondary": (2e3, 1e3, 1.2e5), "eccentric": (2e3, 2e3, 1.5e5),
-}
-_C_CROSS = 1e7
+_C_CROSS = 1e7  # cross damping terms [N s/m] (kurka2012-static: 4e5 with its larger direct terms)
 _K_MAX, _K_CROSS, _C_MAX = 1e10, 1e9, 1e8  # [N/m], [N/m], [N s/m]: ~10-100 x the static set of Table 2
 _PISTON_C_MAX, _PISTON_C_CROSS = 1e6, 1e4  # piston supports [N s/m] (kurka2012: 6e3 direct, 0 cross)
 _FILM = {"diameter": (2e-3, 0.2), "length": (1e-3, 0.2), "viscosity": (1e-4, 1.0)}
@@ -496,8 +473,7 @@ def _bearing_range(b: str, kind: str, i: int, j: int) -> tuple:
     if kind == "stiffness":
         return (0.0, _K_MAX) if i == j else (-_K_CROSS, _K_CROSS)
     if b in JOURNALS:
-        lo_x, lo_y, cross = _DAMPING[b]
-        return ((lo_x if i == 0 else lo_y), _C_MAX) if i == j else (-_C_CROSS, _C_CROSS, (-cross, cross))
+        return (0.0, _C_MAX) if i == j else (-_C_CROSS, _C_CROSS)
     return (0.0, _PISTON_C_MAX) if i == j else (-_PISTON_C_CROSS, _PISTON_C_CROSS)
 
 
@@ -547,13 +523,12 @@ def _build_info() -> tuple:
             for i in range(3):
                 for j in range(3):
                     k = _AXES[i] + _AXES[j]
-                    lo, hi, *declared = _bearing_range(b, kind, i, j)
+                    lo, hi = _bearing_range(b, kind, i, j)
                     info.append(ParamInfo(
                         f"bearing.{b}.{kind}.{k}", unit,
                         f"{b} bearing {kind} {sym}_{k} (force {_AXES[i]} per "
                         f"{'displacement' if sym == 'K' else 'velocity'} {_AXES[j]})",
-                        ("bearings", b, kind, (i, j)), lo, hi, fixed=_bearing_fixed_why(b) if lo == hi else "",
-                        declared=declared[0] if declared else None))
+                        ("bearings", b, kind, (i, j)), lo, hi, fixed=_bearing_fixed_why(b) if lo == hi else ""))
         info.append(ParamInfo(f"bearing.{b}.clearance", "m", f"{b} bearing radial clearance",
                               ("bearings", b, "clearance"), *_CLEARANCE))
         if b in JOURNALS:
@@ -571,7 +546,7 @@ def _build_info() -> tuple:
             ]
     real("cylinder.bore", "m", "cylinder bore D", ("cylinder", "bore"))
     real("cylinder.offset", "m", "piston axis offset Δy from the shaft axis", ("cylinder", "offset"))
-    real("cylinder.height", "m", "piston axis height Δz", ("cylinder", "height"), fixed=_FIXED_WHY["cylinder.height"])
+    real("cylinder.height", "m", "piston axis height Δz", ("cylinder", "height"))
     real("cycle.suction_pressure", "Pa", "ideal cycle suction pressure p_s (absolute)", ("cycle", "suction_pressure"))
     real("cycle.discharge_pressure", "Pa", "ideal cycle discharge pressure p_d (absolute)", ("cycle", "discharge_pressure"))
     real("cycle.polytropic_exponent", "1", "ideal cycle polytropic exponent n", ("cycle", "polytropic_exponent"))
@@ -586,6 +561,21 @@ PARAMETER_INFO = _build_info()
 """Every flat parameter: name, unit, description, physical range (min/max may be None)."""
 
 PARAMETER_NAMES = tuple(i.name for i in PARAMETER_INFO)
+
+CROSS_RULES = (
+    *((f"the {b} inertia tensor positive definite, its principal moments obeying the triangle inequality",
+       tuple(f"{b}.inertia.{k}" for k in ("xx", "yy", "zz", "xy", "xz", "yz"))) for b in ("rotor", "rod", "piston")),
+    *((f"bearing.{b}.damping's symmetric part positive semidefinite (a damper creates no energy)",
+       tuple(f"bearing.{b}.damping.{k}" for k in (("xx", "yy", "xy", "yx") if b in JOURNALS else ("yy", "zz", "yz", "zy"))))
+      for b in BEARINGS),
+    ("the rod axis is the rod frame's x axis: rod.pin.y = rod.big_end.y, rod.pin.z = rod.big_end.z",
+     ("rod.big_end.y", "rod.pin.y", "rod.big_end.z", "rod.pin.z")),
+    ("the mechanism closes: cylinder.height = rotor.eccentric.z - rod.big_end.z + rod.pin.z - piston.pin.z",
+     ("cylinder.height", "rotor.eccentric.z", "rod.big_end.z", "rod.pin.z", "piston.pin.z")),
+)
+"""The rules that tie parameters together beyond their ranges, (rule, names): each name keeps its
+physical range, so a bound set alone with the others at their kurka2012 values may break the rule
+(refused, the message naming the parameters involved); docs/fmu_interface.md lists them."""
 _INFO_BY_NAME = {i.name: i for i in PARAMETER_INFO}
 
 
