@@ -225,6 +225,7 @@ def test_without_numba_the_fmu_warns_and_runs_and_periodic_is_a_clear_error(fmu)
         """)], capture_output=True, text=True, timeout=600, env=ENV, cwd=REPO)
     out = json.loads(r.stdout.strip().splitlines()[0])
     assert out["ok"] and len(out["warned"]) == 1 and "optional" in out["warned"][0], out
+    assert "numba cannot be imported" not in r.stderr  # (once, through the FMI logger: not the library's warning too)
     assert r.returncode != 0  # pythonfmu 0.7 turns any failure of fmi2ExitInitializationMode into fmi2Fatal
     err = [ln for ln in r.stderr.splitlines() if "ERROR" in ln]
     assert len(err) == 1 and "fmi2ExitInitializationMode: solver.method 'periodic' needs" in err[0] \

@@ -27,9 +27,11 @@ except ImportError as _exc:  # exercised where numba is missing (tests/test_pack
     import warnings
 
     numba = None
-    warnings.warn(f"{__name__.partition('.')[0]}: numba cannot be imported ({_exc}): the compiled kernels are "
-                  f"off and the numpy path runs (about 50x slower; solver 'periodic' needs numba). "
-                  f"pip install numba", RuntimeWarning, stacklevel=2)
+    if __name__.partition(".")[0] == "compressor_dynamics":  # (an FMU's renamed copy, compressor_dynamics_<hash>,
+        # says it through the FMI logger instead: fmu_support's check of the optional requirements)
+        warnings.warn(f"{__name__.partition('.')[0]}: numba cannot be imported ({_exc}): the compiled kernels are "
+                      f"off and the numpy path runs (about 50x slower; solver 'periodic' needs numba). "
+                      f"pip install numba", RuntimeWarning, stacklevel=2)
 
 from .cache import COMPILE_NOTICE, SOURCE_FILES, cache_dir  # noqa: F401
 from .layout import (GM_TIN, GM_V0, GM_VD, LI_FIDX, N_OUTPUTS, NQ, SRC_CONSTANT, SRC_CYCLE, SRC_TABLE)  # noqa: F401
