@@ -347,6 +347,29 @@ def test_the_start_transient_of_the_finite_law_on_the_grid_is_the_exact_one():
 
 
 @needs_numba
+@pytest.mark.parametrize("name, scale", [("clearance", 1.5), ("viscosity", 0.5)])
+def test_the_fresh_newton_near_the_wall_off_the_paper_point(name, scale):
+    """Journals closer to their walls than at the paper's point (ε up to 0.97): the start
+    transient's grid steps still converge on the grid (none to the adaptive Radau) and its first
+    two revolutions are the exact ones at the grid points (measured 4.1e-4 and 6.4e-4)."""
+    base = P0.to_flat()
+    p = with_law("finite", **{f"bearing.{b}.{name}": scale * base[f"bearing.{b}.{name}"] for b in JOURNALS})
+    inp = Inputs(speed=p.speed)
+    sim = Simulator(p, pressure=gas.IdealCycle(p), solver="periodic")
+    orb = sim.orbit(p.speed)
+    T = 2 * math.pi / p.speed
+    times = np.concatenate([r * T + orb.phi[:-1] / p.speed for r in range(2)])
+    times = times[times > 0]
+    _, got = sim.trajectory(sim.initial_state(inp), times, inp)
+    exact = Simulator(p, pressure=gas.IdealCycle(p), rtol=1e-9, backend="numba")
+    _, want = exact.trajectory(exact.initial_state(inp), times, inp)
+    assert sim.periodic_solver._fallbacks == 0
+    assert max(got[:, OUT[f"bearing.{b}.eccentricity_ratio"]].max() for b in JOURNALS) > 0.95
+    forces = slice(OUT["bearing.primary.force.x"], OUT["pin.force.z"] + 1)
+    assert np.max(np.abs(got[:, forces] - want[:, forces])) < 1e-3 * np.max(np.abs(want[:, :3]))
+
+
+@needs_numba
 def test_a_state_copied_in_the_fresh_mode_continues_identically():
     """A state copied while the start transient's grid steps build their own Newton matrices
     (the fresh mode, derivation §6.9) continues with the same numbers as the original."""
