@@ -557,9 +557,10 @@ def test_out_of_range_input_discards_the_step(fmu, clean_run, name, bad, message
     _check_rejected_then_continues(inst, clean_run, call, message)
 
 
-@pytest.mark.parametrize("h,message", [(0.0, "communication step size must be > 0"),
-                                       (-1e-4, "communication step size must be > 0"),
-                                       (float("nan"), "communication step size must be > 0"),
+@pytest.mark.parametrize("h,message", [(0.0, "communication step size must be finite and > 0"),
+                                       (-1e-4, "communication step size must be finite and > 0"),
+                                       (float("nan"), "communication step size must be finite and > 0"),
+                                       (float("inf"), "communication step size must be finite and > 0, got inf"),
                                        (2.0, "communication step size 2 s exceeds the maximum of 1 s")])
 def test_bad_communication_step_is_discarded(fmu, clean_run, h, message):
     def call(i):

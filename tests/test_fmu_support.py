@@ -286,7 +286,7 @@ def test_bad_communication_step_is_discarded(toy_fmu, h):
     inst.run(0.0, 3)
     before = inst.get("x", "v")
     assert _expect_failure(inst.fmu.doStep, 0.03, h) == 2  # fmi2Discard
-    assert any("communication step size must be > 0" in m[2] for m in inst.errors())
+    assert any("communication step size must be finite and > 0" in m[2] for m in inst.errors())
     assert inst.get("x", "v") == before
     inst.run(0.03, 3)
     inst.close()

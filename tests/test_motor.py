@@ -434,7 +434,7 @@ def test_non_finite_load_is_rejected_and_the_state_kept(fmu, bad):
 
 @pytest.mark.parametrize("call,message", [
     (lambda i: (i.set(load_torque=1e3), (i.fmu.doStep, i.t, H))[1], "load_torque must be <= 100"),
-    (lambda i: (i.fmu.doStep, i.t, 0.0), "communication step size must be > 0"),
+    (lambda i: (i.fmu.doStep, i.t, 0.0), "communication step size must be finite and > 0"),
     (lambda i: (i.fmu.doStep, i.t, 2.0), "exceeds the maximum of 1 s"),
     (lambda i: (i.fmu.doStep, i.t + H, H), "does not match the FMU's time"),
     (lambda i: (i.set(frequency=-5.0), (i.fmu.doStep, i.t, H))[1], "frequency must be >= 20"),

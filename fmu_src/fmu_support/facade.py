@@ -407,7 +407,7 @@ class Facade(Fmi2Slave):
         snap = self._snapshot(deep=self.copy_state_on_step, outputs_only=True)
         try:
             if not (math.isfinite(step_size) and step_size > 0.0):
-                raise FmuError(f"communication step size must be > 0, got {step_size!r}")
+                raise FmuError(f"communication step size must be finite and > 0, got {step_size!r}")
             self._check_step_values()
             self.validate()
             self.step(current_time, step_size)
