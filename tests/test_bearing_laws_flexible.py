@@ -479,9 +479,9 @@ def test_a_film_orbit_is_stored_and_checked_before_it_is_taken(tmp_path, caplog)
     b = second.orbit(p.speed)
     assert b.tables == 1 and b.iterations <= 2
     assert np.max(np.abs(b.Y[:, FIDX] - a.Y[:, FIDX]) / b._scale) < 1.0
-    assert np.array_equal(b.Minv, a.Minv) and np.array_equal(b.S, a.S)  # (the matrices stored, not rebuilt)
+    assert np.array_equal(b.Minv, a.Minv) and np.array_equal(b.S, a.S)  # (from the Jacobians stored, not new ones)
     (path,) = tmp_path.glob("orbit-*.npz")
-    np.savez(path, Y=a.Y, Z=a.Z, Minv=a.Minv[:, :-1])  # matrices of another shape: rebuilt at the orbit
+    np.savez(path, Y=a.Y, Z=a.Z, J=a.jacobians[:-1])  # Jacobians of another grid: rebuilt at the orbit
     c = Simulator(p, pressure=cyc, solver="periodic").orbit(p.speed)
     assert c.tables == 1 and c.iterations <= 2 and not np.array_equal(c.Minv, a.Minv)
     # (the Jacobians at the orbit, not at the cold run's last iterate: close, measured 3e-6)
@@ -492,7 +492,7 @@ def test_a_film_orbit_is_stored_and_checked_before_it_is_taken(tmp_path, caplog)
     # a wrong orbit under this model's key: refused by its Newton, the orbit computed again
     Y, Z = a.Y.copy(), a.Z.copy()
     Y[:, FIDX] += 50 * a._scale  # 50 tolerance units off everywhere
-    np.savez(path, Y=Y, Z=Z, Minv=a.Minv)
+    np.savez(path, Y=Y, Z=Z, J=a.jacobians)
     with caplog.at_level("INFO", logger="compressor_dynamics.simulation"):
         c = Simulator(p, pressure=cyc, solver="periodic").orbit(p.speed)
     assert "stored orbit" in caplog.text and "not taken" in caplog.text

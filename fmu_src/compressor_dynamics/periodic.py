@@ -183,10 +183,16 @@ def _stage_jacobians(params, md, omega, atol, phi, stage_phi, states=None):
     Y = _rigid(params, phi, omega) if states is None else np.ascontiguousarray(states, dtype=float)
     _rows(kernels.rigid_jacobians, (Y, phi / omega, md, np.asarray(atol, dtype=float),
                                       FIDX.astype(np.int64), Jg), (0, 1, 5), md=2)
+    return (Jg, *_stage_weights(phi, stage_phi))
+
+
+def _stage_weights(phi, stage_phi):
+    """(k, w): each stage angle's grid interval and its place in it, for the linear interpolation
+    of the grid's Jacobians (:func:`_lerp`)."""
     n = phi.size - 1
     x = np.mod(stage_phi - phi[0], TWO_PI) + phi[0]
     k = np.clip(np.searchsorted(phi, x, side="right") - 1, 0, n - 1)
-    return Jg, k, (x - phi[k]) / (phi[k + 1] - phi[k])
+    return k, (x - phi[k]) / (phi[k + 1] - phi[k])
 
 
 def _lerp(Jg, k, w):
@@ -288,8 +294,9 @@ class PeriodicOrbit:
             Y0, Z0, *tables = (np.array(a, dtype=float) for a in start)
             if Y0.shape != (N + 1, 2 * NQ) or Z0.shape != (N, 3, NF):
                 raise OrbitDidNotConverge("the stored orbit has another grid")
-            if tables and tables[0].shape == (N, 3 * NF, 3 * NF) and np.all(np.isfinite(tables[0])):
-                self._set_tables(np.ascontiguousarray(tables[0]))  # (the Newton matrices stored with it)
+            if tables and tables[0].shape == (N + 1, NF, NF) and np.all(np.isfinite(tables[0])):
+                # (the grid's Jacobians stored with it: the Newton matrices without the Jacobians' cost)
+                self._set_tables((np.ascontiguousarray(tables[0]), *_stage_weights(self.phi, self.phi_stage)))
             else:
                 self._tabulate(params, atol, Y0)
             self.iterations, first = self._solve_orbit(params, tol, 4, Y0, np.ascontiguousarray(Z0), first=True)
@@ -341,13 +348,15 @@ class PeriodicOrbit:
 
     def _tabulate(self, params, atol, states):
         """Newton matrices M_k⁻¹, S_k and R_k from the Jacobians at ``states`` (None: the rigid ones)."""
-        self._set_tables(_newton_inverse(_stage_jacobians(params, self.md, self.omega, atol, self.phi, self.phi_stage,
-                                                          states), self.h))
+        self._set_tables(_stage_jacobians(params, self.md, self.omega, atol, self.phi, self.phi_stage, states))
 
-    def _set_tables(self, Minv):
-        """The Newton matrices' inverses M_k⁻¹ (N, 3NF, 3NF) and the S_k and R_k they give."""
+    def _set_tables(self, jac):
+        """From the grid's Jacobians ``jac`` = (Jg, k, w) (:func:`_stage_jacobians`): the Newton
+        matrices' inverses M_k⁻¹ (N, 3NF, 3NF) and the S_k and R_k they give; ``jacobians`` keeps
+        Jg (the disk cache stores it with the orbit)."""
         N = self.n
-        self.Minv = Minv
+        self.jacobians = jac[0]
+        self.Minv = _newton_inverse(jac, self.h)
         S = self.Minv @ np.tile(np.eye(NF), (3, 1))  # (N, 3NF, NF): stage values of e per e_k
         self.S = np.ascontiguousarray(S.reshape(N, 3, NF, NF))
         self.R = np.ascontiguousarray(self.S[:, 2])

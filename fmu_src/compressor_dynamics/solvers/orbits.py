@@ -220,21 +220,21 @@ def _orbit_path(key: str) -> str:
 
 
 def _load_orbit(key: str):
-    """(Y, Z, M⁻¹) of a film orbit stored under ``key`` (its grid states, stage values and the
-    Newton matrices' inverses its grid steps use), or None (none, or unreadable)."""
+    """(Y, Z, J) of a film orbit stored under ``key`` (its grid states, stage values and the
+    Jacobians at its grid points its Newton matrices are built from), or None (none, or unreadable)."""
     try:
         with np.load(_orbit_path(key)) as f:
-            return f["Y"], f["Z"], f["Minv"]
+            return f["Y"], f["Z"], f["J"]
     except (OSError, KeyError, ValueError, EOFError):
         return None
 
 
 def _save_orbit(key: str, orbit) -> None:
-    """Store a film orbit's (Y, Z, M⁻¹) atomically (a failure to write only costs the next run
-    the orbit's computation: logged, never raised)."""
+    """Store a film orbit's (Y, Z, J) atomically (a failure to write only costs the next run the
+    orbit's computation: logged, never raised)."""
     from .._files import atomic_write
 
     try:
-        atomic_write(_orbit_path(key), lambda fh: np.savez(fh, Y=orbit.Y, Z=orbit.Z, Minv=orbit.Minv))
+        atomic_write(_orbit_path(key), lambda fh: np.savez(fh, Y=orbit.Y, Z=orbit.Z, J=orbit.jacobians))
     except OSError as exc:
         _log.info("periodic solver: the orbit is not stored (%s)", exc)
