@@ -323,25 +323,33 @@ def test_periodic_solver_with_the_finite_law_runs_on_its_grid():
         assert out[:, OUT[f"bearing.{b}.eccentricity_ratio"]].max() < 0.95
 
 
-@needs_numba
-def test_the_start_transient_of_the_finite_law_on_the_grid_is_the_exact_one():
-    """The first three revolutions from the quasi-static start with the finite law, at the grid
-    points (where Radau IIA is of order 5): the grid steps whose tabulated Newton fails take
-    Newton matrices built at the step (kernels.periodic_grid._fresh_newton), and the transient
-    is the adaptive Radau's at rtol 1e-9 to the accuracy of the orbit itself."""
-    p = with_law("finite")
+def _start_transient_at_grid_points(p, revolutions: int):
+    """The periodic solver's first ``revolutions`` from the quasi-static start at its grid points
+    (where Radau IIA is of order 5) and the adaptive Radau's at rtol 1e-9 there: (the periodic
+    simulator, its orbit, outputs, exact outputs, the force error per point relative to the
+    primary bearing's peak force)."""
     inp = Inputs(speed=p.speed)
     sim = Simulator(p, pressure=gas.IdealCycle(p), solver="periodic")
     orb = sim.orbit(p.speed)
     T = 2 * math.pi / p.speed
-    times = np.concatenate([r * T + orb.phi[:-1] / p.speed for r in range(3)])
+    times = np.concatenate([r * T + orb.phi[:-1] / p.speed for r in range(revolutions)])
     times = times[times > 0]
     _, got = sim.trajectory(sim.initial_state(inp), times, inp)
     exact = Simulator(p, pressure=gas.IdealCycle(p), rtol=1e-9, backend="numba")
     _, want = exact.trajectory(exact.initial_state(inp), times, inp)
-    assert sim.periodic_solver._fallbacks == 0
     forces = slice(OUT["bearing.primary.force.x"], OUT["pin.force.z"] + 1)
     err = np.max(np.abs(got[:, forces] - want[:, forces]), axis=1) / np.max(np.abs(want[:, :3]))
+    return sim, orb, got, want, err
+
+
+@needs_numba
+def test_the_start_transient_of_the_finite_law_on_the_grid_is_the_exact_one():
+    """The first three revolutions from the quasi-static start with the finite law: the grid
+    steps whose tabulated Newton fails take Newton matrices built at the step
+    (kernels.periodic_grid._fresh_newton), and the transient is the adaptive Radau's at rtol
+    1e-9 to the accuracy of the orbit itself."""
+    sim, orb, _, _, err = _start_transient_at_grid_points(with_law("finite"), 3)
+    assert sim.periodic_solver._fallbacks == 0
     assert err[:orb.n].max() < 1e-3  # the first revolution, the fresh Newton's: measured 4.3e-4
     assert err.max() < 1e-3  # measured 4.4e-4, the orbit's own error at its grid points
 
@@ -354,19 +362,10 @@ def test_the_fresh_newton_near_the_wall_off_the_paper_point(name, scale):
     two revolutions are the exact ones at the grid points (measured 4.1e-4 and 6.4e-4)."""
     base = P0.to_flat()
     p = with_law("finite", **{f"bearing.{b}.{name}": scale * base[f"bearing.{b}.{name}"] for b in JOURNALS})
-    inp = Inputs(speed=p.speed)
-    sim = Simulator(p, pressure=gas.IdealCycle(p), solver="periodic")
-    orb = sim.orbit(p.speed)
-    T = 2 * math.pi / p.speed
-    times = np.concatenate([r * T + orb.phi[:-1] / p.speed for r in range(2)])
-    times = times[times > 0]
-    _, got = sim.trajectory(sim.initial_state(inp), times, inp)
-    exact = Simulator(p, pressure=gas.IdealCycle(p), rtol=1e-9, backend="numba")
-    _, want = exact.trajectory(exact.initial_state(inp), times, inp)
+    sim, _, got, _, err = _start_transient_at_grid_points(p, 2)
     assert sim.periodic_solver._fallbacks == 0
     assert max(got[:, OUT[f"bearing.{b}.eccentricity_ratio"]].max() for b in JOURNALS) > 0.95
-    forces = slice(OUT["bearing.primary.force.x"], OUT["pin.force.z"] + 1)
-    assert np.max(np.abs(got[:, forces] - want[:, forces])) < 1e-3 * np.max(np.abs(want[:, :3]))
+    assert err.max() < 1e-3
 
 
 @needs_numba
