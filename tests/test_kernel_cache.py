@@ -93,3 +93,59 @@ def test_every_kernel_is_cached_under_the_content_key():
                 assert obj._cache._cache_path == kernels.CACHE_PATH, f"{path.name}: {name}"
                 seen += 1
     assert seen > 60
+
+
+# ---------------------------------------------------------------------- pruning the caches
+def _entry(folder: Path, name: str, size: int, age_days: float, is_dir: bool = False) -> Path:
+    import os
+    import time
+
+    path = folder / name
+    if is_dir:
+        path.mkdir()
+        (path / "index").write_bytes(b"x" * size)
+    else:
+        path.write_bytes(b"x" * size)
+    t = time.time() - age_days * 86400
+    os.utime(path, (t, t))
+    return path
+
+
+def test_prune_removes_the_least_recently_used_beyond_the_size_and_the_old_ones(tmp_path):
+    from compressor_dynamics._files import prune
+
+    for i, age in enumerate((0.1, 1, 2, 3)):  # orbit-0 the newest
+        _entry(tmp_path, f"orbit-{i}.npz", 100, age)
+    _entry(tmp_path, "other.txt", 10_000, 50)  # not the cache's: never touched
+    assert prune(tmp_path, "orbit-", max_bytes=250) == ["orbit-3.npz", "orbit-2.npz"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["orbit-0.npz", "orbit-1.npz", "other.txt"]
+    _entry(tmp_path, "kernels-old", 10, 40, is_dir=True)
+    _entry(tmp_path, "kernels-kept", 10, 90, is_dir=True)
+    _entry(tmp_path, "kernels-recent", 10, 5, is_dir=True)
+    assert prune(tmp_path, "kernels-", max_age_days=30, keep=("kernels-kept",)) == ["kernels-old"]
+    assert {p.name for p in tmp_path.iterdir() if p.is_dir()} == {"kernels-kept", "kernels-recent"}
+    assert prune(tmp_path / "missing", "orbit-", max_bytes=0) == []
+
+
+def test_the_orbit_cache_keeps_its_size_and_a_taken_orbit_counts_as_used(tmp_path, monkeypatch):
+    import os
+
+    import numpy as np
+
+    from compressor_dynamics.solvers import orbits
+
+    monkeypatch.setattr(orbits, "_orbit_path", lambda key: str(tmp_path / f"orbit-{key}.npz"))
+
+    class Orbit:
+        Y, Z, jacobians = np.zeros((3, 2)), np.zeros((2, 3, 1)), np.zeros((3, 1, 1))
+
+    size = None
+    for i in range(4):
+        orbits._save_orbit(f"k{i}", Orbit)
+        size = size or os.path.getsize(tmp_path / "orbit-k0.npz")
+        t = 1e9 + i  # (k0 the oldest)
+        os.utime(tmp_path / f"orbit-k{i}.npz", (t, t))
+    assert orbits._load_orbit("k0") is not None  # taken: now the most recently used
+    monkeypatch.setattr(orbits, "ORBIT_CACHE_BYTES", 2.5 * size)
+    orbits._save_orbit("k4", Orbit)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["orbit-k0.npz", "orbit-k4.npz"]

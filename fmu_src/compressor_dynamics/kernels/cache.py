@@ -81,6 +81,10 @@ def install_content_cache_locator() -> str:
 
     digest = content_key(_PACKAGE, KERNELS_NAME, repr(OUTPUT_NAMES).encode())
     cache_path = os.path.join(cache_dir(), f"kernels-{digest}-numba{numba.__version__}")
+    try:
+        os.utime(cache_path)  # (used: pruned only after KERNEL_CACHE_DAYS without a use)
+    except OSError:
+        pass
     # the files whose functions are compiled (the others only give constants)
     compiled = {os.path.join(_PACKAGE, rel) for rel in source_files() if rel.startswith("kernels/")}
     compiled.add(os.path.join(_PACKAGE, "film.py"))
@@ -126,6 +130,11 @@ COMPILE_NOTICE = ("{package}: compiling the numba kernels this run needs, once (
                   "{cache}); this takes roughly 1-3 minutes on an idle machine, longer on a busy one")
 
 
+KERNEL_CACHE_DAYS = 30
+"""A compiled kernels' folder (one per version of the sources) not used for this long is removed
+when another is compiled."""
+
+
 def announce_first_compile(cache_path: str) -> None:
     """One line on stderr when numba starts compiling one of the kernels (a cache miss)."""
     from numba.core import event
@@ -143,6 +152,11 @@ def announce_first_compile(cache_path: str) -> None:
             if module.startswith(KERNELS_NAME + ".") or module == film:
                 self.said = True
                 print(COMPILE_NOTICE.format(package=PACKAGE_NAME, cache=cache_path), file=sys.stderr, flush=True)
+                # a new cache (another version of the sources): the others not used for a while go
+                from .._files import prune
+
+                prune(os.path.dirname(cache_path), "kernels-", max_age_days=KERNEL_CACHE_DAYS,
+                      keep=(os.path.basename(cache_path),))
 
         def on_end(self, ev):
             pass

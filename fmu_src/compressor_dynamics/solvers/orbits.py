@@ -213,6 +213,10 @@ def _sources_digest() -> str:
 _SOURCES_DIGEST = _sources_digest()
 
 
+ORBIT_CACHE_BYTES = 256e6
+"""The film orbits' disk cache holds at most this much (the least recently used are removed)."""
+
+
 def _orbit_path(key: str) -> str:
     import os
 
@@ -222,11 +226,19 @@ def _orbit_path(key: str) -> str:
 def _load_orbit(key: str):
     """(Y, Z, J) of a film orbit stored under ``key`` (its grid states, stage values and the
     Jacobians at its grid points its Newton matrices are built from), or None (none, or unreadable)."""
+    import os
+
+    path = _orbit_path(key)
     try:
-        with np.load(_orbit_path(key)) as f:
-            return f["Y"], f["Z"], f["J"]
+        with np.load(path) as f:
+            got = f["Y"], f["Z"], f["J"]
     except (OSError, KeyError, ValueError, EOFError):
         return None
+    try:
+        os.utime(path)  # (used: the cache's pruning removes the least recently used first)
+    except OSError:
+        pass
+    return got
 
 
 def _save_orbit(key: str, orbit) -> None:
@@ -234,7 +246,15 @@ def _save_orbit(key: str, orbit) -> None:
     orbit's computation: logged, never raised)."""
     from .._files import atomic_write
 
+    import os
+
+    from .._files import prune
+
+    path = _orbit_path(key)
     try:
-        atomic_write(_orbit_path(key), lambda fh: np.savez(fh, Y=orbit.Y, Z=orbit.Z, J=orbit.jacobians))
+        atomic_write(path, lambda fh: np.savez(fh, Y=orbit.Y, Z=orbit.Z, J=orbit.jacobians))
     except OSError as exc:
         _log.info("periodic solver: the orbit is not stored (%s)", exc)
+        return
+    # a sweep stores an orbit per parameter set (0.24 MB each): the least recently used go
+    prune(os.path.dirname(path), "orbit-", max_bytes=ORBIT_CACHE_BYTES)
