@@ -16,7 +16,7 @@ import numpy as np
 from compressor_dynamics import gas, parameters, simulation
 from compressor_dynamics.flexible import FIXED, Frame
 from compressor_dynamics.stepping import StepFailure
-from fmu_support import UNITS, DefaultExperiment, SimulatorFacade, register_unit
+from fmu_support import UNITS, DefaultExperiment, SimulatorFacade, fmi_message, register_unit
 
 for _name, _base in (("m/s3", dict(m=1, s=-3)), ("rad/s3", dict(rad=1, s=-3))):  # the block-motion rates
     if _name not in UNITS:
@@ -89,13 +89,6 @@ _MESSAGE_NAMES = {**_RENAMED, "crank_angle": "initial_crank_angle", "solver": "s
 _INPUT_MESSAGE_NAMES = {k: v for k, v in _MESSAGE_NAMES.items() if k not in _RENAMED}
 
 
-def _fmi_message(exc: Exception, names: dict = _MESSAGE_NAMES) -> str:
-    """The library's error message with the FMI variable's name in place of the library's."""
-    msg = str(exc)
-    for lib, fmi in names.items():
-        if msg.startswith(lib + " "):
-            return fmi + msg[len(lib):]
-    return msg
 PARAMETERS = tuple((_RENAMED.get(i.name, i.name), i) for i in parameters.PARAMETER_INFO)  # (FMI name, info)
 
 PRESSURE_SOURCES = ("input", "table", "cycle")
@@ -131,8 +124,7 @@ class CompressorDynamics(SimulatorFacade):
             if info.is_string:  # (the bearing laws)
                 d(name, "parameter", defaults[info.name], None, desc)
             else:
-                d(name, "parameter", float(defaults[info.name]), info.unit, desc,
-                  min=info.min, max=info.max)
+                d(name, "parameter", float(defaults[info.name]), info.unit, desc, min=info.min, max=info.max)
         d("model", "parameter", "flexible", None,
           "mechanism model: 'flexible' (11 DOF, bearings as springs/dampers) or 'pinned' (rigid joints)")
         d("drive", "parameter", "speed", None,
@@ -178,7 +170,7 @@ class CompressorDynamics(SimulatorFacade):
         try:
             params = parameters.from_flat({i.name: v[name] for name, i in PARAMETERS})
         except ValueError as exc:  # name the FMI variable, not the library's
-            raise ValueError(_fmi_message(exc)) from None
+            raise ValueError(fmi_message(exc, _MESSAGE_NAMES)) from None
         source = v["pressure_source"]
         if source == "input":
             pressure = None
@@ -196,7 +188,7 @@ class CompressorDynamics(SimulatorFacade):
                                         input_response=v["solver.input_response"],
                                         **{kw: v[name] for name, kw, *_ in SOLVER})
         except ValueError as exc:
-            raise ValueError(_fmi_message(exc)) from None
+            raise ValueError(fmi_message(exc, _MESSAGE_NAMES)) from None
 
     def build_inputs(self, key: tuple) -> simulation.Inputs:
         sim = self.sim
@@ -239,4 +231,4 @@ class CompressorDynamics(SimulatorFacade):
             return self.sim.initial_state(inputs, t0=self.time, crank_angle=self.values["initial_crank_angle"],
                                           start=self.values["initial_state"])
         except ValueError as exc:  # (a "speed" here is the input's, not nominal_speed)
-            raise ValueError(_fmi_message(exc, _INPUT_MESSAGE_NAMES)) from None
+            raise ValueError(fmi_message(exc, _INPUT_MESSAGE_NAMES)) from None

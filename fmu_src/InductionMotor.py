@@ -16,7 +16,7 @@ import inspect
 
 from compressor_dynamics import motor
 from compressor_dynamics.stepping import StepFailure
-from fmu_support import UNITS, DefaultExperiment, SimulatorFacade, register_unit
+from fmu_support import UNITS, DefaultExperiment, SimulatorFacade, fmi_message, register_unit
 
 if "var" not in UNITS:  # reactive power: dimensionally W
     register_unit("var", kg=1, m=2, s=-3)
@@ -94,9 +94,7 @@ class InductionMotor(SimulatorFacade):
         try:
             return self.sim.initial_state(v["start_load_torque"], t0=self.time, start=v["start"], **self._supply())
         except ValueError as exc:  # (the library's load_torque is this FMU's start_load_torque here)
-            msg = str(exc)
-            raise ValueError("start_load_torque" + msg[len("load_torque"):] if msg.startswith("load_torque ")
-                             else msg) from None
+            raise ValueError(fmi_message(exc, {"load_torque": "start_load_torque"})) from None
 
     def advance(self, state: motor.MotorState, t_end: float, load_torque: float) -> motor.MotorState:
         return self.sim.advance(state, t_end, load_torque, **self._supply())

@@ -59,14 +59,13 @@ def _parameter_table():
     rows += [(f"spring{k + 1}.position.{a}", p.springs[k, i], "m",
               f"attachment point of spring {k + 1} on the block, {a} (from the block origin)", *R["springs"])
              for k in range(_N_SPRINGS) for i, a in enumerate(_AXES)]
-    rows += [
-        ("axial_stiffness", p.axial_stiffness, "N/m", "stiffness of each spring along its axis (z)"),
-        ("lateral_stiffness", p.lateral_stiffness, "N/m", "stiffness of each spring across its axis (x, y)"),
-        ("axial_damping", p.axial_damping, "N.s/m", "viscous damping of each spring along its axis"),
-        ("lateral_damping", p.lateral_damping, "N.s/m", "viscous damping of each spring across its axis"),
-        ("gravity", p.gravity, "m/s2", "gravity along -z (sets the static deflection and spring preloads only)"),
-    ]
-    rows[-5:] = [(*r, *R[r[0]]) for r in rows[-5:]]
+    rows += [(name, getattr(p, name), unit, desc, *R[name]) for name, unit, desc in (
+        ("axial_stiffness", "N/m", "stiffness of each spring along its axis (z)"),
+        ("lateral_stiffness", "N/m", "stiffness of each spring across its axis (x, y)"),
+        ("axial_damping", "N.s/m", "viscous damping of each spring along its axis"),
+        ("lateral_damping", "N.s/m", "viscous damping of each spring across its axis"),
+        ("gravity", "m/s2", "gravity along -z (sets the static deflection and spring preloads only)"),
+    )]
     rows += [(f"reference_force.{a}", p.reference_force[i], "N",
               f"constant mechanism force included in the static equilibrium, {a} (default: moving parts' weight)",
               *R["reference_force"]) for i, a in enumerate(_AXES)]

@@ -426,13 +426,8 @@ class ParamInfo:
 # the others at their kurka2012 values, may break the rule and is then refused with a message
 # naming the parameters involved. Where a per-variable range can keep such a rule at both bounds
 # without excluding real compressors (the crank's turning, the journals apart) it does.
-_FIXED = {  # name: the value the rule fixes (tests/test_declared_ranges.py: the preset's)
-    "rotor.primary.x": 0.0, "rotor.primary.y": 0.0, "rotor.secondary.x": 0.0, "rotor.secondary.y": 0.0,
-    "rotor.eccentric.y": 0.0,
-}
-_FIXED_WHY = {
-    "rotor.primary.x": "the journals lie on the shaft axis", "rotor.primary.y": "the journals lie on the shaft axis",
-    "rotor.secondary.x": "the journals lie on the shaft axis", "rotor.secondary.y": "the journals lie on the shaft axis",
+_FIXED = {  # name: why a rule fixes it at 0 (tests/test_declared_ranges.py: the preset's value)
+    **{f"rotor.{j}.{a}": "the journals lie on the shaft axis" for j in ("primary", "secondary") for a in "xy"},
     "rotor.eccentric.y": "the crank angle is measured from the rotor x axis",
 }
 _RANGES = {
@@ -499,10 +494,9 @@ def _build_info() -> tuple:
         "piston.top": "top support r6p, piston frame",
     }
 
-    def real(name, unit, desc, path, rng=None, fixed=""):
-        if fixed:
-            rng = (_FIXED[name], _FIXED[name])
-        lo, hi = _RANGES[name] if rng is None else rng
+    def real(name, unit, desc, path):
+        fixed = _FIXED.get(name, "")
+        lo, hi = (0.0, 0.0) if fixed else _RANGES[name]
         info.append(ParamInfo(name, unit, desc, path, lo, hi, fixed=fixed))
 
     for body, (label, pts) in bodies.items():
@@ -516,8 +510,7 @@ def _build_info() -> tuple:
         for pt in pts:
             for i in range(3):
                 name = f"{body}.{pt}.{_AXES[i]}"
-                real(name, "m", f"{points[body + '.' + pt]}, {_AXES[i]} component", (body, pt, i),
-                     fixed=_FIXED_WHY.get(name, ""))
+                real(name, "m", f"{points[body + '.' + pt]}, {_AXES[i]} component", (body, pt, i))
     for b in BEARINGS:
         for kind, unit, sym in (("stiffness", "N/m", "K"), ("damping", "N.s/m", "C")):
             for i in range(3):

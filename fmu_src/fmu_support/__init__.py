@@ -10,7 +10,7 @@ from .facade import (INITIALIZING, INSTANTIATED, STEPPING, TERMINATED, Facade,
                      FmuError)
 from .simulator_facade import SimulatorFacade
 from .units import UNITS, register_unit
-from .variables import VarSpec
+from .variables import VarSpec, fmi_message
 
-__all__ = ["Facade", "SimulatorFacade", "FmuError", "VarSpec", "DefaultExperiment", "UNITS", "register_unit",
+__all__ = ["Facade", "SimulatorFacade", "FmuError", "VarSpec", "fmi_message", "DefaultExperiment", "UNITS", "register_unit",
            "INSTANTIATED", "INITIALIZING", "STEPPING", "TERMINATED"]

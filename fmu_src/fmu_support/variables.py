@@ -114,3 +114,13 @@ class VarSpec:
         if self.max is not None and not (value < self.max if self.strict else value <= self.max):
             return f"{self.name} must be {hi_op} {self.max:g}, got {value:g}"
         return None
+
+
+def fmi_message(exc: Exception, names: dict) -> str:
+    """The library's error message ``exc`` with the FMI variable's name in place of the
+    library's where the message starts with one of ``names`` (library name: FMI name)."""
+    msg = str(exc)
+    for lib, fmi in names.items():
+        if msg.startswith(lib + " "):
+            return fmi + msg[len(lib):]
+    return msg
