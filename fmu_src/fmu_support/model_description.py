@@ -5,7 +5,6 @@ InitialUnknowns, so ``fmpy validate`` fails; :func:`complete` adds them.
 """
 from __future__ import annotations
 
-import math
 from typing import Iterable
 from xml.etree.ElementTree import Element, SubElement
 
@@ -54,10 +53,7 @@ def complete(root: Element, specs: dict[str, VarSpec]) -> Element:
             typed.set("unit", spec.unit)
             if typed.get("start") is not None:
                 typed.set("start", _fmt(spec.start))
-            lo, hi = spec.min, spec.max
-            if spec.strict:  # FMI's min/max are inclusive: an exclusive bound as the nearest double inside
-                lo = None if lo is None else math.nextafter(float(lo), math.inf)
-                hi = None if hi is None else math.nextafter(float(hi), -math.inf)
+            lo, hi = spec.inclusive_bounds  # (FMI's min/max are inclusive)
             if lo is not None:
                 typed.set("min", _fmt(lo))
             if hi is not None:

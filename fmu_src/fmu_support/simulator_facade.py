@@ -33,11 +33,8 @@ from .variables import VarSpec
 
 def _inclusive(spec: VarSpec) -> tuple:
     """A variable's declared bounds as an inclusive (lo, hi) pair (infinite where not declared)."""
-    lo = -math.inf if spec.min is None else float(spec.min)
-    hi = math.inf if spec.max is None else float(spec.max)
-    if spec.strict:
-        lo, hi = math.nextafter(lo, math.inf), math.nextafter(hi, -math.inf)
-    return lo, hi
+    lo, hi = spec.inclusive_bounds
+    return -math.inf if lo is None else float(lo), math.inf if hi is None else float(hi)
 
 
 class _Published(NamedTuple):

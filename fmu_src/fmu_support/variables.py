@@ -101,6 +101,16 @@ class VarSpec:
                    variability=Fmi2Variability[self.variability],
                    description=self.description, getter=getter, setter=setter)
 
+    @property
+    def inclusive_bounds(self) -> tuple:
+        """(min, max) as FMI declares them, inclusive: an exclusive (strict) bound as the nearest
+        double inside; None where there is none."""
+        lo, hi = self.min, self.max
+        if self.strict:
+            lo = None if lo is None else math.nextafter(float(lo), math.inf)
+            hi = None if hi is None else math.nextafter(float(hi), -math.inf)
+        return lo, hi
+
     def check_value(self, value: Any) -> Optional[str]:
         """Return an error message if ``value`` breaks a rule, else None."""
         if not self.is_real:
