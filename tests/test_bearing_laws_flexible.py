@@ -307,6 +307,49 @@ def test_periodic_orbit_of_a_film_law_is_the_adaptive_radaus(law):
 
 
 @needs_numba
+def test_the_orbit_newton_matrices_from_the_stage_jacobians_are_the_formula():
+    """PeriodicOrbit._tabulate_stages (derivation §6.8): M_k⁻¹ from the Jacobians at each step's
+    three stage states (the third the next grid state) equals the block formula
+    (periodic._newton_inverse_reference) with Jacobians computed one state at a time."""
+    from compressor_dynamics.periodic import NF, _newton_inverse_reference
+
+    p = with_law("finite")
+    sim = Simulator(p, pressure=gas.IdealCycle(p), solver="periodic")
+    orb = sim.orbit(p.speed)
+    atol = np.asarray(sim.integrator.atol, dtype=float)
+    orb._tabulate_stages(p, atol, orb.Y, orb.Z)
+    N = orb.n
+    J = np.empty((N, 3, NF, NF))
+    for k in range(N):
+        for j in range(3):
+            y = orb.Y[k].copy()
+            y[FIDX] += orb.Z[k, j]
+            y[I_PHI] = orb.phi_stage[k, j]
+            kernels.rigid_jacobians(y[None], np.array([orb.phi_stage[k, j] / p.speed]), orb.md, atol,
+                                    FIDX.astype(np.int64), J[k, j][None])
+    want = _newton_inverse_reference(J, orb.h)
+    # (difference quotients in both: measured within 2.4e-8 of the largest entry; the grid's
+    # Jacobians interpolated to the stages are 0.16 off, two stages swapped 0.11)
+    np.testing.assert_allclose(orb.Minv, want, rtol=0, atol=1e-7 * np.abs(want).max())
+    assert orb.jacobians.shape == (N + 1, NF, NF)  # (what a stored orbit keeps: the grid's)
+
+
+@needs_numba
+@pytest.mark.parametrize("name, scale", [("clearance", 1.0), ("clearance", 2.0), ("viscosity", 0.5)])
+def test_a_film_orbit_converges_in_a_few_newton_iterations_near_the_wall(name, scale):
+    """The film orbit's Newton from its guess (derivation §6.8) with matrices from the stage
+    states' Jacobians, then the run's tables at the orbit: 2 tables and at most 7 iterations at
+    the paper's point and with the journals nearer their walls (measured 4-5; the grid's
+    Jacobians interpolated to the stages needed 13-33 iterations and 3-5 tables, near the limit
+    of 5 at clearance x2); periodic to < 1 atol unit."""
+    base = P0.to_flat()
+    p = with_law("finite", **{f"bearing.{b}.{name}": scale * base[f"bearing.{b}.{name}"] for b in JOURNALS})
+    orb = Simulator(p, pressure=gas.IdealCycle(p), solver="periodic").orbit(p.speed)
+    assert orb.tables == 2 and orb.iterations <= 7
+    assert np.max(np.abs(orb.Y[-1, FIDX] - orb.Y[0, FIDX]) / orb._scale) < 1.0
+
+
+@needs_numba
 def test_periodic_solver_with_the_finite_law_runs_on_its_grid():
     p = with_law("finite")
     sim = Simulator(p, pressure=gas.IdealCycle(p), solver="periodic")

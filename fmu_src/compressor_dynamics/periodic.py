@@ -261,12 +261,13 @@ class PeriodicOrbit:
 
     ``guess``: for nonlinear bearing laws (a film), a callable giving states near the orbit at
     increasing crank angles over one revolution (K,) -> (K, 22) (the Simulator's: the adaptive
-    Radau's revolution from the start; the stage states matter: from the grid states
-    interpolated linearly to the stages the orbit's Newton diverges). The tables are then built at the orbit,
-    not the rigid state (derivation §6.8): Jacobians at the guess, the orbit's Newton, the
-    Jacobians again at the orbit found (or at the iterate after six iterations: a far guess's
-    tables contract slowly) and its Newton once more, until the orbit no longer moves when the
-    tables do (at most ``max_tables`` times).
+    Radau's revolution after a quarter revolution from the start; the stage states matter: from
+    the grid states interpolated linearly to the stages the orbit's Newton diverges). The tables
+    are then built at the orbit, not the rigid state (derivation §6.8): the orbit's Newton with
+    matrices from the Jacobians at the guess's grid and stage states (:meth:`_tabulate_stages`;
+    rebuilt at the iterate after six iterations, at most ``max_tables`` times), then the run's
+    tables from the Jacobians at the orbit's grid points (those a stored orbit is given) and
+    its Newton once more: the orbit must not move (first correction below 10 atol units).
 
     ``start``: (Y, Z) of an orbit found before (the Simulator's disk cache of film orbits): the
     tables at Y, the orbit's Newton from it, which must converge in a few iterations with its
@@ -318,23 +319,29 @@ class PeriodicOrbit:
             # rigid start has it 0), so the guess's own mismatch after its revolution must go
             Yg[N, FIDX] = Yg[0, FIDX]
             self.iterations = 0
+            Z0 = np.ascontiguousarray(stages[:, :, FIDX] - Yg[:N, None, FIDX])
             for self.tables in range(1, max_tables + 1):
-                self._tabulate(params, atol, Yg)
-                Z0 = stages[:, :, FIDX] - Yg[:N, None, FIDX]
-                # a few iterations with each table but the last: the tables of a guess far from
-                # the orbit contract slowly, those of the iterate faster (then rebuilt there)
+                # matrices from the Jacobians at the iterate's stages: a film's Jacobian changes
+                # within a step, the grid's interpolated to the stages contract at ~0.7 per
+                # iteration near the wall (measured), these at ~0.05; six iterations with each
+                # but the last (a far guess: then rebuilt at the iterate)
+                self._tabulate_stages(params, atol, Yg, Z0)
                 last = self.tables == max_tables
-                it, first = self._solve_orbit(params, tol, max_iter if last else 6, Yg.copy(), Z0, first=True,
+                it, first = self._solve_orbit(params, tol, max_iter if last else 6, Yg.copy(), Z0.copy(), first=True,
                                               partial=not last)
                 self.iterations += abs(it)
-                if it > 0 and self.tables > 1 and first < 10 * tol:
-                    break  # the orbit stays where the tables were made: they are the orbit's
-                Yg = self.Y.copy()
-                stages = Yg[:N, None, :].repeat(3, axis=1)
-                stages[:, :, FIDX] += self.Z
-            else:
+                if it > 0:
+                    break
+                Yg, Z0 = self.Y.copy(), self.Z.copy()
+            # the run's tables (those a stored orbit is given): from the Jacobians at the orbit's
+            # grid points; the orbit must stay where they were made
+            self.tables += 1
+            self._tabulate(params, atol, self.Y)
+            it, first = self._solve_orbit(params, tol, 4, self.Y.copy(), self.Z.copy(), first=True)
+            self.iterations += it
+            if not first < 10 * tol:
                 raise OrbitDidNotConverge(f"the periodic orbit moved by {first:.3g} atol units when its tables were "
-                                          f"rebuilt at it {max_tables} times (a film law far from its orbit)")
+                                          f"built at it (a film law far from its orbit)")
         rigid = _rigid(params, phi_k, omega)[:, FIDX]
         self.deflection_scale = np.max(np.abs(self.Y[:N, FIDX] - rigid) / self._scale)
 
@@ -349,6 +356,27 @@ class PeriodicOrbit:
     def _tabulate(self, params, atol, states):
         """Newton matrices M_k⁻¹, S_k and R_k from the Jacobians at ``states`` (None: the rigid ones)."""
         self._set_tables(_stage_jacobians(params, self.md, self.omega, atol, self.phi, self.phi_stage, states))
+
+    def _tabulate_stages(self, params, atol, Yg, Z):
+        """Newton matrices from the Jacobians at the grid states ``Yg`` and at the first two stage
+        states y_k + Z_k1, y_k + Z_k2 of every step (the third stage ends the step: c_3 = 1, the
+        next grid state's). Rows of the Jacobians: the N + 1 grid points, then the steps' two
+        stages; each stage takes its own exactly (weights 0 and 1 of :func:`_lerp`)."""
+        N = self.n
+        st = Yg[:N, None, :].repeat(2, axis=1)
+        st[:, :, FIDX] += Z[:, :2]
+        st[:, :, I_PHI] = self.phi_stage[:, :2]
+        Ys = np.ascontiguousarray(np.concatenate([Yg, st.reshape(2 * N, -1)]))
+        T = np.concatenate([self.phi, self.phi_stage[:, :2].ravel()]) / self.omega
+        J = np.empty((Ys.shape[0], NF, NF))
+        _rows(kernels.rigid_jacobians, (Ys, T, self.md, np.asarray(atol, dtype=float), FIDX.astype(np.int64), J),
+              (0, 1, 5), md=2)
+        first = N + 1 + 2 * np.arange(N)  # each step's first stage row
+        k = np.stack([first, first, np.arange(N)], axis=1)  # stage 2: row first + 1 at weight 1
+        w = np.zeros((N, 3))
+        w[:, 1:] = 1.0
+        self._set_tables((J, k, w))
+        self.jacobians = J[:N + 1]
 
     def _set_tables(self, jac):
         """From the grid's Jacobians ``jac`` = (Jg, k, w) (:func:`_stage_jacobians`): the Newton

@@ -80,8 +80,8 @@ class PeriodicSolver(Solver):
             else:  # (a model data of its own: the cached one belongs to the step being taken)
                 md = self._build_model_data(Inputs(speed=speed), source.compiled_spec())
             # a film law: the orbit stored on disk by an earlier run of the same model (checked by
-            # its Newton), else a guess from the adaptive Radau, a cheap one first (its first
-            # revolution at rtol 1e-4), then one from three revolutions at the integrator's
+            # its Newton), else a guess from the adaptive Radau, a cheap one first (its revolution
+            # after a quarter at rtol 1e-4), then one from three revolutions at the integrator's
             # tolerance where the orbit's Newton does not converge from it
             guesses = ([self._orbit_guess(md, speed, src), self._orbit_guess(md, speed, src, 3, self.integrator.rtol)]
                        if self.flex._film else [None])
@@ -143,32 +143,35 @@ class PeriodicSolver(Solver):
         if n <= 10 or n % 1000 == 0:
             _log.info("periodic solver (%d so far): " + msg, n, *args)
 
-    def _orbit_guess(self, md, speed: float, source, settle: int = 0, rtol: float = 1e-4):
+    def _orbit_guess(self, md, speed: float, source, settle: float = 0.25, rtol: float = 1e-4):
         """The orbit's first guess for a film law (periodic.PeriodicOrbit's ``guess``): the
         adaptive Radau (at ``rtol``, atol scaled with it) from the quasi-static start for
-        ``settle`` revolutions, then through the angles asked on the next. A film's orbit is far
-        from the rigid motion the linear law's Newton starts from (ε ≈ 0.8) and from the
-        quasi-static states (the squeeze terms: the orbit's Newton diverges from either); the
-        start transient is down to ~15 atol units after two revolutions, and the orbit's Newton
-        converges from the first revolution of a 1e-4 run already (16 iterations; derivation §6.8)."""
+        ``settle`` revolutions, then through the angles asked on the next revolution (each taken
+        where the crank passes it after that). A film's orbit is far from the rigid motion the
+        linear law's Newton starts from (ε ≈ 0.8) and from the quasi-static states (the squeeze
+        terms: the orbit's Newton diverges from either); the quasi-static start sets the journals
+        ringing (4e4 atol units off the orbit 2° after the start, 5e3 at 24°, 650 after a quarter
+        revolution: measured at the paper's point), so the angles are taken after a quarter
+        revolution; the orbit's Newton converges from there in 4 iterations (derivation §6.8)."""
         it = self.integrator
         tol = (rtol, it.atol * (rtol / it.rtol))
+        s = settle * 2 * math.pi
 
         def guess(phis):
+            phis = np.asarray(phis, dtype=float)
             phi0 = float(phis[0])
             p0 = float(source.pressure(np.array([phi0]))[0])
             q, v = self._quasi_static(phi0, speed, Inputs(speed=speed, pressure=p0))
             st = kernels.CompiledStepperState(0.0, np.concatenate([q, v]), it.first_step)
-            t0 = settle * 2 * math.pi / speed
-            if settle:
-                self._radau_md(st, t0, md, tol)
+            # each angle's time after the settling: in [s, s + 2π) past the start (the last grid
+            # angle, phi0 + 2π, at s: the orbit's first, made periodic by the caller)
+            times = (np.mod(phis - phi0 - s, 2 * math.pi) + s) / speed
             out = np.empty((len(phis), 2 * NQ))
-            for i, ph in enumerate(phis):
-                t = t0 + (float(ph) - phi0) / speed
-                if t > st.t:
-                    self._radau_md(st, t, md, tol)
+            for i in np.argsort(times, kind="stable"):
+                if times[i] > st.t:
+                    self._radau_md(st, times[i], md, tol)
                 out[i] = st.y
-                out[i, I_PHI] = ph
+                out[i, I_PHI] = phis[i]
             return out
 
         return guess
