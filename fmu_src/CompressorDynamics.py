@@ -153,8 +153,9 @@ class CompressorDynamics(SimulatorFacade):
           "ideal cycle's orbit, checked against the exact model; exact steps where a check fails) or "
           "'exact' (exact fixed-size steps throughout)")
         d("solver.grid_steps", "parameter", _SIM_DEFAULTS["n_grid"], None,
-          "periodic method: grid steps per revolution (refined at the pressure kinks; with the pressure "
-          "input, steps of at most 1/(2 grid_steps) revolution)", min=8, max=4096)  # (the library's n_grid range)
+          "periodic method: grid steps per revolution (refined at the pressure kinks, and with a film "
+          "bearing law where its orbit needs it; with the pressure input, steps of at most 1/(2 grid_steps) "
+          "revolution)", min=8, max=4096)  # (the library's n_grid range)
         d("initial_state", "parameter", "quasi-static", None,
           "start: 'quasi-static' (bearings deflected under the rigid loads), 'rigid' (undeflected) "
           "or 'periodic' (on the periodic orbit at the start speed; periodic method only)")

@@ -336,17 +336,76 @@ def test_the_orbit_newton_matrices_from_the_stage_jacobians_are_the_formula():
 
 @needs_numba
 @pytest.mark.parametrize("name, scale", [("clearance", 1.0), ("clearance", 2.0), ("viscosity", 0.5)])
-def test_a_film_orbit_converges_in_a_few_newton_iterations_near_the_wall(name, scale):
+def test_a_film_orbit_converges_in_a_few_newton_iterations_near_the_wall(name, scale, monkeypatch):
     """The film orbit's Newton from its guess (derivation §6.8) with matrices from the stage
     states' Jacobians, then the run's tables at the orbit: 2 tables and at most 7 iterations at
     the paper's point and with the journals nearer their walls (measured 4-5; the grid's
     Jacobians interpolated to the stages needed 13-33 iterations and 3-5 tables, near the limit
-    of 5 at clearance x2); periodic to < 1 atol unit."""
+    of 5 at clearance x2); periodic to < 1 atol unit. (On the base grid: the refined grid's
+    orbit is a second Newton from this one, measured 5-7 iterations and 1-2 tables more.)"""
+    monkeypatch.setattr(orbits.PeriodicSolver, "_refine_defect", None)
     base = P0.to_flat()
     p = with_law("finite", **{f"bearing.{b}.{name}": scale * base[f"bearing.{b}.{name}"] for b in JOURNALS})
     orb = Simulator(p, pressure=gas.IdealCycle(p), solver="periodic").orbit(p.speed)
     assert orb.tables == 2 and orb.iterations <= 7
     assert np.max(np.abs(orb.Y[-1, FIDX] - orb.Y[0, FIDX]) / orb._scale) < 1.0
+
+
+@needs_numba
+@pytest.mark.parametrize("name, scale", [("clearance", 1.0), ("viscosity", 0.5)])
+def test_a_film_orbit_is_accurate_between_its_grid_points(name, scale, monkeypatch):
+    """Between grid points (an FMU's communication points) the outputs come from the steps'
+    collocation polynomials. Where a film runs near its wall those were 6.3e-3 of the primary
+    force scale off on the base grid (measured, 28 deg after top dead centre); the film orbit's
+    grid is refined where their defect is large (derivation §6.8): within 1.5e-3 of the adaptive
+    Radau at rtol 1e-10 at 720 crank angles of a revolution (measured 8.0e-4 at the paper's
+    point, 1.04e-3 with half the viscosity, where the orbit's own error at a grid point reaches
+    6.3e-4), with 8-9 more steps; the base grid's error there is above 3e-3 (measured 6.3e-3
+    and 8.9e-3), so the refinement is what makes the difference."""
+    base = P0.to_flat()
+    p = with_law("finite", **{f"bearing.{b}.{name}": scale * base[f"bearing.{b}.{name}"] for b in JOURNALS})
+    cyc = gas.IdealCycle(p)
+    inp = Inputs(speed=p.speed)
+    rad = Simulator(p, pressure=cyc, backend="numba", rtol=1e-10, atol=1e-8)
+
+    def error(orb, sim):
+        phi0 = orb.phi[0]
+        st = simulation.SimState(kernels.CompiledStepperState(phi0 / p.speed, orb.orbit_state(phi0), 1e-7),
+                                 t_in=phi0 / p.speed)
+        phis = phi0 + np.arange(1, 721) / 720 * 2 * math.pi
+        _, want = rad.trajectory(st, phis / p.speed, inp)
+        got = sim.outputs_batch(orb.states(phis), inp)
+        forces = slice(OUT["bearing.primary.force.x"], OUT["pin.force.z"] + 1)
+        return np.max(np.abs(got[:, forces] - want[:, forces])) / np.max(np.abs(want[:, :3]))
+
+    sim = Simulator(p, pressure=cyc, solver="periodic")
+    orb = sim.orbit(p.speed)
+    monkeypatch.setattr(orbits.PeriodicSolver, "_refine_defect", None)
+    coarse_sim = Simulator(p, pressure=cyc, solver="periodic")
+    coarse = coarse_sim.orbit(p.speed)
+    assert 4 <= orb.n - coarse.n <= 16 and np.all(np.isin(coarse.phi, orb.phi))
+    assert error(orb, sim) < 1.5e-3
+    assert error(coarse, coarse_sim) > 3e-3
+
+
+@needs_numba
+def test_the_quasi_static_start_from_the_orbit_is_the_same_equilibrium():
+    """With the periodic solver the film law's quasi-static Newton starts from the orbit's
+    coordinates (Simulator._near_orbit, derivation §5.1): the equilibrium it finds is the one
+    from the centred journals (measured within 5e-16 m)."""
+    from compressor_dynamics.flexible import FREE
+
+    p = with_law("finite")
+    sim = Simulator(p, pressure=gas.IdealCycle(p), solver="periodic")
+    inp = Inputs(speed=p.speed)
+    for phi in (0.0, 2.5):
+        near = sim._near_orbit(phi, p.speed)
+        assert near is not None and np.max(np.abs(near[FREE] - sim.flex.rigid_state(phi, p.speed)[0][FREE])) > 1e-6
+        q_orbit, _ = sim._quasi_static(phi, p.speed, inp, near)
+        q_centre, _ = sim._quasi_static(phi, p.speed, inp)
+        np.testing.assert_allclose(q_orbit, q_centre, rtol=0, atol=1e-13)
+        np.testing.assert_array_equal(sim.initial_state(inp, crank_angle=phi).y[:NQ], q_orbit)
+    assert Simulator(with_law("linear"), pressure=gas.IdealCycle(p), solver="periodic")._near_orbit(0.0, p.speed) is None
 
 
 @needs_numba
@@ -519,11 +578,11 @@ def test_a_film_orbit_is_stored_and_checked_before_it_is_taken(tmp_path, caplog)
     assert a.tables >= 2 and len(list(tmp_path.glob("orbit-*.npz"))) == 1
     second = Simulator(p, pressure=cyc, solver="periodic")
     b = second.orbit(p.speed)
-    assert b.tables == 1 and b.iterations <= 2
+    assert b.tables == 1 and b.iterations <= 2 and np.array_equal(b.phi, a.phi)  # (the refined grid, stored)
     assert np.max(np.abs(b.Y[:, FIDX] - a.Y[:, FIDX]) / b._scale) < 1.0
     assert np.array_equal(b.Minv, a.Minv) and np.array_equal(b.S, a.S)  # (from the Jacobians stored, not new ones)
     (path,) = tmp_path.glob("orbit-*.npz")
-    np.savez(path, Y=a.Y, Z=a.Z, J=a.jacobians[:-1])  # Jacobians of another grid: rebuilt at the orbit
+    np.savez(path, Y=a.Y, Z=a.Z, J=a.jacobians[:-1], phi=a.phi)  # Jacobians of another grid: rebuilt at the orbit
     c = Simulator(p, pressure=cyc, solver="periodic").orbit(p.speed)
     assert c.tables == 1 and c.iterations <= 2 and not np.array_equal(c.Minv, a.Minv)
     # (the Jacobians at the orbit, not at the cold run's last iterate: close, measured 3e-6)
@@ -534,11 +593,17 @@ def test_a_film_orbit_is_stored_and_checked_before_it_is_taken(tmp_path, caplog)
     # a wrong orbit under this model's key: refused by its Newton, the orbit computed again
     Y, Z = a.Y.copy(), a.Z.copy()
     Y[:, FIDX] += 50 * a._scale  # 50 tolerance units off everywhere
-    np.savez(path, Y=Y, Z=Z, J=a.jacobians)
+    np.savez(path, Y=Y, Z=Z, J=a.jacobians, phi=a.phi)
     with caplog.at_level("INFO", logger="compressor_dynamics.simulation"):
         c = Simulator(p, pressure=cyc, solver="periodic").orbit(p.speed)
     assert "stored orbit" in caplog.text and "not taken" in caplog.text
     assert c.tables >= 2 and np.max(np.abs(c.Y[:, FIDX] - a.Y[:, FIDX]) / c._scale) < 1.0
+    # a stored grid that is not a refinement of this model's grid (its breakpoints moved): refused
+    caplog.clear()
+    np.savez(path, Y=a.Y, Z=a.Z, J=a.jacobians, phi=a.phi + 1e-3)
+    with caplog.at_level("INFO", logger="compressor_dynamics.simulation"):
+        c = Simulator(p, pressure=cyc, solver="periodic").orbit(p.speed)
+    assert "another grid" in caplog.text and c.tables >= 2 and np.array_equal(c.phi, a.phi)
 
 
 @needs_numba

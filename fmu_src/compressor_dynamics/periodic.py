@@ -39,6 +39,7 @@ response, the stepper state); the solvers that step with them are
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import threading
@@ -157,6 +158,19 @@ def _grid(n: int, breakpoints, first: float = 1 / 16, growth: float = 2.0) -> np
     return np.concatenate(parts + [[edges[-1]]])
 
 
+def _subdivide(phi, m) -> np.ndarray:
+    """The grid ``phi`` with step k split into ``m[k]`` equal steps."""
+    parts = [phi[k] + (phi[k + 1] - phi[k]) * np.arange(m[k]) / m[k] for k in range(phi.size - 1)]
+    return np.concatenate(parts + [phi[-1:]])
+
+
+def _refines(phi, base) -> bool:
+    """Whether ``phi`` is a grid over the revolution of ``base`` with each of its points."""
+    phi = np.asarray(phi, dtype=float)
+    return (phi.ndim == 1 and phi.size >= base.size and bool(np.all(np.diff(phi) > 0))
+            and phi[0] == base[0] and phi[-1] == base[-1] and bool(np.all(np.isin(base, phi))))
+
+
 def _rigid(params, phi, omega):
     """Full states y = (q, q') of the rigid mechanism at crank angles ``phi`` (K,) -> (K, 22)."""
     phi = np.asarray(phi, dtype=float)
@@ -269,30 +283,32 @@ class PeriodicOrbit:
     tables from the Jacobians at the orbit's grid points (those a stored orbit is given) and
     its Newton once more: the orbit must not move (first correction below 10 atol units).
 
+    ``refine``: with ``guess``, split the grid steps whose collocation polynomials' defect
+    (:meth:`_defects`, atol units) exceeds ``refine`` into up to 4 (the defect falls as the 4th
+    power of the step) and solve the orbit again on that grid from this one (derivation §6.8).
+
     ``start``: (Y, Z) of an orbit found before (the Simulator's disk cache of film orbits): the
     tables at Y, the orbit's Newton from it, which must converge in a few iterations with its
-    first correction below 10 atol units (else OrbitDidNotConverge: the caller computes it anew).
+    first correction below 10 atol units (else OrbitDidNotConverge: the caller computes it anew);
+    (Y, Z, J) with the Jacobians at its grid points, (Y, Z, J, phi) with its (refined) grid.
     """
 
     def __init__(self, params, md, omega: float, atol, n_grid: int = 72, breakpoints=(), tol: float = 1.0, max_iter: int = 15,
-                 guess=None, max_tables: int = 5, start=None):
+                 guess=None, max_tables: int = 5, start=None, refine=None):
         if not (omega > 0 and math.isfinite(omega)):
             raise ValueError(f"the periodic solver needs a positive constant speed, got {omega!r} rad/s")
         if n_grid < 8:
             raise ValueError(f"n_grid must be >= 8, got {n_grid}")
         self.omega = float(omega)
-        self.phi = _grid(int(n_grid), breakpoints)  # (N+1,) grid angles over one revolution
-        self.n = N = self.phi.size - 1
-        self.dphi = np.diff(self.phi)
-        self.h = self.dphi / self.omega
         self.md = md
         atol = np.asarray(atol, dtype=float)
         self._scale = atol[FIDX]
-        phi_k = self.phi[:N]
-        phi_s = phi_k[:, None] + self.dphi[:, None] * C_RADAU[None, :]  # (N, 3) stage angles
-        self.phi_stage = phi_s
+        base = _grid(int(n_grid), breakpoints)  # (N+1,) grid angles over one revolution
         if start is not None:
             Y0, Z0, *tables = (np.array(a, dtype=float) for a in start)
+            # (a film orbit's grid is stored with it: the base grid refined where it needed)
+            self._set_grid(tables[1] if len(tables) > 1 and _refines(tables[1], base) else base)
+            N = self.n
             if Y0.shape != (N + 1, 2 * NQ) or Z0.shape != (N, 3, NF):
                 raise OrbitDidNotConverge("the stored orbit has another grid")
             if tables and tables[0].shape == (N + 1, NF, NF) and np.all(np.isfinite(tables[0])):
@@ -305,34 +321,20 @@ class PeriodicOrbit:
                 raise OrbitDidNotConverge(f"the stored orbit is {first:.3g} atol units off")
             self.tables = 1
         elif guess is None:
+            self._set_grid(base)
             self._tabulate(params, atol, None)
             self.iterations = self._solve_orbit(params, tol, max_iter)
             self.tables = 1
         else:
-            # the guess at the grid and stage angles, in crank-angle order
-            ang = np.concatenate([self.phi, phi_s.ravel()])
-            order = np.argsort(ang, kind="stable")
-            got = np.empty((ang.size, 2 * NQ))
-            got[order] = guess(ang[order])
-            Yg, stages = got[:N + 1], got[N + 1:].reshape(N, 3, 2 * NQ)
-            # periodic from the start: the Newton's closure keeps y_N - y_0 as it finds it (the
-            # rigid start has it 0), so the guess's own mismatch after its revolution must go
-            Yg[N, FIDX] = Yg[0, FIDX]
-            self.iterations = 0
-            Z0 = np.ascontiguousarray(stages[:, :, FIDX] - Yg[:N, None, FIDX])
-            for self.tables in range(1, max_tables + 1):
-                # matrices from the Jacobians at the iterate's stages: a film's Jacobian changes
-                # within a step, the grid's interpolated to the stages contract at ~0.7 per
-                # iteration near the wall (measured), these at ~0.05; six iterations with each
-                # but the last (a far guess: then rebuilt at the iterate)
-                self._tabulate_stages(params, atol, Yg, Z0)
-                last = self.tables == max_tables
-                it, first = self._solve_orbit(params, tol, max_iter if last else 6, Yg.copy(), Z0.copy(), first=True,
-                                              partial=not last)
-                self.iterations += abs(it)
-                if it > 0:
-                    break
-                Yg, Z0 = self.Y.copy(), self.Z.copy()
+            self._set_grid(base)
+            self.iterations = self.tables = 0
+            self._from_guess(params, atol, guess, tol, max_iter, max_tables)
+            if refine is not None:
+                m = np.minimum(np.ceil((self._defects() / refine) ** 0.25), 4).astype(np.int64)
+                if m.max() > 1:  # the steps whose collocation polynomials are too coarse: split
+                    coarse = copy.copy(self)  # (its arrays are replaced below, not changed)
+                    self._set_grid(_subdivide(self.phi, m))
+                    self._from_guess(params, atol, coarse.states, tol, max_iter, max_tables)
             # the run's tables (those a stored orbit is given): from the Jacobians at the orbit's
             # grid points; the orbit must stay where they were made
             self.tables += 1
@@ -342,8 +344,66 @@ class PeriodicOrbit:
             if not first < 10 * tol:
                 raise OrbitDidNotConverge(f"the periodic orbit moved by {first:.3g} atol units when its tables were "
                                           f"built at it (a film law far from its orbit)")
-        rigid = _rigid(params, phi_k, omega)[:, FIDX]
-        self.deflection_scale = np.max(np.abs(self.Y[:N, FIDX] - rigid) / self._scale)
+        rigid = _rigid(params, self.phi[:self.n], omega)[:, FIDX]
+        self.deflection_scale = np.max(np.abs(self.Y[:self.n, FIDX] - rigid) / self._scale)
+
+    # ---------------------------------------------------------------------------------
+    def _set_grid(self, phi):
+        """The grid angles ``phi`` (N+1,) over one revolution, their steps and stage angles."""
+        self.phi = np.ascontiguousarray(phi, dtype=float)
+        self.n = N = self.phi.size - 1
+        self.dphi = np.diff(self.phi)
+        self.h = self.dphi / self.omega
+        self.phi_stage = self.phi[:N, None] + self.dphi[:, None] * C_RADAU[None, :]  # (N, 3) stage angles
+
+    def _from_guess(self, params, atol, guess, tol, max_iter, max_tables):
+        """The orbit's Newton from ``guess`` (its states at the grid and stage angles) with matrices
+        from the Jacobians at the iterate's stage states (derivation §6.8), rebuilt at the iterate
+        after six iterations, at most ``max_tables`` times; adds to ``iterations`` and ``tables``."""
+        N = self.n
+        # the guess at the grid and stage angles, in crank-angle order
+        ang = np.concatenate([self.phi, self.phi_stage.ravel()])
+        order = np.argsort(ang, kind="stable")
+        got = np.empty((ang.size, 2 * NQ))
+        got[order] = guess(ang[order])
+        Yg, stages = got[:N + 1], got[N + 1:].reshape(N, 3, 2 * NQ)
+        # periodic from the start: the Newton's closure keeps y_N - y_0 as it finds it (the
+        # rigid start has it 0), so the guess's own mismatch after its revolution must go
+        Yg[N, FIDX] = Yg[0, FIDX]
+        Z0 = np.ascontiguousarray(stages[:, :, FIDX] - Yg[:N, None, FIDX])
+        for t in range(1, max_tables + 1):
+            # matrices from the Jacobians at the iterate's stages: a film's Jacobian changes
+            # within a step, the grid's interpolated to the stages contract at ~0.7 per
+            # iteration near the wall (measured), these at ~0.05; six iterations with each
+            # but the last (a far guess: then rebuilt at the iterate)
+            self.tables += 1
+            self._tabulate_stages(params, atol, Yg, Z0)
+            last = t == max_tables
+            it, _ = self._solve_orbit(params, tol, max_iter if last else 6, Yg.copy(), Z0.copy(), first=True,
+                                      partial=not last)
+            self.iterations += abs(it)
+            if it > 0:
+                return
+            Yg, Z0 = self.Y.copy(), self.Z.copy()
+
+    def _defects(self) -> np.ndarray:
+        """Per grid step, the largest defect h |u'(τ) - f(u(τ))| of its collocation polynomial u
+        at τ = 0.07, 0.4, 0.82 (between its nodes 0, c1, c2, 1, where it is 0), in atol units:
+        the accuracy of the orbit between its grid points (derivation §6.8; the outputs there)."""
+        tau = np.array([0.07, 0.4, 0.82])
+        L = np.stack([tau ** p for p in range(4)], axis=1) @ LAG.T  # (3, 4): values
+        dL = np.stack([p * tau ** max(p - 1, 0) for p in range(4)], axis=1) @ LAG.T  # derivatives in τ
+        out = np.zeros(self.n)
+        f = np.empty(2 * NQ)
+        for k in range(self.n):
+            for i in range(tau.size):
+                y = self.Y[k].copy()
+                y[FIDX] += L[i, 1:] @ self.Z[k]
+                y[I_PHI] = self.phi[k] + tau[i] * self.dphi[k]
+                kernels.flex_rhs(y[I_PHI] / self.omega, y, self.md, f)
+                d = np.max(np.abs(dL[i, 1:] @ self.Z[k] - self.h[k] * f[FIDX]) / self._scale)
+                out[k] = max(out[k], d)
+        return out
 
     # ---------------------------------------------------------------------------------
     def _stage_residual(self, Yg, Z):

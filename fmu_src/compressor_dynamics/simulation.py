@@ -93,7 +93,8 @@ class Simulator:
         Radau, and a new constant speed gets its own tables. The speed-driven pinned model
         is solved in closed form under either setting.
     n_grid : the periodic solver's grid steps per revolution (before the refinement at the
-        pressure source's kinks).
+        pressure source's kinks and, with a film law, where its orbit's collocation polynomials
+        need it: derivation §6.8).
     input_response : the periodic solver with the pressure input: "linear" (the response
         linearised around the orbit of the ideal cycle, derivation §6.7: at the start speed
         from the first step, at another once it has held for a revolution; checked against
@@ -339,12 +340,24 @@ class Simulator:
         else:
             q, v, _ = self.flex.rigid_state(crank_angle, omega)
             if start == "quasi-static":
-                q, v = self._quasi_static(crank_angle, omega, inputs)
+                q, v = self._quasi_static(crank_angle, omega, inputs, self._near_orbit(crank_angle, omega))
             y = np.concatenate([q, v])
         return self._solver.start(t0, y, omega)
 
-    def _quasi_static(self, phi, omega, inputs):
-        """Bearing deflections that carry the rigid-mechanism loads at φ (derivation §5.1).
+    def _near_orbit(self, phi, omega):
+        """With a film law and the periodic solver on an internal pressure source: the periodic
+        orbit's coordinates at φ (the orbit computed now, not at the first step), where the
+        quasi-static Newton starts (22 residuals instead of 78 from the centred journals, the
+        same solution to 5e-16: measured at the paper's point); else None."""
+        if not (self.flex._film and self.solver == "periodic" and not self.auto and self.source is not None):
+            return None
+        orb = self.periodic_solver._orbit_or_none(omega)
+        return None if orb is None else orb.orbit_state(phi)[:NQ]
+
+    def _quasi_static(self, phi, omega, inputs, start=None):
+        """Bearing deflections that carry the rigid-mechanism loads at φ (derivation §5.1);
+        with a film law the damped Newton starts from the coordinates ``start`` (free ones), if
+        given, instead of the rigid mechanism's.
 
         Solve for the free coordinates such that the speed-driven accelerations equal the
         rigid ones (Newton; the bearing forces are linear, so it converges in a few steps),
@@ -367,6 +380,8 @@ class Simulator:
         # A film law (§4.9, 5.1): its force grows without bound as ε -> 1, so a full Newton step
         # from the centred journal overshoots past the wall; halve it until the residual drops
         # (the trials need only the residual: the Jacobian is differenced where one is taken)
+        if start is not None:
+            q[FREE] = np.asarray(start, dtype=float)[FREE]
         r, Jr = residual(q)
         norm = np.linalg.norm(r)
         for _ in range(60):

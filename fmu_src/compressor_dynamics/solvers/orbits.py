@@ -99,7 +99,8 @@ class PeriodicSolver(Solver):
             for i, guess in enumerate(guesses):
                 try:
                     orb = PeriodicOrbit(self.params, md, speed, self.integrator.atol, self.n_grid, src.breakpoints(),
-                                        guess=guess)
+                                        guess=guess, refine=self._refine_defect if guess is not None and source is None
+                                        else None)
                     if guess is not None:
                         _save_orbit(cache_key, orb)
                     break
@@ -120,14 +121,15 @@ class PeriodicSolver(Solver):
     def _orbit_key(self, md, speed: float, source) -> str:
         """The disk cache's key of a film law's orbit: the kernels' and solver's sources, the
         model data's parameter arrays (every parameter, the laws, their tables, the pressure
-        source's constants), the speed, the tolerances and the grid."""
+        source's constants), the speed, the tolerances, the grid and its refinement's threshold."""
         import hashlib
 
         h = hashlib.sha256(_SOURCES_DIGEST.encode())
         arrays = [np.asarray(md.kind), md.consts, md.xa, md.xp, md.inert, md.pts, md.Kb, md.Cb, md.scal, md.lawc, md.filmp, *md.tabs]
         for a in arrays:
             h.update(np.ascontiguousarray(a).tobytes())
-        h.update(np.array([speed, self.n_grid, *np.ravel(source.breakpoints())], dtype=float).tobytes())
+        h.update(np.array([speed, self.n_grid, self._refine_defect or 0.0, *np.ravel(source.breakpoints())],
+                          dtype=float).tobytes())
         h.update(np.asarray(self.integrator.atol, dtype=float).tobytes())
         return h.hexdigest()[:32]
 
@@ -187,6 +189,12 @@ class PeriodicSolver(Solver):
             raise StepFailure(f"step size fell below the minimum at t = {st.t:.9g} s")
 
 
+    # a film orbit's grid steps are split where their collocation polynomials' defect exceeds
+    # this (atol units; periodic.PeriodicOrbit's ``refine``): calibrated at the paper's point,
+    # where the outputs' force error between grid points is ~2.7e-8 of the primary force scale
+    # per unit (derivation §6.8); 3e4 keeps it below ~8e-4. The orbits of the pressure input's
+    # reference cycle are not refined (its table steps are not the grid's).
+    _refine_defect = 3e4
     _newton_maxiter = 8  # grid and table Newton: iterations before the step goes to Radau
     _newton_tol = 1e-2  # grid Newton: converged when the correction is below 1e-2 atol units
     # table steps: converged when the error left, θ/(1-θ) x the last correction, is below 0.03
@@ -227,14 +235,15 @@ def _orbit_path(key: str) -> str:
 
 
 def _load_orbit(key: str):
-    """(Y, Z, J) of a film orbit stored under ``key`` (its grid states, stage values and the
-    Jacobians at its grid points its Newton matrices are built from), or None (none, or unreadable)."""
+    """(Y, Z, J, phi) of a film orbit stored under ``key`` (its grid states, stage values, the
+    Jacobians at its grid points its Newton matrices are built from, and its grid), or None
+    (none, or unreadable)."""
     import os
 
     path = _orbit_path(key)
     try:
         with np.load(path) as f:
-            got = f["Y"], f["Z"], f["J"]
+            got = f["Y"], f["Z"], f["J"], f["phi"]
     except (OSError, KeyError, ValueError, EOFError):
         return None
     try:
@@ -245,7 +254,7 @@ def _load_orbit(key: str):
 
 
 def _save_orbit(key: str, orbit) -> None:
-    """Store a film orbit's (Y, Z, J) atomically (a failure to write only costs the next run the
+    """Store a film orbit's (Y, Z, J, phi) atomically (a failure to write only costs the next run the
     orbit's computation: logged, never raised)."""
     from .._files import atomic_write
 
@@ -255,7 +264,7 @@ def _save_orbit(key: str, orbit) -> None:
 
     path = _orbit_path(key)
     try:
-        atomic_write(path, lambda fh: np.savez(fh, Y=orbit.Y, Z=orbit.Z, J=orbit.jacobians))
+        atomic_write(path, lambda fh: np.savez(fh, Y=orbit.Y, Z=orbit.Z, J=orbit.jacobians, phi=orbit.phi))
     except OSError as exc:
         _log.info("periodic solver: the orbit is not stored (%s)", exc)
         return
