@@ -18,7 +18,7 @@ if "N/s" not in UNITS:  # the rate of a force (block.force_rate.*)
 _DEFAULT = suspension.suspension_preset("hermetic")
 _AXES = "xyz"
 _N_SPRINGS = 4  # the FMU's interface is fixed at four springs (the library takes any N >= 3)
-_INERTIA = (("xx", 0, 0), ("yy", 1, 1), ("zz", 2, 2), ("xy", 0, 1), ("xz", 0, 2), ("yz", 1, 2))
+_INERTIA = suspension.INERTIA_ENTRIES  # (name suffix, row, column)
 
 INPUTS = (
     *((f"block.force.{a}", "N", f"force the mechanism exerts on the block, {a}, block axes "

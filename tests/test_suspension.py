@@ -191,6 +191,25 @@ def test_bad_parameters_are_named(change, message):
         P.replace(**change)
 
 
+def _heavy_block(mass=40.0):
+    """The hermetic block scaled up geometrically to ``mass``: lengths (CG, springs) by
+    λ = (mass / 5 kg)^(1/3), the inertia by (mass / 5 kg)^(5/3) (mass × length²); springs kept."""
+    r = mass / P.mass
+    return P.replace(mass=mass, cg=r ** (1 / 3) * P.cg, inertia=r ** (5 / 3) * P.inertia, springs=r ** (1 / 3) * P.springs)
+
+
+def test_a_heavy_block_is_taken_and_its_frequencies_scale_exactly():
+    """A 40 kg block (inertia.yy 0.32 kg m², which the old ranges around "hermetic", 3e-3..0.018,
+    refused) is a valid block. On the same springs every natural frequency falls by λ^(3/2), λ = 2:
+    the mass matrix becomes λ³ S M S and the stiffness S K S, S = diag(1, 1, 1, λ, λ, λ), so
+    K w = λ³ ω² M w with w = S v."""
+    q = _heavy_block()
+    assert q.inertia[1, 1] == pytest.approx(32 * P.inertia[1, 1]) and q.inertia[1, 1] > 0.3
+    np.testing.assert_allclose(sus.natural_frequencies(q), sus.natural_frequencies(P) / 2 ** 1.5, rtol=1e-10)
+    weight = q.mass * q.gravity - q.reference_force[2]  # the springs press it all on the shell (statics)
+    assert sus.Suspension(q).spring_preload[:, 2].sum() == pytest.approx(-weight, rel=1e-12)
+
+
 def test_bad_inputs_are_named():
     s = sus.Suspension(P)
     st = s.initial_state()
@@ -230,6 +249,21 @@ class Instance(_Instance):
             self.step(h)
             rows.append(self.get(*self.outs))
         return np.array(rows)
+
+
+def _library_rows(p, n, start=(), h=1e-4):
+    """The library's outputs after each of ``n`` steps of ``h`` under Instance.run's loads, from
+    ``start`` (initial_state's displacement, rotation, velocity, angular velocity; default rest)."""
+    s = sus.Suspension(p)
+    st = s.initial_state(0.0, *start)
+    rows = []
+    for k in range(n):
+        t = k * h
+        inputs = sus.Inputs(force=(20 * math.sin(340 * t), 0, -10 + 5 * math.cos(340 * t)),
+                            moment=(0, 0.3 * math.sin(340 * t), 0), motor_torque=-0.47)
+        st = s.advance(st, t + h, inputs)
+        rows.append(s.outputs(st, inputs))
+    return np.array(rows)
 
 
 def test_fmu_validates_with_units_and_descriptions(fmu):
@@ -287,14 +321,7 @@ def test_fmu_agrees_with_the_library(fmu):
     rows = inst.run(50)
     f = inst.get(*(f"natural_frequency{k}" for k in range(1, 7)))
     np.testing.assert_allclose(f, sus.natural_frequencies(P), rtol=1e-14)
-    s = sus.Suspension(P)
-    st = s.initial_state()
-    for k in range(50):
-        t = k * 1e-4
-        inputs = sus.Inputs(force=(20 * math.sin(340 * t), 0, -10 + 5 * math.cos(340 * t)),
-                            moment=(0, 0.3 * math.sin(340 * t), 0), motor_torque=-0.47)
-        st = s.advance(st, t + 1e-4, inputs)
-        np.testing.assert_allclose(rows[k], s.outputs(st, inputs), rtol=1e-12, atol=1e-18)  # t summed vs k*h
+    np.testing.assert_allclose(rows, _library_rows(P, 50), rtol=1e-12, atol=1e-18)  # t summed vs k*h
     # direct feedthrough: the acceleration follows a new force without a step
     a0 = inst.get("block.acceleration.x")[0]
     inst.set(**{"block.force.x": 100.0})
@@ -557,12 +584,23 @@ def test_fmu_initial_state_parameters(fmu):
     got = inst.get(*(f"block.{g}.{a}" for g in start for a in "xyz"))
     np.testing.assert_array_equal(got, np.concatenate(list(start.values())))
     rows = inst.run(20)
-    s = sus.Suspension(P)
-    st = s.initial_state(0.0, *start.values())
-    for k in range(20):
-        t = k * 1e-4
-        inputs = sus.Inputs(force=(20 * math.sin(340 * t), 0, -10 + 5 * math.cos(340 * t)),
-                            moment=(0, 0.3 * math.sin(340 * t), 0), motor_torque=-0.47)
-        st = s.advance(st, t + 1e-4, inputs)
-    np.testing.assert_allclose(rows[-1], s.outputs(st, inputs), rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(rows[-1], _library_rows(P, 20, start.values())[-1], rtol=1e-12, atol=1e-18)
+    inst.close()
+
+
+def test_fmu_takes_a_heavy_block_and_steps(fmu):
+    """The 40 kg block within the FMU's declared ranges: initialised, its natural frequencies
+    the library's, and its steps the library's."""
+    q = _heavy_block()
+    values = {"mass": q.mass, **{f"cg.{a}": q.cg[i] for i, a in enumerate("xyz")},
+              **{f"inertia.{n}": q.inertia[i, j] for n, i, j in sus.INERTIA_ENTRIES},
+              **{f"spring{k + 1}.position.{a}": q.springs[k, i] for k in range(4) for i, a in enumerate("xyz")}}
+    declared = {v.name: v for v in read_model_description(str(fmu)).modelVariables}
+    for name, v in values.items():
+        assert float(declared[name].min) <= v <= float(declared[name].max), name
+    inst = Instance(fmu).init(**values)
+    rows = inst.run(20)
+    f = inst.get(*(f"natural_frequency{k}" for k in range(1, 7)))
+    np.testing.assert_allclose(f, sus.natural_frequencies(q), rtol=1e-14)
+    np.testing.assert_allclose(rows, _library_rows(q, 20), rtol=1e-12, atol=1e-18)
     inst.close()

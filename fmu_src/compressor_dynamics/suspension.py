@@ -62,6 +62,9 @@ __all__ = [
     "OUTPUT_NAMES",
     "OUTPUT_UNITS",
     "PRESETS",
+    "PARAMETER_RANGES",
+    "CROSS_RULES",
+    "INERTIA_ENTRIES",
 ]
 
 _AXES = "xyz"
@@ -79,20 +82,31 @@ _arr = check_array  # the rule of every model's parameters
 _num = check_number  # one rule for every model's parameters
 
 # Ranges (docs/parameters.md, "Declared ranges"; the Suspension FMU declares them), inclusive, by
-# the FMU's flat name (a vector's components share one range): a hermetic compressor's block on
-# coil springs, generous around "hermetic"; the inertia's entries such that each bound, with the
-# other entries at "hermetic", keeps it positive definite with principal moments obeying the
-# triangle inequality (a rule of all six together).
+# the FMU's flat name (a vector's components share one range): a compressor block on coil springs,
+# from a 0.5 kg miniature to a 50 kg machine about 0.3 m across. The inertia's entries keep the
+# body's physical range, not the neighbourhood of "hermetic": a rule ties all six (CROSS_RULES), so
+# one bound set alone, the others at "hermetic", may break it (refused, the message naming them).
+# Moments 1e-4..5 kg m2: 0.5 kg at a radius of gyration of 14 mm up to 50 kg at 0.32 m; products
+# within ±2.5 kg m2, since |I_xy| = |∫ x y dm| <= ∫ (x² + y²) / 2 dm = I_zz / 2 <= 2.5.
 PARAMETER_RANGES = {
     "mass": (0.5, 50.0), "cg": (-0.1, 0.1),
-    "inertia.xx": (5e-4, 0.02), "inertia.yy": (3e-3, 0.018), "inertia.zz": (2e-3, 0.018),
-    "inertia.xy": (-4.5e-3, 4.5e-3), "inertia.xz": (-4.5e-3, 4.5e-3), "inertia.yz": (-4e-3, 4e-3),
+    **{f"inertia.{k}": (1e-4, 5.0) for k in ("xx", "yy", "zz")},
+    **{f"inertia.{k}": (-2.5, 2.5) for k in ("xy", "xz", "yz")},
     "springs": (-0.3, 0.3),
     "axial_stiffness": (100.0, 5e5), "lateral_stiffness": (50.0, 2.5e5),
     "axial_damping": (0.0, 500.0), "lateral_damping": (0.0, 500.0),
     "gravity": (0.0, 100.0), "reference_force": (-1e3, 1e3), "reference_moment": (-100.0, 100.0),
 }
-_INERTIA_ENTRIES = (("xx", 0, 0), ("yy", 1, 1), ("zz", 2, 2), ("xy", 0, 1), ("xz", 0, 2), ("yz", 1, 2))
+INERTIA_ENTRIES = (("xx", 0, 0), ("yy", 1, 1), ("zz", 2, 2), ("xy", 0, 1), ("xz", 0, 2), ("yz", 1, 2))
+"""(FMU name's suffix, row, column) of the inertia tensor's six independent entries."""
+CROSS_RULES = (
+    ("the block inertia tensor positive definite, its principal moments obeying the triangle inequality",
+     tuple(f"inertia.{k}" for k, _, _ in INERTIA_ENTRIES)),
+)
+"""The rules that tie parameters together beyond their ranges, (rule, FMU parameter names), as
+``parameters.CROSS_RULES``: a combination that breaks one is refused naming every parameter in it;
+docs/fmu_interface.md lists them. (The springs must hold the block in all six directions, their
+attachment points not collinear: a rule that every bound of the FMU's four points, set alone, keeps.)"""
 
 
 def _in_range(name: str, values, key: str) -> None:
@@ -160,9 +174,11 @@ class SuspensionParams:
         s(self, "cg", _arr("cg", self.cg, (3,)))
         _in_range("cg", self.cg, "cg")
         inertia = _arr("inertia", self.inertia, (3, 3))
+        for k, i, j in INERTIA_ENTRIES:  # (the upper triangle; the symmetry is checked next)
+            _in_range(f"inertia.{k}", inertia[i, j], f"inertia.{k}")
         if not np.allclose(inertia, inertia.T, rtol=0, atol=1e-12 * max(1.0, np.abs(inertia).max())):
             raise ValueError("inertia must be symmetric positive definite (it is not symmetric)")
-        jointly = ", ".join(f"inertia.{k}" for k, _, _ in _INERTIA_ENTRIES)
+        jointly = ", ".join(CROSS_RULES[0][1])
         eig = np.linalg.eigvalsh(inertia)
         if eig[0] <= 0:
             raise ValueError(f"inertia must be symmetric positive definite (smallest eigenvalue {eig[0]:.3g}; "
@@ -170,8 +186,6 @@ class SuspensionParams:
         if eig[0] + eig[1] < eig[2] * (1 - 1e-9):
             raise ValueError(f"inertia must satisfy the triangle inequality of principal moments (the largest at "
                              f"most the sum of the other two; {jointly} jointly), got {eig.tolist()}")
-        for k, i, j in _INERTIA_ENTRIES:  # (after the joint rules: a tensor that is no inertia says so first)
-            _in_range(f"inertia.{k}", inertia[i, j], f"inertia.{k}")
         s(self, "inertia", inertia)
         try:
             n = np.shape(np.asarray(self.springs, dtype=float))[0]
