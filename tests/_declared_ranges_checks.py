@@ -61,14 +61,16 @@ def _errors(f) -> str:
     return " | ".join(m.msg for m in f.log_queue if m.status.name == "error")
 
 
-def _rule_partners(model: str) -> dict:
-    """name: the other parameters a rule ties it to (compressor_dynamics.parameters.CROSS_RULES;
-    the CompressorDynamics FMU's parameters)."""
-    if model != "CompressorDynamics":
-        return {}
-    from compressor_dynamics.parameters import CROSS_RULES
+RULES = {"CompressorDynamics": "parameters", "InductionMotor": "motor", "Suspension": "suspension"}
+"""The library module whose CROSS_RULES (rule, the FMU's parameter names) tie a model's parameters."""
 
-    return {n: [m for m in names if m != n] for _, names in CROSS_RULES for n in names}
+
+def _rule_partners(model: str) -> dict:
+    """name: the other parameters a rule ties it to (the model's ``CROSS_RULES``, RULES)."""
+    if model not in RULES:
+        return {}
+    rules = importlib.import_module(f"compressor_dynamics.{RULES[model]}").CROSS_RULES
+    return {n: [m for m in names if m != n] for _, names in rules for n in names}
 
 
 def check(model: str) -> dict:
@@ -78,10 +80,12 @@ def check(model: str) -> dict:
     cls.echo_errors = False
     proto = cls(instance_name="proto", resources=None)
     outputs = [n for n, s in proto.specs.items() if s.causality == "output" and s.is_real]
+    problems = [f"{n}: a rule's name, not a parameter of the FMU" for n in partners
+                if n not in proto.specs or proto.specs[n].causality != "parameter"]
     cases = [(n, s, which, b) for n, s in proto.specs.items()
              if s.causality in ("parameter", "input") and (s.is_real or type(s.start) is int)
              for which, b in _bounds(s)]
-    accepted, by_rule, refused, problems = 0, 0, 0, []
+    accepted, by_rule, refused = 0, 0, 0
     for name, spec, which, b in cases:
         strings = CONTEXT.get(model, {}).get(name, {})
         if b != spec.start or strings:  # (a bound equal to the start value is the default run's case)

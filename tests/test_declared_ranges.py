@@ -41,10 +41,12 @@ def test_every_declared_bound_is_accepted_and_just_outside_refused(results, mode
     r = results[model]
     assert r["problems"] == []
     assert r["refused_outside"] == r["bounds"]  # every bound: just outside is refused, naming the variable
-    assert r["stepped"] >= {"CompressorDynamics": 190, "GasCycle": 60, "InductionMotor": 25,
-                            "Suspension": 60}[model]  # (the others equal a start value: the default run)
-    # (the bounds a rule refuses alone: 67 of CompressorDynamics' 376, measured; none elsewhere)
-    assert r["refused_by_rule"] <= (70 if model == "CompressorDynamics" else 0)
+    assert r["stepped"] >= {"CompressorDynamics": 190, "GasCycle": 60, "InductionMotor": 20,
+                            "Suspension": 54}[model]  # (the others equal a start value: the default run)
+    # (the bounds a rule refuses alone, measured: 67 of CompressorDynamics' 376; 12 of Suspension's 66,
+    # the inertia's; 9 of InductionMotor's 32, the pull-out torque's; none of GasCycle's)
+    assert r["refused_by_rule"] <= {"CompressorDynamics": 70, "GasCycle": 0, "InductionMotor": 9,
+                                    "Suspension": 12}[model]
 
 
 def test_every_preset_lies_in_the_library_ranges():
@@ -86,8 +88,16 @@ def test_cross_rules_name_every_parameter_they_tie():
             p.replace(**changes)
         assert all(n in str(err.value) for n in names), str(err.value)
     slow = motor.motor_preset(rotor_resistance=100.0)  # within its range; 0.9 N m within start_load_torque's
-    with pytest.raises(ValueError, match="exceeds the motor's pull-out torque .*rotor_resistance"):
+    with pytest.raises(ValueError, match="exceeds the motor's pull-out torque") as err:
         motor.steady_state_speed(slow, 0.9)
+    assert all(n in str(err.value) for n in motor.CROSS_RULES[0][1][1:]), str(err.value)  # (load_torque: the FMU's start_load_torque)
+    s = suspension.suspension_preset()
+    skew = s.inertia.copy()
+    skew[0, 1] = skew[1, 0] = 0.05  # within inertia.xy's range; the tensor no longer positive definite
+    assert suspension.PARAMETER_RANGES["inertia.xy"][0] <= 0.05 <= suspension.PARAMETER_RANGES["inertia.xy"][1]
+    with pytest.raises(ValueError, match="positive definite") as err:
+        s.replace(inertia=skew)
+    assert all(n in str(err.value) for n in suspension.CROSS_RULES[0][1]), str(err.value)
 
 
 def test_another_compressors_consistent_set_is_taken():

@@ -36,6 +36,7 @@ T_MEAN = 0.4721  # N m, the compressor's mean load at the paper's conditions
 RPM = 60.0 / (2.0 * math.pi)
 H = 1e-4  # communication step [s]
 NAMES = motor.OUTPUT_NAMES
+MOTOR_RANGE = {i.name: (i.min, i.max) for i in motor.MOTOR_PARAMETER_INFO}
 
 
 def rel(a, b):
@@ -193,12 +194,12 @@ def test_states_copy_and_pickle_exactly():
 
 
 @pytest.mark.parametrize("changes,message", [
-    ({"stator_resistance": -1.0}, "stator_resistance must be >= 0.5"),
+    ({"stator_resistance": -1.0}, "stator_resistance must be >= 0.01"),
     ({"rotor_resistance": float("nan")}, "rotor_resistance must be finite"),
     ({"poles": 3.0}, "poles must be an even integer"),
     ({"poles": 0.0}, "poles must be >= 2"),
-    ({"frequency": 0.0}, "frequency must be >= 20"),
-    ({"magnetizing_inductance": 1e3}, "magnetizing_inductance must be <= 5"),
+    ({"frequency": 0.0}, "frequency must be >= 1 Hz"),
+    ({"magnetizing_inductance": 1e3}, "magnetizing_inductance must be <= 20 H"),
     ({"inertia": 0.0}, "inertia must be >= 1e-05"),
     ({"friction": -1e-3}, "friction must be >= 0"),
     ({"voltage": "high"}, "voltage must be a number"),
@@ -219,7 +220,7 @@ def test_bad_inputs_and_impossible_loads_raise_and_leave_the_state():
             m.advance(st, 0.01, bad)
     with pytest.raises(ValueError, match="end time must be"):
         m.advance(st, 0.0, T_MEAN)
-    with pytest.raises(ValueError, match="frequency must be >= 20"):
+    with pytest.raises(ValueError, match="frequency must be >= 1 Hz"):
         m.advance(st, 0.01, T_MEAN, frequency=-1.0)
     assert np.array_equal(st.y, y0) and st.t == 0.0
     with pytest.raises(ValueError, match="exceeds the motor's pull-out torque"):
@@ -230,6 +231,33 @@ def test_bad_inputs_and_impossible_loads_raise_and_leave_the_state():
         m.initial_state(T_MEAN, start="running")
     with pytest.raises(ValueError, match="unknown motor preset"):
         motor.motor_preset("hermetic-50Hz")
+
+
+INVERTER = P.replace(frequency=150.0, voltage=115.0 * 150.0 / 60.0)  # V/f constant: 287.5 V at 150 Hz
+
+
+def test_an_inverter_motor_at_150_hz_is_taken_and_keeps_its_slip_speed():
+    """A variable-speed compressor's inverter at 150 Hz, V/f constant (the old 20-90 Hz range
+    refused it), is a valid motor. The constant V/f keeps the flux, hence nearly the torque at a
+    given slip speed: under the mean load the slip speed (ω_sync - ω) stays within 10 % of the
+    60 Hz one, a little smaller (R_s's drop is a smaller share of the supply at 150 Hz)."""
+    w60, w150 = motor.steady_state_speed(P, T_MEAN), motor.steady_state_speed(INVERTER, T_MEAN)
+    slip60, slip150 = P.synchronous_speed() - w60, INVERTER.synchronous_speed() - w150
+    assert 0.9 * slip60 < slip150 < slip60, (slip60, slip150)
+    assert float(motor.equivalent_circuit_torque(INVERTER, w150)) == pytest.approx(T_MEAN, rel=1e-12)
+
+
+def test_a_weak_supply_is_refused_naming_the_pull_out_rule():
+    """40 V (within the voltage range) cannot carry the mean load: the breakdown torque goes with
+    V² (the circuit is linear), 1.18 N m × (40/115)² = 0.143 N m; the message names the rule's
+    parameters (CROSS_RULES)."""
+    weak = P.replace(voltage=40.0)
+    assert MOTOR_RANGE["voltage"][0] <= 40.0 <= MOTOR_RANGE["voltage"][1]
+    with pytest.raises(ValueError, match="exceeds the motor's pull-out torque") as err:
+        motor.steady_state_speed(weak, T_MEAN)
+    assert all(n in str(err.value) for n in motor.CROSS_RULES[0][1][1:]), str(err.value)
+    pull_out = float(str(err.value).split("pull-out torque ")[1].split(" N.m")[0])
+    assert pull_out == pytest.approx(motor.thevenin(P)["breakdown_torque"] * (40.0 / 115.0) ** 2, rel=1e-3)
 
 
 def test_overload_stalls_the_motor():
@@ -363,7 +391,7 @@ def test_tunable_supply(fmu):
     before, t = inst.outputs(), inst.t
     inst.set(frequency=0.0)
     assert expect_failure(inst.fmu.doStep, t, 1e-2) == 2
-    assert "frequency must be >= 20" in inst.error_text()
+    assert "frequency must be >= 1," in inst.error_text()
     assert np.array_equal(inst.outputs(), before)
     inst.set(frequency=P.frequency)
     inst.run(5, h=1e-2)
@@ -437,7 +465,7 @@ def test_non_finite_load_is_rejected_and_the_state_kept(fmu, bad):
     (lambda i: (i.fmu.doStep, i.t, 0.0), "communication step size must be finite and > 0"),
     (lambda i: (i.fmu.doStep, i.t, 2.0), "exceeds the maximum of 1 s"),
     (lambda i: (i.fmu.doStep, i.t + H, H), "does not match the FMU's time"),
-    (lambda i: (i.set(frequency=-5.0), (i.fmu.doStep, i.t, H))[1], "frequency must be >= 20"),
+    (lambda i: (i.set(frequency=-5.0), (i.fmu.doStep, i.t, H))[1], "frequency must be >= 1,"),
 ])
 def test_bad_steps_are_discarded_and_the_state_kept(fmu, call, message):
     inst = Instance(fmu).init()
@@ -454,10 +482,10 @@ def test_bad_steps_are_discarded_and_the_state_kept(fmu, call, message):
 
 
 @pytest.mark.parametrize("values,message", [
-    ({"stator_resistance": 0.0}, "stator_resistance must be >= 0.5"),
+    ({"stator_resistance": 0.0}, "stator_resistance must be >= 0.01,"),
     ({"poles": 3.0}, "poles must be an even integer"),
     ({"inertia": -1.0}, "inertia must be >= 1e-05"),
-    ({"voltage": 5e3}, "voltage must be <= 300"),
+    ({"voltage": 5e3}, "voltage must be <= 1000,"),
     ({"model": "transient"}, "model must be one of"),
     ({"start": "running"}, "start must be one of"),
     ({"solver.rtol": 0.0}, "solver.rtol must be >= 1e-10"),
@@ -503,3 +531,25 @@ def test_coupled_with_compressor_dynamics_in_one_process(fmus):
     assert abs(np.mean(loads) - T_MEAN) < 0.05
     ref = library_run(184, loads=lambda t: loads[int(round(t / H))])
     assert np.array_equal(speeds / RPM, ref[1:, motor.OUT["speed"]])
+
+
+def test_fmu_takes_an_inverter_supply_and_refuses_a_weak_one_naming_the_rule(fmu):
+    """150 Hz at 287.5 V (V/f constant) within the declared ranges: the 'steady' start is the
+    library's steady state and an equilibrium of the dq model over 0.02 s. 40 V at the default
+    start_load_torque is refused at fmi2ExitInitializationMode naming every parameter of the rule."""
+    declared = {v.name: v for v in read_model_description(str(fmu)).modelVariables}
+    for n in ("frequency", "voltage"):
+        assert float(declared[n].min) <= getattr(INVERTER, n) <= float(declared[n].max), n
+    inst = Instance(fmu).init(frequency=INVERTER.frequency, voltage=INVERTER.voltage)
+    w = motor.steady_state_speed(INVERTER, T_MEAN)
+    assert rel(inst.get("speed")[0], w) < 1e-12
+    rows = inst.run(200, loads=lambda t: T_MEAN)
+    assert np.max(np.abs(rows[:, motor.OUT["speed"]] - w)) < 1e-6 * w
+    np.testing.assert_allclose(rows[:, motor.OUT["torque"]], T_MEAN, rtol=1e-6)
+    inst.close()
+    weak = Instance(fmu, "weak").enter(voltage=40.0)
+    expect_failure(weak.fmu.exitInitializationMode)
+    text = weak.error_text()
+    assert "start_load_torque 0.4721 N.m exceeds the motor's pull-out torque" in text, text
+    assert all(n in text for n in motor.CROSS_RULES[0][1]), text
+    weak.close()

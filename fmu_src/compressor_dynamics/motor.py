@@ -83,25 +83,41 @@ class MotorInfo:
     strict_min: bool = False
 
 
-# Ranges (docs/parameters.md, "Declared ranges"): a fractional-hp hermetic-compressor motor, generous
-# around hermetic-60Hz; each bound, with every other parameter at hermetic-60Hz, still carries
-# the compressor's mean load (the 'steady' start: the pull-out torque, a rule of all of them
-# together, must exceed start_load_torque).
+# Ranges (docs/parameters.md, "Declared ranges"): physical, for an induction motor of a hermetic
+# compressor from a 1/20 hp 230 V winding to a ~50 kW semi-hermetic machine, mains or inverter fed
+# (not the neighbourhood of hermetic-60Hz). The 'steady' start ties the supply and the machine to
+# start_load_torque (CROSS_RULES: the pull-out torque must carry it), so one bound set alone, the
+# others at hermetic-60Hz, may break that rule (refused, the message naming them all). Voltage up to
+# the IEC low-voltage limit 1000 V, down to the 1.9 V of a V/f-constant inverter at 1 Hz; frequency
+# 1 Hz (an inverter's start) to 300 Hz (above the ~150-250 Hz of variable-speed compressors; the
+# 2-pole synchronous speed 1885 rad/s stays within CompressorDynamics' speed range); resistances
+# 0.01 Ohm (tens of kW) to 200 Ohm (a small 230 V winding); leakage inductances 0.1 mH to 1 H and
+# magnetizing 1 mH to 20 H (reactances at 50 Hz from 0.03 Ohm to 6 kOhm).
 MOTOR_PARAMETER_INFO = (
-    MotorInfo("voltage", "V", "supply voltage, RMS, of one phase of the two-phase equivalent (the main winding's)", 80.0, 300.0),
-    MotorInfo("frequency", "Hz", "supply frequency", 20.0, 90.0),
+    MotorInfo("voltage", "V", "supply voltage, RMS, of one phase of the two-phase equivalent (the main winding's)", 1.0, 1000.0),
+    MotorInfo("frequency", "Hz", "supply frequency", 1.0, 300.0),
     MotorInfo("poles", "1", "number of poles (even; 2 for a hermetic compressor motor)", 2.0, 8.0),
-    MotorInfo("stator_resistance", "Ohm", "stator (main winding) resistance per phase R_s", 0.5, 25.0),
-    MotorInfo("rotor_resistance", "Ohm", "rotor resistance per phase referred to the stator R_r'", 1.0, 100.0),
-    MotorInfo("stator_leakage_inductance", "H", "stator leakage inductance per phase L_ls", 3e-3, 0.1),
-    MotorInfo("rotor_leakage_inductance", "H", "rotor leakage inductance per phase referred to the stator L_lr'", 3e-3, 0.12),
-    MotorInfo("magnetizing_inductance", "H", "magnetizing (mutual) inductance per phase L_m", 0.05, 5.0),
+    MotorInfo("stator_resistance", "Ohm", "stator (main winding) resistance per phase R_s", 0.01, 200.0),
+    MotorInfo("rotor_resistance", "Ohm", "rotor resistance per phase referred to the stator R_r'", 0.01, 200.0),
+    MotorInfo("stator_leakage_inductance", "H", "stator leakage inductance per phase L_ls", 1e-4, 1.0),
+    MotorInfo("rotor_leakage_inductance", "H", "rotor leakage inductance per phase referred to the stator L_lr'", 1e-4, 1.0),
+    MotorInfo("magnetizing_inductance", "H", "magnetizing (mutual) inductance per phase L_m", 1e-3, 20.0),
     MotorInfo("inertia", "kg.m2", "polar moment of inertia of the rotor and crankshaft (the motor carries it; default: the compressor's rotor.inertia.zz)", 1e-5, 0.1),
     MotorInfo("extra_inertia", "kg.m2", "additional inertia on the shaft (e.g. a test-rig coupling)", 0.0, 0.1),
     MotorInfo("friction", "N.m.s/rad", "viscous friction coefficient B of the motor's own bearings/windage (loss B ω²)", 0.0, 3e-3),
 )
-START_LOAD_TORQUE_RANGE = (-1.0, 1.0)
-"""N m: the 'steady' start's load, within the hermetic-60Hz motor's breakdown torques (-1.78, 1.18 N m)."""
+START_LOAD_TORQUE_RANGE = (-LOAD_TORQUE_LIMIT, LOAD_TORQUE_LIMIT)
+"""N m: the 'steady' start's load, the load_torque input's range; what the motor can carry is the
+pull-out rule's (CROSS_RULES), not this range's."""
+CROSS_RULES = (
+    ("the 'steady' start: start_load_torque between the generating and the motoring (pull-out) breakdown "
+     "torques net of friction, which the supply and the machine set together",
+     ("start_load_torque", "voltage", "frequency", "poles", "stator_resistance", "rotor_resistance",
+      "stator_leakage_inductance", "rotor_leakage_inductance", "magnetizing_inductance", "friction")),
+)
+"""The rules that tie the InductionMotor FMU's parameters together beyond their ranges, (rule, FMU
+parameter names), as ``parameters.CROSS_RULES`` (the library's ``load_torque`` argument of the
+'steady' start is the FMU's start_load_torque); docs/fmu_interface.md lists them."""
 MOTOR_INFO = {i.name: i for i in MOTOR_PARAMETER_INFO}
 
 
@@ -359,8 +375,8 @@ def kloss_torque(s, breakdown_torque: float, breakdown_slip: float, epsilon: flo
     return 2.0 * breakdown_torque * (1.0 + epsilon) * sm * s / (s * s + sm * sm + 2.0 * epsilon * sm * s)
 
 
-_PULL_OUT = ("(the breakdown torques follow from voltage, frequency, poles, stator_resistance, rotor_resistance, "
-             "the three inductances and friction together)")
+_PULL_OUT = (f"(the breakdown torques follow from {', '.join(CROSS_RULES[0][1][1:-1])} and "
+             f"{CROSS_RULES[0][1][-1]} together)")
 
 
 def steady_state_speed(params: MotorParams, load_torque: float, voltage=None, frequency=None) -> float:
