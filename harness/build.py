@@ -180,7 +180,24 @@ Fixed (declared min = max; the description says why): the journal centres' x, y 
 pin's y (on the shaft axis, the crank angle's reference), the bearing matrices' rows and columns
 of the unloaded axis (z for the journals, x for the piston supports).
 
+The Suspension and InductionMotor FMUs (docs/suspension.md, docs/motor.md) have rules that tie
+a group in the same way (physical ranges; `suspension.CROSS_RULES`, `motor.CROSS_RULES`):
+
+{other_rules}
+
 """
+
+
+def _other_rules() -> str:
+    """The other product FMUs' rules between parameters, from their libraries' CROSS_RULES."""
+    import textwrap
+
+    from compressor_dynamics import motor, suspension
+
+    items = [f"* {model}: {', '.join(f'`{n}`' for n in names)}: {rule}."
+             for model, rules in (("Suspension", suspension.CROSS_RULES), ("InductionMotor", motor.CROSS_RULES))
+             for rule, names in rules]
+    return "\n".join(textwrap.fill(i, 96, subsequent_indent="  ", break_on_hyphens=False) for i in items)
 
 
 def interface_markdown(fmu) -> str:
@@ -196,7 +213,7 @@ def interface_markdown(fmu) -> str:
     counts = ", ".join(f"{len(groups[c])} {c}s" for c in order if c in groups)
     de = md.defaultExperiment
     text = _HEADER.format(description=md.description, start=de.startTime, stop=de.stopTime,
-                          step=de.stepSize, counts=counts)
+                          step=de.stepSize, counts=counts, other_rules=_other_rules())
 
     def cell(s) -> str:
         return str(s).replace("|", "\\|")
