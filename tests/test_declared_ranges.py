@@ -3,10 +3,11 @@
 FMI importers (Dymola, Simulink, OMSimulator, libcosim) offer a variable's declared range; each
 bound of each parameter and input, set alone (the others at their start values), must pass
 fmi2ExitInitializationMode and one fmi2DoStep(0, 1e-4) with finite outputs -- or, for a parameter
-a rule ties to others (parameters.CROSS_RULES: an inertia tensor, a damper, the rod axis, the
-closed mechanism, whose ranges are physical so that another compressor's consistent set is
-accepted), be refused at initialisation with a message naming it and a partner; a value just
-outside a bound must be refused with a message naming the variable. Inputs a default run
+a rule ties to others (each library's CROSS_RULES: an inertia tensor, a damper, the rod axis, the
+closed mechanism, the Suspension's block inertia, the motor's pull-out torque at the 'steady'
+start; their ranges are physical so that another machine's consistent set is accepted), be
+refused at initialisation with a message naming it and a partner; a value just outside a bound
+must be refused with a message naming the variable. Inputs a default run
 ignores are taken where the model uses them (the pressure input with pressure_source = input,
 the torque with drive = torque, the gas model's volume with volume_source = input). The cases
 run on the facade objects in a subprocess (tests/_declared_ranges_checks.py): the stepping is
@@ -90,7 +91,8 @@ def test_cross_rules_name_every_parameter_they_tie():
     slow = motor.motor_preset(rotor_resistance=100.0)  # within its range; 0.9 N m within start_load_torque's
     with pytest.raises(ValueError, match="exceeds the motor's pull-out torque") as err:
         motor.steady_state_speed(slow, 0.9)
-    assert all(n in str(err.value) for n in motor.CROSS_RULES[0][1][1:]), str(err.value)  # (load_torque: the FMU's start_load_torque)
+    # (the library's load_torque is the FMU's start_load_torque, the rule's first name)
+    assert all(n in str(err.value) for n in motor.CROSS_RULES[0][1][1:]), str(err.value)
     s = suspension.suspension_preset()
     skew = s.inertia.copy()
     skew[0, 1] = skew[1, 0] = 0.05  # within inertia.xy's range; the tensor no longer positive definite

@@ -195,7 +195,8 @@ def _heavy_block(mass=40.0):
     """The hermetic block scaled up geometrically to ``mass``: lengths (CG, springs) by
     λ = (mass / 5 kg)^(1/3), the inertia by (mass / 5 kg)^(5/3) (mass × length²); springs kept."""
     r = mass / P.mass
-    return P.replace(mass=mass, cg=r ** (1 / 3) * P.cg, inertia=r ** (5 / 3) * P.inertia, springs=r ** (1 / 3) * P.springs)
+    lam = r ** (1 / 3)
+    return P.replace(mass=mass, cg=lam * P.cg, inertia=r ** (5 / 3) * P.inertia, springs=lam * P.springs)
 
 
 def test_a_heavy_block_is_taken_and_its_frequencies_scale_exactly():
