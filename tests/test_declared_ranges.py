@@ -3,10 +3,11 @@
 FMI importers (Dymola, Simulink, OMSimulator, libcosim) offer a variable's declared range; each
 bound of each parameter and input, set alone (the others at their start values), must pass
 fmi2ExitInitializationMode and one fmi2DoStep(0, 1e-4) with finite outputs -- or, for a parameter
-a rule ties to others (parameters.CROSS_RULES: an inertia tensor, a damper, the rod axis, the
-closed mechanism, whose ranges are physical so that another compressor's consistent set is
-accepted), be refused at initialisation with a message naming it and a partner; a value just
-outside a bound must be refused with a message naming the variable. Inputs a default run
+a rule ties to others (each library's CROSS_RULES: an inertia tensor, a damper, the rod axis, the
+closed mechanism, the Suspension's block inertia, the motor's pull-out torque at the 'steady'
+start; their ranges are physical so that another machine's consistent set is accepted), be
+refused at initialisation with a message naming it and a partner; a value just outside a bound
+must be refused with a message naming the variable. Inputs a default run
 ignores are taken where the model uses them (the pressure input with pressure_source = input,
 the torque with drive = torque, the gas model's volume with volume_source = input). The cases
 run on the facade objects in a subprocess (tests/_declared_ranges_checks.py): the stepping is
@@ -41,10 +42,12 @@ def test_every_declared_bound_is_accepted_and_just_outside_refused(results, mode
     r = results[model]
     assert r["problems"] == []
     assert r["refused_outside"] == r["bounds"]  # every bound: just outside is refused, naming the variable
-    assert r["stepped"] >= {"CompressorDynamics": 190, "GasCycle": 60, "InductionMotor": 25,
-                            "Suspension": 60}[model]  # (the others equal a start value: the default run)
-    # (the bounds a rule refuses alone: 67 of CompressorDynamics' 376, measured; none elsewhere)
-    assert r["refused_by_rule"] <= (70 if model == "CompressorDynamics" else 0)
+    assert r["stepped"] >= {"CompressorDynamics": 190, "GasCycle": 60, "InductionMotor": 20,
+                            "Suspension": 54}[model]  # (the others equal a start value: the default run)
+    # (the bounds a rule refuses alone, measured: 67 of CompressorDynamics' 376; 12 of Suspension's 66,
+    # the inertia's; 9 of InductionMotor's 32, the pull-out torque's; none of GasCycle's)
+    assert r["refused_by_rule"] <= {"CompressorDynamics": 70, "GasCycle": 0, "InductionMotor": 9,
+                                    "Suspension": 12}[model]
 
 
 def test_every_preset_lies_in_the_library_ranges():
@@ -86,8 +89,17 @@ def test_cross_rules_name_every_parameter_they_tie():
             p.replace(**changes)
         assert all(n in str(err.value) for n in names), str(err.value)
     slow = motor.motor_preset(rotor_resistance=100.0)  # within its range; 0.9 N m within start_load_torque's
-    with pytest.raises(ValueError, match="exceeds the motor's pull-out torque .*rotor_resistance"):
+    with pytest.raises(ValueError, match="exceeds the motor's pull-out torque") as err:
         motor.steady_state_speed(slow, 0.9)
+    # (the library's load_torque is the FMU's start_load_torque, the rule's first name)
+    assert all(n in str(err.value) for n in motor.CROSS_RULES[0][1][1:]), str(err.value)
+    s = suspension.suspension_preset()
+    skew = s.inertia.copy()
+    skew[0, 1] = skew[1, 0] = 0.05  # within inertia.xy's range; the tensor no longer positive definite
+    assert suspension.PARAMETER_RANGES["inertia.xy"][0] <= 0.05 <= suspension.PARAMETER_RANGES["inertia.xy"][1]
+    with pytest.raises(ValueError, match="positive definite") as err:
+        s.replace(inertia=skew)
+    assert all(n in str(err.value) for n in suspension.CROSS_RULES[0][1]), str(err.value)
 
 
 def test_another_compressors_consistent_set_is_taken():
