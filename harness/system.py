@@ -155,7 +155,6 @@ SUSPENSION_STARTS = ("periodic", "rest")  # the block's start: on its periodic r
 # the Suspension FMU's start values of its states (not parameters of the block)
 SUSPENSION_START_NAMES = tuple(f"{g}.{a}" for g in ("initial_displacement", "initial_rotation", "initial_velocity",
                                                      "initial_angular_velocity") for a in AXES)
-_INERTIA = {"xx": (0, 0), "yy": (1, 1), "zz": (2, 2), "xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 
 
 def suspension_params(component: Component):
@@ -168,6 +167,7 @@ def suspension_params(component: Component):
     from compressor_dynamics import suspension
 
     base = suspension.suspension_preset()
+    inertia_entries = {k: (i, j) for k, i, j in suspension.INERTIA_ENTRIES}
     fields = {f: getattr(base, f) for f in base.__dataclass_fields__}
     vectors = {"cg": "cg", "reference_force": "reference_force", "reference_moment": "reference_moment"}
     changes = {}
@@ -184,9 +184,9 @@ def suspension_params(component: Component):
         elif head in vectors and tail in AXES:
             v = changes.setdefault(head, np.array(fields[head], dtype=float))
             v[AXES.index(tail)] = value
-        elif head == "inertia" and tail in _INERTIA:
+        elif head == "inertia" and tail in inertia_entries:
             m = changes.setdefault("inertia", np.array(fields["inertia"], dtype=float))
-            i, j = _INERTIA[tail]
+            i, j = inertia_entries[tail]
             m[i, j] = m[j, i] = value
         elif (head.startswith("spring") and head.endswith(".position") and tail in AXES
               and head[6:-9].isdigit() and 1 <= int(head[6:-9]) <= base.n_springs):

@@ -137,7 +137,7 @@ def test_the_orbit_cache_keeps_its_size_and_a_taken_orbit_counts_as_used(tmp_pat
     monkeypatch.setattr(orbits, "_orbit_path", lambda key: str(tmp_path / f"orbit-{key}.npz"))
 
     class Orbit:
-        Y, Z, jacobians = np.zeros((3, 2)), np.zeros((2, 3, 1)), np.zeros((3, 1, 1))
+        Y, Z, jacobians, phi = np.zeros((3, 2)), np.zeros((2, 3, 1)), np.zeros((3, 1, 1)), np.zeros(3)
 
     size = None
     for i in range(4):
