@@ -356,7 +356,7 @@ def test_a_film_orbit_converges_in_a_few_newton_iterations_near_the_wall(name, s
 def test_a_film_orbit_is_accurate_between_its_grid_points(name, scale, monkeypatch):
     """Between grid points (an FMU's communication points) the outputs come from the steps'
     collocation polynomials. Where a film runs near its wall those were 6.3e-3 of the primary
-    force scale off on the base grid (measured, 28 deg after top dead centre); the film orbit's
+    force scale off on the base grid (measured, 27 deg after top dead centre); the film orbit's
     grid is refined where their defect is large (derivation §6.8): within 1.5e-3 of the adaptive
     Radau at rtol 1e-10 at 720 crank angles of a revolution (measured 8.0e-4 at the paper's
     point, 1.04e-3 with half the viscosity, where the orbit's own error at a grid point reaches
