@@ -7,6 +7,8 @@ the facade's ``state`` is one ``SuspensionState``. All physics and validation ar
 """
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from compressor_dynamics import suspension
@@ -19,6 +21,18 @@ _DEFAULT = suspension.suspension_preset("hermetic")
 _AXES = "xyz"
 _N_SPRINGS = 4  # the FMU's interface is fixed at four springs (the library takes any N >= 3)
 _INERTIA = suspension.INERTIA_ENTRIES  # (name suffix, row, column)
+
+def _fmi_springs(msg: str) -> str:
+    """The library's message with the FMU's names of the springs' attachment points
+    (``springs[k].x`` -> ``spring{k+1}.position.x``; the rule of all of them -> each named)."""
+    m = re.match(r"springs\[(\d+)\]\.([xyz]) ", msg)
+    if m:
+        return f"spring{int(m[1]) + 1}.position.{m[2]} " + msg[m.end():]
+    if msg.startswith("springs "):
+        points = ", ".join(f"spring{k + 1}.position" for k in range(_N_SPRINGS))
+        return f"the springs' attachment points ({points}, jointly) " + msg[len("springs "):]
+    return msg
+
 
 INPUTS = (
     *((f"block.force.{a}", "N", f"force the mechanism exerts on the block, {a}, block axes "
@@ -127,12 +141,15 @@ class Suspension(SimulatorFacade):
         inertia = np.zeros((3, 3))
         for n, i, j in _INERTIA:
             inertia[i, j] = inertia[j, i] = v[f"inertia.{n}"]
-        params = suspension.SuspensionParams(
-            mass=v["mass"], cg=vec("cg"), inertia=inertia,
-            springs=[vec(f"spring{k + 1}.position") for k in range(_N_SPRINGS)],
-            axial_stiffness=v["axial_stiffness"], lateral_stiffness=v["lateral_stiffness"],
-            axial_damping=v["axial_damping"], lateral_damping=v["lateral_damping"], gravity=v["gravity"],
-            reference_force=vec("reference_force"), reference_moment=vec("reference_moment"))
+        try:
+            params = suspension.SuspensionParams(
+                mass=v["mass"], cg=vec("cg"), inertia=inertia,
+                springs=[vec(f"spring{k + 1}.position") for k in range(_N_SPRINGS)],
+                axial_stiffness=v["axial_stiffness"], lateral_stiffness=v["lateral_stiffness"],
+                axial_damping=v["axial_damping"], lateral_damping=v["lateral_damping"], gravity=v["gravity"],
+                reference_force=vec("reference_force"), reference_moment=vec("reference_moment"))
+        except ValueError as exc:
+            raise ValueError(_fmi_springs(str(exc))) from None
         return suspension.Suspension(params)
 
     def build_inputs(self, key: tuple) -> suspension.SuspensionInputs:

@@ -390,7 +390,9 @@ def test_fmu_bad_parameter_fails_initialization_with_its_name(fmu):
                 "spring3.position.y": 0.0, "spring4.position.y": 0.0})
     with pytest.raises(FMICallException):
         inst.fmu.exitInitializationMode()
-    assert any("all six directions" in m for m in inst.messages), inst.messages
+    # (named by the FMU's parameters, not the library's springs array)
+    assert any("spring1.position, spring2.position, spring3.position, spring4.position, jointly) must hold the "
+               "block in all six directions" in m for m in inst.messages), inst.messages
     inst2 = Instance(fmu, "m")
     inst2.fmu.setupExperiment(startTime=0.0)
     inst2.fmu.enterInitializationMode()
