@@ -393,17 +393,17 @@ class PeriodicOrbit:
         tau = np.array([0.07, 0.4, 0.82])
         L = np.stack([tau ** p for p in range(4)], axis=1) @ LAG.T  # (3, 4): values
         dL = np.stack([p * tau ** max(p - 1, 0) for p in range(4)], axis=1) @ LAG.T  # derivatives in τ
-        out = np.zeros(self.n)
-        f = np.empty(2 * NQ)
-        for k in range(self.n):
-            for i in range(tau.size):
-                y = self.Y[k].copy()
-                y[FIDX] += L[i, 1:] @ self.Z[k]
-                y[I_PHI] = self.phi[k] + tau[i] * self.dphi[k]
-                kernels.flex_rhs(y[I_PHI] / self.omega, y, self.md, f)
-                d = np.max(np.abs(dL[i, 1:] @ self.Z[k] - self.h[k] * f[FIDX]) / self._scale)
-                out[k] = max(out[k], d)
-        return out
+        N = self.n
+        Y = np.repeat(self.Y[:N, None, :], tau.size, axis=1)  # (N, 3, 22): u(τ_i) of every step
+        Y[:, :, FIDX] += np.einsum("ij,kjf->kif", L[:, 1:], self.Z)
+        Y[:, :, I_PHI] = self.phi[:N, None] + tau[None, :] * self.dphi[:, None]
+        Y = Y.reshape(-1, 2 * NQ)
+        F = np.empty_like(Y)
+        for r in range(Y.shape[0]):
+            kernels.flex_rhs(Y[r, I_PHI] / self.omega, Y[r], self.md, F[r])
+        dU = np.einsum("ij,kjf->kif", dL[:, 1:], self.Z)  # h u'(τ_i)
+        d = np.abs(dU - self.h[:, None, None] * F[:, FIDX].reshape(N, tau.size, NF)) / self._scale
+        return d.max(axis=(1, 2))
 
     # ---------------------------------------------------------------------------------
     def _stage_residual(self, Yg, Z):
