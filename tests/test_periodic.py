@@ -296,10 +296,10 @@ def test_no_orbit_falls_back_to_radau_and_a_periodic_start_is_refused():
     assert np.array_equal(per.outputs(a, INP), rad.outputs(b, INP))
 
 
-def _fed(sim, n, h=1e-4, schedule=None):
+def _fed(sim, n, h=1e-4, schedule=None, crank_angle=0.0):
     """Drive ``sim`` with the ideal cycle through the pressure input (first-order hold, its
-    rate the chord to the next step) for n steps of h; outputs after each step."""
-    st = sim.initial_state(Inputs(speed=W, pressure=CYCLE.pressure(0.0)))
+    rate the chord to the next step) for n steps of h from ``crank_angle``; outputs after each step."""
+    st = sim.initial_state(Inputs(speed=W, pressure=CYCLE.pressure(crank_angle)), crank_angle=crank_angle)
     rows, t = [], 0.0
     for k in range(n):
         speed, rate = schedule(k) if schedule else (W, 0.0)
@@ -453,6 +453,65 @@ def test_pressure_input_linear_response_matches_the_exact_model():
     # measured 7.1e-4 over the revolution to 0.15 s (the start transient is linear from the
     # second revolution), 1.5e-4 to 0.35 s; the exact table steps 4.9e-4
     assert summary_err(rows[-rev:], ref[-rev:]) < 1e-3
+
+
+@pytest.mark.parametrize("after", [0.05, 0.35, 0.65])
+def test_linear_response_right_after_the_suction_kink(after):
+    """Communication points ``after`` a step past the ideal cycle's suction kink (332.9°; the
+    phases a 0.5 s run at 1e-4 s steps reaches in its revolutions 22-27, the points drifting by
+    0.0074 step per revolution), three revolutions from the start. The linear step across the
+    kink is off by the orbit's one-step defect there, which the kink inside the deviation's
+    forcing makes hundreds of tolerance units; with it subtracted (derivation §6.7) the step
+    is the exact table step's. Measured, the largest force error at the points from two
+    before to two after the kink: 5.0e-5, 1.1e-4, 2.0e-4 (the exact steps' own, 3.3e-4, 2.4e-4,
+    1.4e-4, at the point after, both), 2.6e-3, 3.6e-3, 5.1e-4 without the correction; at the
+    point after the kink the linear and the exact steps within 1.8e-5 (2.6e-3 without)."""
+    h = 1e-4
+    step = W * h
+    K = 3 * 184  # the point after the kink: the K-th
+    phi0 = CYCLE.breakpoints()[-1] + after * step - K * step
+    n = K + 2
+    _, ref = _fed(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"), n, crank_angle=phi0)
+    _, ex = _fed(Simulator(P, "flexible", "speed", None, solver="periodic", input_response="exact"), n,
+                 crank_angle=phi0)
+    st, rows = _fed(Simulator(P, "flexible", "speed", None, solver="periodic"), n, crank_angle=phi0)
+    c = st.stepper.counters
+    assert c["input_linear_steps"] > n - 200 and st.stepper.lin[kernels.LN_MODE] == 1  # (the last 300 steps linear)
+    assert abs(np.degrees(rows[K - 1, OUT["crank.angle"]]) % 360 - (332.916 + after * np.degrees(step))) < 1e-3
+    scale = np.max(np.abs(ref[:, :3]))  # (max_err's scale, over the whole run)
+    near = slice(K - 3, K + 2)
+    assert np.max(np.abs(rows[near, FORCES] - ref[near, FORCES])) / scale < 5e-4
+    assert np.max(np.abs(rows[K - 1, FORCES] - ex[K - 1, FORCES])) / scale < 5e-5
+
+
+def test_kink_corrections_are_the_orbits_radau_step_defects():
+    """The tabulated defects (periodic.InputResponse._kink_defects, kernels.orbit_step_ends)
+    against one exact table step (kernels.table_advance: another Newton, the reference cycle as
+    the model's own pressure source) from the orbit: d = ȳ(φ + Ωh) - the step's end; large
+    within the suction kink's window, small at its ends (where the correction stops)."""
+    h = 1e-4
+    sim = Simulator(P, "flexible", "speed", None, solver="periodic")
+    _fed(sim, 2)
+    resp = sim.periodic_solver._responses[(W, h)]
+    tab = sim.periodic_solver._step_table(W, h)
+    md = Simulator(P, "flexible", "speed", CYCLE, solver="periodic")._build_model_data(Inputs(speed=W))
+    fidx, scale = periodic.FIDX, resp._scale
+    kinks = np.mod(CYCLE.breakpoints(), 2 * math.pi)
+    assert np.allclose(resp.KPHI, np.sort(kinks))
+    b = int(np.argmin(np.abs(resp.KPHI - kinks[-1])))  # the suction kink
+    sizes = []
+    for i in range(0, resp.KU.shape[1], 16):
+        phi = resp.KPHI[b] + resp.KU[b, i] * W * h
+        y = resp.orbit.orbit_state(phi)
+        ist, theta = np.zeros(7, dtype=np.int64), np.zeros(1)
+        assert kernels.table_advance(phi / W, 1, h, y, np.zeros((3, periodic.NF)), ist, theta, tab.table, md, scale,
+                                     1e-6, 40) == 1
+        d = (resp.orbit.orbit_state(phi + W * h) - y)[fidx]
+        assert np.max(np.abs(d - resp.KD[b, i]) / scale) < 1e-3, i  # (the build's Newton tolerance; measured 1.7e-6)
+        sizes.append(np.max(np.abs(d) / scale))
+    assert max(sizes) > 100 and sizes[0] < 10 and sizes[-1] < 10, sizes  # measured 536 at most; 6.0 and 0.9 at the ends
+    # a start is looked up only in the table angles' intervals that reach a window (two steps wide)
+    assert 0 < resp.KF.sum() <= 4 * len(kinks)
 
 
 def test_linear_response_is_the_derivative_of_the_exact_step():

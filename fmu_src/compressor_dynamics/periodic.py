@@ -655,6 +655,15 @@ class StepTable:
         self.table = _newton_tab(self.Minv, self.dphi, self.omega)
 
 
+# The kink corrections' nodes: a step's start in steps from the kink, -1 (the step ends on it)
+# to 1 (it starts a step after it); finer where the kink crosses the stages (-c_2, -c_1), where
+# the defect has kinks of its own (linear interpolation: 3.9 tolerance units off at most,
+# measured against 4000 nodes; 16 with half as many)
+_KINK_BREAKS = (-1.0, -float(C_RADAU[1]), -float(C_RADAU[0]), 0.0, 1.0)
+_KINK_NODES = np.concatenate([np.linspace(a, b, max(2, int(round(64 * (b - a)))), endpoint=False)
+                              for a, b in zip(_KINK_BREAKS[:-1], _KINK_BREAKS[1:])] + [[1.0]])
+
+
 class InputResponse:
     """The response to the pressure input linearised around the periodic orbit of a
     reference cycle, for Radau IIA steps of one size ``h`` at a constant speed (derivation §6.7).
@@ -677,7 +686,7 @@ class InputResponse:
     """
 
     def __init__(self, orbit: PeriodicOrbit, ref_spec, md_in, atol, h: float, vol, clear, n_out: int, i_angle: int,
-                 check_every: int = 32):
+                 check_every: int = 32, breakpoints=()):
         omega = orbit.omega
         self.omega, self.h = omega, float(h)
         step = omega * self.h
@@ -702,7 +711,8 @@ class InputResponse:
         # a concatenation after the build would copy the whole table once more)
         Ng = orbit.n
         self._scale = atol[FIDX]
-        self._layout(N, Ng, n_out, orbit, check_every, i_angle)
+        kinks = np.unique(np.mod(np.asarray(breakpoints, dtype=float), TWO_PI))
+        self._layout(N, Ng, n_out, orbit, check_every, i_angle, kinks.size)
         # J and, from the same evaluations, the outputs' C = ∂g/∂y and D = ∂g/∂p on the table's
         # angles (the outputs are near-linear in the µm deflections; the kernel interpolates C
         # and D at a step's end angle); the grid's end (2π) for J's interpolation only
@@ -740,8 +750,50 @@ class InputResponse:
         nodes[:, :, I_PHI] = node_phi
         _rows(kernels.outputs_at, (np.ascontiguousarray(nodes.reshape(-1, 2 * NQ)), self._pbar(node_phi.ravel()), md_in,
                                      vol, clear, self.ON.reshape(Ng * 4, n_out)), (0, 1, 5), md=2)
+        self._kink_defects(orbit, kinks, md_in, step)
         self.orbit = orbit
         self.n_out = n_out
+
+    def _kink_defects(self, orbit, kinks, md, step):
+        """The orbit's one-step defects d(φ) = ȳ(φ + Ωh) - RadauStep(ȳ(φ), p̄) for starts φ within
+        a step of each kink of the reference cycle (nodes KU in steps from it, finer between the
+        stages' crossings of the kink, where d has kinks of its own), and the table angles'
+        flags of those windows; the linear step subtracts d there (kernels.input_response._li_kink).
+
+        Why: the linear step is the exact table step plus d (to the linearisation: both take
+        the input's stages, the linear one takes ȳ's end from the orbit instead of a Radau step
+        of it). Away from the kinks d is the Radau step's small truncation of a smooth orbit (at
+        most 9 tolerance units here), which the linear step is spared; a step across a kink of
+        p̄ has it in the deviation's forcing δp = p - p̄ (the input's first-order hold has none
+        inside the step), which the step's three stages do not resolve (nor the ringing of the
+        bearings' fast modes it starts): d up to 540 units at the suction kink, 2.6e-3 of the
+        force scale in the outputs. Subtracted, the step is the exact step's there."""
+        from .kernels.input_response import orbit_step_ends
+
+        nk, m = kinks.size, _KINK_NODES.size
+        self.KPHI[:] = kinks
+        self.KU[:] = _KINK_NODES
+        self.KD[:] = 0.0
+        self.KF[:] = 0.0
+        if nk == 0:
+            return
+        fidx = FIDX.astype(np.int64)
+        phis = (kinks[:, None] + step * _KINK_NODES[None, :]).ravel()
+        Y0 = orbit.states(phis)
+        # Newton from the orbit's own stage values (the defect is what it leaves: ~1e-2 units after one iteration)
+        Z = (orbit.states((phis[:, None] + step * C_RADAU[None, :]).ravel())[:, FIDX].reshape(-1, 3, NF)
+             - Y0[:, None, FIDX])
+        Yend, ok = np.empty_like(Y0), np.zeros(phis.size, dtype=np.int64)
+        _rows(orbit_step_ends, (Y0, Z, md, self.Minv, self.dphi, self.h, self.cons, fidx, self._scale, 1e-3, 10, Yend, ok),
+              (0, 1, 11, 12), md=2)
+        D = (orbit.states(phis + step)[:, FIDX] - Yend[:, FIDX]).reshape(nk, m, NF)
+        good = ok.reshape(nk, m).all(axis=1) & np.isfinite(D).all(axis=(1, 2))
+        self.KD[good] = D[good]  # (a kink whose steps did not converge: none seen; left uncorrected)
+        # a table angle's interval [j Δφ, (j + 1) Δφ) flagged if a start in it may lie in a window
+        centre = self.dphi * (np.arange(self.n) + 0.5)
+        x = np.mod(centre[:, None] - kinks[None, good] + math.pi, TWO_PI) - math.pi
+        self.KF[:] = np.any(np.abs(x) <= step * max(-_KINK_NODES[0], _KINK_NODES[-1]) + 0.5 * self.dphi * (1 + 1e-9),
+                            axis=1)
 
     def _pbar(self, phi):
         """The reference cycle's pressure at the angles ``phi`` (flattened): one compiled call."""
@@ -751,21 +803,29 @@ class InputResponse:
         kernels.source_pressures(phi, kernels.SRC_CYCLE, self.cons, nowhere, nowhere, out)
         return out
 
-    def _layout(self, N, Ng, n_out, orbit, check_every, i_angle):
+    def _layout(self, N, Ng, n_out, orbit, check_every, i_angle, nk):
         """The packed array ``data`` the kernels take (one flat float array and the int array
         ``meta`` of its counts and offsets, kernels.LI_*, so that a step unboxes few arrays):
         S, T, C, D, ON as views of it (written by the build), then the orbit's grid, states and
         stage values, the Lagrange basis, the reference cycle's constants, the tolerance scale,
-        (Δφ, h, Ω)."""
+        (Δφ, h, Ω), then the kink corrections' views KF, KPHI, KU, KD (:meth:`_kink_defects`;
+        their counts and offsets after the free-state indices in ``meta``, LK_*)."""
+        from .kernels.input_response import LK_SLOTS
+
+        m = _KINK_NODES.size
         shapes = [(N, 3, NF, NF), (N, 3, NF, 3), (N, n_out, NF), (N, n_out), (Ng, 4, n_out)]
         small = [orbit.phi, orbit.Y, orbit.Z, LAG, self.cons, self._scale, np.array([self.dphi, self.h, self.omega])]
-        sizes = [math.prod(sh) for sh in shapes] + [a.size for a in small]
+        kink_shapes = [(N,), (nk,), (nk, m), (nk, m, NF)]
+        sizes = [math.prod(sh) for sh in shapes] + [a.size for a in small] + [math.prod(sh) for sh in kink_shapes]
         offsets = np.cumsum([0] + sizes)
         self.data = np.empty(offsets[-1])
         for name, sh, o in zip(("S", "T", "C", "D", "ON"), shapes, offsets):
             setattr(self, name, self.data[o:o + math.prod(sh)].reshape(sh))
         for a, o in zip(small, offsets[len(shapes):]):
             self.data[o:o + a.size] = np.ravel(a)
-        meta = [N, Ng, n_out, NF, 2 * NQ, i_angle, check_every, *offsets[:-1]]
-        self.meta = np.array(meta + list(FIDX), dtype=np.int64)
-        assert self.meta.size == kernels.LI_FIDX + NF
+        kink_offsets = offsets[len(shapes) + len(small):-1]
+        for name, sh, o in zip(("KF", "KPHI", "KU", "KD"), kink_shapes, kink_offsets):
+            setattr(self, name, self.data[o:o + math.prod(sh)].reshape(sh))
+        meta = [N, Ng, n_out, NF, 2 * NQ, i_angle, check_every, *offsets[:len(shapes) + len(small)]]
+        self.meta = np.array(meta + list(FIDX) + [nk, m, *kink_offsets], dtype=np.int64)
+        assert self.meta.size == kernels.LI_FIDX + NF + LK_SLOTS

@@ -3,7 +3,9 @@ derivation §6.7), and the check of the linearisation with the exact model.
 
 The response's tables are one flat float array ``data`` and one int array ``meta`` of its
 counts and offsets (LI_*, :mod:`.layout`), so that a step unboxes few arrays; its stepper
-state ``lin`` has the slots LN_* (:mod:`.state`).
+state ``lin`` has the slots LN_* (:mod:`.state`). After ``meta``'s free-state indices
+(LI_FIDX + nf) come the counts and offsets of the reference cycle's kink corrections (LK_*,
+relative to there; derivation §6.7).
 """
 
 from __future__ import annotations
@@ -28,6 +30,11 @@ LI_FLOOR = 100.0  # tolerance units: deviations below it are checked at the regu
 # LI_WIDEN intervals on: the neglected terms are second order, and the kernel calls a check as
 # soon as |e| exceeds twice the largest checked (four times the error measured: half the tolerance)
 LI_WIDEN, LI_WIDE_BELOW = 4, 0.125
+# the kink corrections' slots in ``meta``, after the free-state indices (meta[LI_FIDX + nf + LK_*]):
+# the number of kinks, of nodes per kink, and the offsets in ``data`` of the table angles' flags
+# (N), the kinks' angles (nk), their nodes (nk, m) in steps from the kink, and the defects (nk, m, nf)
+LK_NK, LK_M, LK_OFLAG, LK_OPHI, LK_OU, LK_OD = range(6)
+LK_SLOTS = 6
 
 
 # The tables are read through 1-D slices of their rows (a reshaped view per table costs more
@@ -131,6 +138,33 @@ def _li_outputs(data, meta, k, L, j, j1, ew, dw, out):
         out[o] = acc + (D0[o] * dw[0, 2] + D1[o] * dw[1, 2])
 
 
+@njit(cache=True, fastmath=_SUMS)
+def _li_kink(ph, step, data, meta, en):
+    """Subtract from the deviation en after a linear step that starts at the crank angle ph
+    the orbit's own defect there if the step starts within a window of the reference cycle's
+    kinks (the defect d = ȳ(φ + Ωh) - RadauStep(ȳ(φ), p̄) tabulated against the start's
+    distance from the kink in steps (``step`` = Ωh), linear between the nodes): the linear
+    step is the exact table step + d (derivation §6.7), and across a kink of p̄ the kink
+    inside the deviation's forcing makes d hundreds of tolerance units."""
+    nf = meta[LI_NF]
+    kt = LI_FIDX + nf
+    nk, m, ophi, ou, od = meta[kt + LK_NK], meta[kt + LK_M], meta[kt + LK_OPHI], meta[kt + LK_OU], meta[kt + LK_OD]
+    two_pi = 2.0 * math.pi
+    for b in range(nk):
+        x = ph - data[ophi + b]
+        x -= two_pi * math.floor(x / two_pi + 0.5)  # (-π, π]
+        u = x / step
+        U = data[ou + b * m:ou + (b + 1) * m]
+        if not (U[0] <= u <= U[m - 1]):
+            continue
+        i = _bisect(U, u, 0, m - 1)
+        w = (u - U[i]) / (U[i + 1] - U[i])
+        d0 = od + (b * m + i) * nf
+        D0, D1 = data[d0:d0 + nf], data[d0 + nf:d0 + 2 * nf]
+        for a in range(nf):
+            en[a] -= (1.0 - w) * D0[a] + w * D1[a]
+
+
 @njit(cache=True)
 def _li_scalars(data, meta):
     """(Δφ of the table's angles, its step size, the speed)."""
@@ -142,7 +176,8 @@ def _li_scalars(data, meta):
 def linear_input_advance(n_sub, hs, p0, rate, data, meta, lin, lok, e, y, out, force):
     """n_sub steps of size hs of the deviation e from the orbit (free states), linear:
     e_(k+1) = R e_k + Q δp (R, Q the last stage rows of the tabulated S, T, interpolated in the
-    start angle); then y = orbit + e and the outputs, linearised (orbit's outputs + C e + D δp,
+    start angle), minus the orbit's defect where the step starts near a kink of the reference
+    cycle (:func:`_li_kink`); then y = orbit + e and the outputs, linearised (orbit's outputs + C e + D δp,
     C and D interpolated at the end angle). The step starts at y's crank angle.
     Returns 3 (nothing changed) when a check of the linearisation is due: not in the linear
     mode, check_every steps since the last (LI_WIDEN times as many after one well inside the
@@ -160,17 +195,20 @@ def linear_input_advance(n_sub, hs, p0, rate, data, meta, lin, lok, e, y, out, f
     dps = np.empty(3)
     ew = np.empty((2, nf))
     dw = np.empty((2, 3))
+    kt = LI_FIDX + nf
+    FLAG = data[meta[kt + LK_OFLAG]:meta[kt + LK_OFLAG] + N]
     for s in range(n_sub):
         ph = phi0 + s * hs * omega
         _li_dp(ph, s * hs, hs, p0, rate, CONS, omega, dps)
         j, j1, w = _li_index(ph, dphi, N)
         _li_weights(w, ec, dps, ew, dw)
         for a in range(nf):
-            acc = _li_stage(data, meta, j, j1, 2, a, ew, dw)
-            # a decayed deviation is zero (subnormal numbers are ~100x slower)
-            en[a] = acc if abs(acc) > 1e-12 * SCALE[a] else 0.0
+            en[a] = _li_stage(data, meta, j, j1, 2, a, ew, dw)
+        if FLAG[j] != 0.0:  # (a start near a kink of the reference cycle)
+            _li_kink(ph, omega * h_tab, data, meta, en)
         for a in range(nf):
-            ec[a] = en[a]
+            # a decayed deviation is zero (subnormal numbers are ~100x slower)
+            ec[a] = en[a] if abs(en[a]) > 1e-12 * SCALE[a] else 0.0
     if not force:
         emax = 0.0
         for a in range(nf):
@@ -289,3 +327,65 @@ def linear_input_check(n_sub, hs, p0, rate, data, meta, lin, lok, e, y, out, md,
     # (well inside the tolerance: the next regular check LI_WIDEN intervals on)
     lin[LN_SINCE] = -(LI_WIDEN - 1) * meta[LI_EVERY] if err <= tol * LI_WIDE_BELOW else 0
     return linear_input_advance(n_sub, hs, p0, rate, data, meta, lin, lok, e, y, out, True)
+
+
+@njit(cache=True, nogil=True)
+def orbit_step_ends(Y0, Z, md, Minv, dphi_n, hs, CONS, fidx, scale, tol, max_iter, Yend, ok):
+    """Radau IIA steps of size hs from the states Y0 (K, n) with the reference cycle's pressure
+    at the stages (md: the pressure input's model data, its constants overwritten before every
+    evaluation, as in the check), Newton from the stage values Z (K, 3, nf; in place) with the
+    Newton matrix of the nearest start angle (Minv, spacing dphi_n) to a correction below tol
+    tolerance units: the end states into Yend (K, n), ok[k] = 1 if Newton converged within
+    max_iter iterations (else 0): the kink corrections' build (periodic.InputResponse)."""
+    n, nf = Y0.shape[1], fidx.shape[0]
+    consts = md.consts
+    ys = np.empty(n)
+    fs = np.empty(n)
+    F = np.empty((3, nf))
+    G = np.empty(3 * nf)
+    c, a_r = _C, _A
+    N = Minv.shape[0]
+    for k in range(Y0.shape[0]):
+        phi0, omega = Y0[k, I_PHI], Y0[k, NQ + I_PHI]
+        jn = int(math.floor(phi0 / dphi_n + 0.5)) % N
+        if jn < 0:
+            jn += N
+        Zk = Z[k]
+        ok[k] = 0
+        for it in range(max_iter):
+            for i in range(3):
+                for q in range(n):
+                    ys[q] = Y0[k, q]
+                for a in range(nf):
+                    ys[fidx[a]] += Zk[i, a]
+                ph = phi0 + c[i] * hs * omega
+                ys[I_PHI] = ph
+                consts[0] = source_pressure(ph, 0.0, SRC_CYCLE, CONS, CONS[:1], CONS[:1])
+                consts[1] = 0.0
+                flex_rhs(ph / omega, ys, md, fs)
+                for a in range(nf):
+                    F[i, a] = fs[fidx[a]]
+            for i in range(3):
+                for a in range(nf):
+                    G[i * nf + a] = Zk[i, a] - hs * (a_r[i, 0] * F[0, a] + a_r[i, 1] * F[1, a] + a_r[i, 2] * F[2, a])
+            corr = 0.0
+            for r in range(3 * nf):
+                acc = 0.0
+                for q in range(3 * nf):
+                    acc -= Minv[jn, r, q] * G[q]
+                i = r // nf
+                a = r - i * nf
+                Zk[i, a] += acc
+                x = abs(acc) / scale[a]
+                if not x <= corr:
+                    corr = x if x == x else np.inf
+            if not corr < 1e30:
+                break
+            if corr < tol:
+                ok[k] = 1
+                break
+        for q in range(n):
+            Yend[k, q] = Y0[k, q]
+        for a in range(nf):
+            Yend[k, fidx[a]] += Zk[2, a]
+        Yend[k, I_PHI] = phi0 + hs * omega

@@ -264,7 +264,7 @@ class PressureInputSolver(PeriodicSolver):
                 md = self._check_md = self._build_model_data(
                     Inputs(speed=speed, pressure=float(self.params.shell_pressure)), None)
             resp = InputResponse(orb, ref.compiled_spec(), md, self.integrator.atol, h, self._vol, self._clear,
-                                 self.n_outputs, self._i_angle)
+                                 self.n_outputs, self._i_angle, breakpoints=ref.breakpoints())
             if not np.all(np.isfinite(resp.data)):  # (never seen; advance_pressure's outputs are finite by it)
                 resp = None
         if len(self._responses) >= 4:
