@@ -485,7 +485,7 @@ def test_linear_response_right_after_the_suction_kink(after):
 
 
 def test_kink_corrections_are_the_orbits_radau_step_defects():
-    """The tabulated defects (periodic.InputResponse._kink_defects, kernels.orbit_step_ends)
+    """The tabulated defects (periodic.InputResponse._kink_defects, kernels.input_response.orbit_defects)
     against one exact table step (kernels.table_advance: another Newton, the reference cycle as
     the model's own pressure source) from the orbit: d = ȳ(φ + Ωh) - the step's end; large
     within the suction kink's window, small at its ends (where the correction stops)."""
@@ -507,11 +507,17 @@ def test_kink_corrections_are_the_orbits_radau_step_defects():
         assert kernels.table_advance(phi / W, 1, h, y, np.zeros((3, periodic.NF)), ist, theta, tab.table, md, scale,
                                      1e-6, 40) == 1
         d = (resp.orbit.orbit_state(phi + W * h) - y)[fidx]
-        assert np.max(np.abs(d - resp.KD[b, i]) / scale) < 1e-3, i  # (the build's Newton tolerance; measured 1.7e-6)
+        # (the build's Newton stops at a correction below 2 units, contracting by ~3e-3: measured 7.2e-3)
+        assert np.max(np.abs(d - resp.KD[b, i]) / scale) < 5e-2, i
         sizes.append(np.max(np.abs(d) / scale))
-    assert max(sizes) > 100 and sizes[0] < 10 and sizes[-1] < 10, sizes  # measured 536 at most; 6.0 and 0.9 at the ends
-    # a start is looked up only in the table angles' intervals that reach a window (two steps wide)
-    assert 0 < resp.KF.sum() <= 4 * len(kinks)
+    # measured 253 at these nodes (536 at most), 6.0 and 0.9 at the ends
+    assert max(sizes) > 100 and sizes[0] < 10 and sizes[-1] < 10, sizes
+    # the bottom dead centre's defects stay below a unit (measured 0.03): no correction there
+    bdc = int(np.argmin(np.abs(resp.KPHI - math.pi)))
+    assert np.all(resp.KD[bdc] == 0.0) and np.all(resp.KD[b] != 0.0)
+    # a start is looked up only in the table angles' intervals that reach a window (two steps
+    # wide: three of them per kink corrected)
+    assert 3 * (len(kinks) - 1) <= resp.KF.sum() <= 4 * (len(kinks) - 1)  # (measured 9)
 
 
 def test_linear_response_is_the_derivative_of_the_exact_step():

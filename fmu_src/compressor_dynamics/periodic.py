@@ -768,7 +768,7 @@ class InputResponse:
         inside the step), which the step's three stages do not resolve (nor the ringing of the
         bearings' fast modes it starts): d up to 540 units at the suction kink, 2.6e-3 of the
         force scale in the outputs. Subtracted, the step is the exact step's there."""
-        from .kernels.input_response import orbit_step_ends
+        from .kernels.input_response import orbit_defects
 
         nk, m = kinks.size, _KINK_NODES.size
         self.KPHI[:] = kinks
@@ -777,17 +777,28 @@ class InputResponse:
         self.KF[:] = 0.0
         if nk == 0:
             return
-        fidx = FIDX.astype(np.int64)
-        phis = (kinks[:, None] + step * _KINK_NODES[None, :]).ravel()
-        Y0 = orbit.states(phis)
-        # Newton from the orbit's own stage values (the defect is what it leaves: ~1e-2 units after one iteration)
-        Z = (orbit.states((phis[:, None] + step * C_RADAU[None, :]).ravel())[:, FIDX].reshape(-1, 3, NF)
-             - Y0[:, None, FIDX])
-        Yend, ok = np.empty_like(Y0), np.zeros(phis.size, dtype=np.int64)
-        _rows(orbit_step_ends, (Y0, Z, md, self.Minv, self.dphi, self.h, self.cons, fidx, self._scale, 1e-3, 10, Yend, ok),
-              (0, 1, 11, 12), md=2)
-        D = (orbit.states(phis + step)[:, FIDX] - Yend[:, FIDX]).reshape(nk, m, NF)
-        good = ok.reshape(nk, m).all(axis=1) & np.isfinite(D).all(axis=(1, 2))
+        phis = kinks[:, None] + step * _KINK_NODES[None, :]
+
+        def defects(phi):  # d at the starts phi (K,) -> (K, NF), NaN where Newton did not converge
+            # Newton from the orbit's own stage values: the defect is what it leaves (contraction
+            # ~2e-3: two iterations, the second's correction of ~1 unit below the tolerance)
+            d, ok = np.empty((phi.size, NF)), np.zeros(phi.size, dtype=np.int64)
+            _rows(orbit_defects, (phi, self.data, self.meta, md, self.Minv, self.dphi, self.h, 2.0, 10, d, ok),
+                  (0, 9, 10), md=3)
+            d[ok == 0] = np.nan
+            return d
+
+        # every 16th node first: a kink whose defects there stay below a tolerance unit (the
+        # smooth steps' own are up to 9) gets no correction (the bottom dead centre's: 0.03)
+        pilot = np.zeros(m, dtype=bool)
+        pilot[::16] = True
+        pilot[-1] = True
+        D = np.full((nk, m, NF), np.nan)
+        D[:, pilot] = defects(phis[:, pilot].ravel()).reshape(nk, -1, NF)
+        big = np.max(np.abs(np.nan_to_num(D[:, pilot], nan=np.inf)) / self._scale, axis=(1, 2)) >= 1.0  # (NaN: big)
+        if big.any():
+            D[np.ix_(big, ~pilot)] = defects(phis[np.ix_(big, ~pilot)].ravel()).reshape(big.sum(), -1, NF)
+        good = big & np.isfinite(D).all(axis=(1, 2))
         self.KD[good] = D[good]  # (a kink whose steps did not converge: none seen; left uncorrected)
         # a table angle's interval [j Δφ, (j + 1) Δφ) flagged if a start in it may lie in a window
         centre = self.dphi * (np.arange(self.n) + 0.5)

@@ -330,34 +330,48 @@ def linear_input_check(n_sub, hs, p0, rate, data, meta, lin, lok, e, y, out, md,
 
 
 @njit(cache=True, nogil=True)
-def orbit_step_ends(Y0, Z, md, Minv, dphi_n, hs, CONS, fidx, scale, tol, max_iter, Yend, ok):
-    """Radau IIA steps of size hs from the states Y0 (K, n) with the reference cycle's pressure
-    at the stages (md: the pressure input's model data, its constants overwritten before every
-    evaluation, as in the check), Newton from the stage values Z (K, 3, nf; in place) with the
-    Newton matrix of the nearest start angle (Minv, spacing dphi_n) to a correction below tol
-    tolerance units: the end states into Yend (K, n), ok[k] = 1 if Newton converged within
-    max_iter iterations (else 0): the kink corrections' build (periodic.InputResponse)."""
-    n, nf = Y0.shape[1], fidx.shape[0]
+def orbit_defects(phis, data, meta, md, Minv, dphi_n, hs, tol, max_iter, D, ok):
+    """The orbit's one-step defects D[k] = ȳ(φ_k + Ωh) - RadauStep(ȳ(φ_k), p̄) (free states) for
+    the starts phis (K,): Radau IIA steps of size hs with the reference cycle's pressure at the
+    stages (md: the pressure input's model data, its constants overwritten before every
+    evaluation, as in the check), Newton from the orbit's own stage values (its collocation
+    polynomial, as the whole state) with the Newton matrix of the nearest start angle (Minv,
+    spacing dphi_n) until a correction is below tol tolerance units; ok[k] = 1 if it converged
+    within max_iter iterations (else 0, D[k] as left). The kink corrections' build
+    (periodic.InputResponse._kink_defects)."""
+    n, nf = meta[LI_NSTATE], meta[LI_NF]
+    fidx = meta[LI_FIDX:LI_FIDX + nf]
+    CONS = data[meta[LI_OCONS]:meta[LI_OCONS] + 12]
+    SCALE = data[meta[LI_OSCALE]:meta[LI_OSCALE] + nf]
+    omega = _li_scalars(data, meta)[2]
     consts = md.consts
+    y0 = np.empty(n)
+    yb = np.empty(n)
     ys = np.empty(n)
     fs = np.empty(n)
+    L = np.empty(4)
+    Z = np.empty((3, nf))
     F = np.empty((3, nf))
     G = np.empty(3 * nf)
     c, a_r = _C, _A
     N = Minv.shape[0]
-    for k in range(Y0.shape[0]):
-        phi0, omega = Y0[k, I_PHI], Y0[k, NQ + I_PHI]
+    for k in range(phis.shape[0]):
+        phi0 = phis[k]
+        _li_dense(phi0, data, meta, fidx, omega, y0, L)
+        for i in range(3):
+            _li_dense(phi0 + c[i] * hs * omega, data, meta, fidx, omega, yb, L)
+            for a in range(nf):
+                Z[i, a] = yb[fidx[a]] - y0[fidx[a]]
         jn = int(math.floor(phi0 / dphi_n + 0.5)) % N
         if jn < 0:
             jn += N
-        Zk = Z[k]
         ok[k] = 0
         for it in range(max_iter):
             for i in range(3):
                 for q in range(n):
-                    ys[q] = Y0[k, q]
+                    ys[q] = y0[q]
                 for a in range(nf):
-                    ys[fidx[a]] += Zk[i, a]
+                    ys[fidx[a]] += Z[i, a]
                 ph = phi0 + c[i] * hs * omega
                 ys[I_PHI] = ph
                 consts[0] = source_pressure(ph, 0.0, SRC_CYCLE, CONS, CONS[:1], CONS[:1])
@@ -367,7 +381,7 @@ def orbit_step_ends(Y0, Z, md, Minv, dphi_n, hs, CONS, fidx, scale, tol, max_ite
                     F[i, a] = fs[fidx[a]]
             for i in range(3):
                 for a in range(nf):
-                    G[i * nf + a] = Zk[i, a] - hs * (a_r[i, 0] * F[0, a] + a_r[i, 1] * F[1, a] + a_r[i, 2] * F[2, a])
+                    G[i * nf + a] = Z[i, a] - hs * (a_r[i, 0] * F[0, a] + a_r[i, 1] * F[1, a] + a_r[i, 2] * F[2, a])
             corr = 0.0
             for r in range(3 * nf):
                 acc = 0.0
@@ -375,8 +389,8 @@ def orbit_step_ends(Y0, Z, md, Minv, dphi_n, hs, CONS, fidx, scale, tol, max_ite
                     acc -= Minv[jn, r, q] * G[q]
                 i = r // nf
                 a = r - i * nf
-                Zk[i, a] += acc
-                x = abs(acc) / scale[a]
+                Z[i, a] += acc
+                x = abs(acc) / SCALE[a]
                 if not x <= corr:
                     corr = x if x == x else np.inf
             if not corr < 1e30:
@@ -384,8 +398,6 @@ def orbit_step_ends(Y0, Z, md, Minv, dphi_n, hs, CONS, fidx, scale, tol, max_ite
             if corr < tol:
                 ok[k] = 1
                 break
-        for q in range(n):
-            Yend[k, q] = Y0[k, q]
+        _li_dense(phi0 + hs * omega, data, meta, fidx, omega, yb, L)
         for a in range(nf):
-            Yend[k, fidx[a]] += Zk[2, a]
-        Yend[k, I_PHI] = phi0 + hs * omega
+            D[k, a] = yb[fidx[a]] - (y0[fidx[a]] + Z[2, a])
