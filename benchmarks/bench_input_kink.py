@@ -7,7 +7,7 @@ next step, as tests/test_periodic.py's ``_fed``) for ``--seconds`` at steps of `
 periodic solver's linear response and to the adaptive Radau at rtol 1e-9 (the reference; cached
 in ``--cache`` as it takes minutes), and prints per revolution the largest force error (of the
 largest primary-bearing force), its crank angle, and the phase of the communication points
-against the suction breakpoint (the fraction of a step from the kink to the next point).
+against the discharge breakpoint (the fraction of a step from the kink to the next point).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(REPO), str(REPO / "fmu_src")]
 
-from compressor_dynamics import gas, parameters  # noqa: E402
+from compressor_dynamics import gas, parameters, steady  # noqa: E402
 from compressor_dynamics.simulation import OUT, Inputs, Simulator  # noqa: E402
 
 P = parameters.preset()
@@ -72,7 +72,7 @@ def per_revolution(rows, ref, phis, h):
     for r in np.unique(rev):
         sel = np.flatnonzero(rev == r)
         i = sel[np.argmax(err[sel])]
-        # the point just after the suction kink: its distance from the kink in steps
+        # the point just after the discharge kink: its distance from the kink in steps
         after = np.mod(end[sel] - kink, 2 * math.pi) / (W * h)
         out.append((r, err[i], math.degrees(end[i] % (2 * math.pi)), float(np.min(after))))
     return err, out
@@ -90,10 +90,14 @@ def main():
     sim = Simulator(P, "flexible", "speed", None, solver="periodic", input_response="exact" if a.exact else "linear")
     st, rows, ys, phis = fed(sim, n, a.h)
     err, revs = per_revolution(rows, ref, phis, a.h)
-    print("rev  max error  at (deg)  first point after the suction kink (steps)")
+    print("rev  max error  at (deg)  first point after the discharge kink (steps)")
     for r, e, ang, after in revs:
         print(f"{r:3d}  {e:9.2e}  {ang:8.2f}  {after:6.3f}")
     print(f"largest {err.max():.2e}; after revolution 20: {err[int(20 * 2 * math.pi / W / a.h):].max():.2e}")
+    rev = int(round(2 * math.pi / W / a.h))
+    sa, sb = steady.summarize(rows[-rev:], "flexible"), steady.summarize(ref[-rev:], "flexible")
+    summ = max(abs(sa[g][k] / sb[g][k] - 1) for g in ("rms_load_N", "max_load_N") for k in parameters.BEARINGS)
+    print(f"last revolution's summaries (rms and largest bearing loads) within {summ:.2e}")
     c = st.stepper.counters
     print("counters:", {k: c[k] for k in ("input_linear_steps", "input_checks", "input_failed_checks", "newton_steps")})
 

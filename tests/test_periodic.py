@@ -447,25 +447,26 @@ def test_pressure_input_linear_response_matches_the_exact_model():
     assert c["input_failed_checks"] == c200["input_failed_checks"] <= 4
     assert (n - 200) / 128 <= c["input_checks"] - c200["input_checks"] < (n - 200) / 32
     assert c["input_linear_steps"] > n - 200 and c["newton_steps"] == n - c["input_linear_steps"]
-    # measured 1.0e-3, right after the discharge kink in every revolution (the orbit's dense
-    # output and the interpolated output tables there); the exact table steps 3.1e-4
-    assert max_err(rows, ref) < 1.5e-3
-    # measured 7.1e-4 over the revolution to 0.15 s (the start transient is linear from the
-    # second revolution), 1.5e-4 to 0.35 s; the exact table steps 4.9e-4
+    # measured 4.5e-4 at 15.7° (the orbit's own error there); 1.07e-3 at the first point after
+    # the discharge start without its kink correction (derivation §6.7); the exact table steps 3.1e-4
+    assert max_err(rows, ref) < 1e-3
+    # measured 4.9e-4 over the revolution to 0.15 s (7.1e-4 without the kink correction); the
+    # exact table steps 4.9e-4
     assert summary_err(rows[-rev:], ref[-rev:]) < 1e-3
 
 
 @pytest.mark.parametrize("after", [0.05, 0.35, 0.65])
-def test_linear_response_right_after_the_suction_kink(after):
-    """Communication points ``after`` a step past the ideal cycle's suction kink (332.9°; the
-    phases a 0.5 s run at 1e-4 s steps reaches in its revolutions 22-27, the points drifting by
-    0.0074 step per revolution), three revolutions from the start. The linear step across the
-    kink is off by the orbit's one-step defect there, which the kink inside the deviation's
-    forcing makes hundreds of tolerance units; with it subtracted (derivation §6.7) the step
-    is the exact table step's. Measured, the largest force error at the points from two
-    before to two after the kink: 5.0e-5, 1.1e-4, 2.0e-4 (the exact steps' own, 3.3e-4, 2.4e-4,
-    1.4e-4, at the point after, both), 2.6e-3, 3.6e-3, 5.1e-4 without the correction; at the
-    point after the kink the linear and the exact steps within 1.8e-5 (2.6e-3 without)."""
+def test_linear_response_right_after_the_discharge_kink(after):
+    """Communication points ``after`` a step past the ideal cycle's discharge start (its kink at
+    332.9°; the phases a 0.5 s run at 1e-4 s steps reaches in its revolutions 22-27, the points
+    drifting by 0.0074 step per revolution), three revolutions from the start. The linear step
+    across the kink is off by the orbit's one-step defect there, which the kink inside the
+    deviation's forcing makes hundreds of tolerance units; with it subtracted (derivation §6.7)
+    the step is the exact table step's. Measured, the largest force error at the five points
+    from two before to three after the kink: 3.3e-4, 2.4e-4, 2.0e-4, the exact steps' own
+    (the second point after the kink: the input's slope changes at its step's start), against
+    2.6e-3, 3.6e-3, 5.1e-4 without the correction (at the first point after the kink); there
+    the linear and the exact steps agree within 1.8e-5 (2.6e-3 without)."""
     h = 1e-4
     step = W * h
     K = 3 * 184  # the point after the kink: the K-th
@@ -488,7 +489,7 @@ def test_kink_corrections_are_the_orbits_radau_step_defects():
     """The tabulated defects (periodic.InputResponse._kink_defects, kernels.input_response.orbit_defects)
     against one exact table step (kernels.table_advance: another Newton, the reference cycle as
     the model's own pressure source) from the orbit: d = ȳ(φ + Ωh) - the step's end; large
-    within the suction kink's window, small at its ends (where the correction stops)."""
+    within the discharge kink's window, small at its ends (where the correction stops)."""
     h = 1e-4
     sim = Simulator(P, "flexible", "speed", None, solver="periodic")
     _fed(sim, 2)
@@ -498,7 +499,7 @@ def test_kink_corrections_are_the_orbits_radau_step_defects():
     fidx, scale = periodic.FIDX, resp._scale
     kinks = np.mod(CYCLE.breakpoints(), 2 * math.pi)
     assert np.allclose(resp.KPHI, np.sort(kinks))
-    b = int(np.argmin(np.abs(resp.KPHI - kinks[-1])))  # the suction kink
+    b = int(np.argmin(np.abs(resp.KPHI - kinks[-1])))  # the discharge kink
     sizes = []
     for i in range(0, resp.KU.shape[1], 16):
         phi = resp.KPHI[b] + resp.KU[b, i] * W * h
@@ -573,12 +574,12 @@ def test_linear_response_check_hands_a_large_deviation_to_the_exact_steps(fed_ex
     st, rows = _fed_scaled(Simulator(P, "flexible", "speed", None, solver="periodic"), n, shapes[shape])
     c = st.stepper.counters
     rev = int(round(T_REV / 1e-4))
-    if linear:  # measured: 1056 of the 1500 steps, 19 of 52 checks failed
+    if linear:  # measured: 1184 of the 1500 steps, 13 of 41 checks failed
         assert c["input_linear_steps"] > 0.5 * (n - rev)
     else:  # measured: no linear steps, 7 of 7 checks failed
         assert c["input_failed_checks"] > 0 and c["input_linear_steps"] < 0.1 * (n - rev)
-    assert summary_err(rows[-rev:], refs[shape][-rev:]) < 1e-3  # measured 5.2e-4 (x1.2), 6.2e-4 (x0.5)
-    assert max_err(rows, refs[shape]) < 1e-3  # measured 7.2e-4, 3.7e-4
+    assert summary_err(rows[-rev:], refs[shape][-rev:]) < 1e-3  # measured 4.6e-4 (x1.2), 6.2e-4 (x0.5)
+    assert max_err(rows, refs[shape]) < 1e-3  # measured 3.6e-4 (7.2e-4 without the kink correction), 3.7e-4
 
 
 @pytest.fixture(scope="module")
@@ -635,9 +636,10 @@ def test_linear_response_with_the_valve_models_pressure(valve_pressure):
     # measured: 2450 of 2500 (the start transient's 2 of 42 checks failed, none after; 2 of 79 with
     # every regular check 32 steps apart)
     assert c["input_linear_steps"] > 0.9 * (n - rev)
-    # measured 3.3e-4 and 6.5e-4 at 0.25 s (at 0.35 s: 3.5e-4 and 7.5e-4, the exact steps 3.5e-4 and 3.0e-4)
+    # measured 3.3e-4 and 3.4e-4 at 0.25 s (6.5e-4 without the kink correction, derivation §6.7;
+    # at 0.35 s: 3.5e-4 and 7.5e-4, the exact steps 3.5e-4 and 3.0e-4, before it)
     assert summary_err(rows[-rev:], ref[-rev:]) < 1e-3
-    assert max_err(rows[-rev:], ref[-rev:]) < 1.5e-3
+    assert max_err(rows[-rev:], ref[-rev:]) < 1e-3
 
 
 def test_linear_response_state_copies_continue_identically():

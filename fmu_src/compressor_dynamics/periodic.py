@@ -766,7 +766,7 @@ class InputResponse:
         most 9 tolerance units here), which the linear step is spared; a step across a kink of
         p̄ has it in the deviation's forcing δp = p - p̄ (the input's first-order hold has none
         inside the step), which the step's three stages do not resolve (nor the ringing of the
-        bearings' fast modes it starts): d up to 540 units at the suction kink, 2.6e-3 of the
+        bearings' fast modes it starts): d up to 540 units at the discharge kink, 2.6e-3 of the
         force scale in the outputs. Subtracted, the step is the exact step's there."""
         from .kernels.input_response import orbit_defects
 
