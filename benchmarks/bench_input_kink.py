@@ -93,7 +93,8 @@ def main():
     print("rev  max error  at (deg)  first point after the discharge kink (steps)")
     for r, e, ang, after in revs:
         print(f"{r:3d}  {e:9.2e}  {ang:8.2f}  {after:6.3f}")
-    print(f"largest {err.max():.2e}; after revolution 20: {err[int(20 * 2 * math.pi / W / a.h):].max():.2e}")
+    late = err[int(20 * 2 * math.pi / W / a.h):]
+    print(f"largest {err.max():.2e}" + (f"; after revolution 20: {late.max():.2e}" if late.size else ""))
     rev = int(round(2 * math.pi / W / a.h))
     sa, sb = steady.summarize(rows[-rev:], "flexible"), steady.summarize(ref[-rev:], "flexible")
     summ = max(abs(sa[g][k] / sb[g][k] - 1) for g in ("rms_load_N", "max_load_N") for k in parameters.BEARINGS)

@@ -679,7 +679,9 @@ class InputResponse:
     polynomial), C = ∂g/∂y and D = ∂g/∂p (on the table's angles, from the Jacobians' model
     evaluations; interpolated at the step's end). A step then costs two small
     matrix-vector products, no evaluation of the model; the exact model checks it
-    (kernels.linear_input_check) at regular intervals and whenever the deviation grows.
+    (kernels.linear_input_check) at regular intervals and whenever the deviation grows. A
+    step that starts within a step of a kink of the reference cycle (``breakpoints``) also
+    subtracts the orbit's own one-step defect there (:meth:`_kink_defects`).
     Its M⁻¹ are the Newton matrices of the exact steps at this speed and step size
     (``table``, as :class:`StepTable`'s, at the same start angles; from the orbit's
     Jacobians instead of the rigid state's).
@@ -766,8 +768,9 @@ class InputResponse:
         most 9 tolerance units here), which the linear step is spared; a step across a kink of
         p̄ has it in the deviation's forcing δp = p - p̄ (the input's first-order hold has none
         inside the step), which the step's three stages do not resolve (nor the ringing of the
-        bearings' fast modes it starts): d up to 540 units at the discharge kink, 2.6e-3 of the
-        force scale in the outputs. Subtracted, the step is the exact step's there."""
+        bearings' fast modes it starts): d up to 537 units at the discharge start's kink, up to
+        3.6e-3 of the force scale in the outputs. Subtracted, the step is the exact step's there
+        (to 1.8e-5 of the force scale; tests/test_periodic.py)."""
         from .kernels.input_response import orbit_defects
 
         nk, m = kinks.size, _KINK_NODES.size
