@@ -10,7 +10,6 @@ library's linear step kernel called directly (kernels.linear_input_advance, one 
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import tempfile
 import time
