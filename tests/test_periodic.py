@@ -296,10 +296,10 @@ def test_no_orbit_falls_back_to_radau_and_a_periodic_start_is_refused():
     assert np.array_equal(per.outputs(a, INP), rad.outputs(b, INP))
 
 
-def _fed(sim, n, h=1e-4, schedule=None):
+def _fed(sim, n, h=1e-4, schedule=None, crank_angle=0.0):
     """Drive ``sim`` with the ideal cycle through the pressure input (first-order hold, its
-    rate the chord to the next step) for n steps of h; outputs after each step."""
-    st = sim.initial_state(Inputs(speed=W, pressure=CYCLE.pressure(0.0)))
+    rate the chord to the next step) for n steps of h from ``crank_angle``; outputs after each step."""
+    st = sim.initial_state(Inputs(speed=W, pressure=CYCLE.pressure(crank_angle)), crank_angle=crank_angle)
     rows, t = [], 0.0
     for k in range(n):
         speed, rate = schedule(k) if schedule else (W, 0.0)
@@ -447,12 +447,78 @@ def test_pressure_input_linear_response_matches_the_exact_model():
     assert c["input_failed_checks"] == c200["input_failed_checks"] <= 4
     assert (n - 200) / 128 <= c["input_checks"] - c200["input_checks"] < (n - 200) / 32
     assert c["input_linear_steps"] > n - 200 and c["newton_steps"] == n - c["input_linear_steps"]
-    # measured 1.0e-3, right after the discharge kink in every revolution (the orbit's dense
-    # output and the interpolated output tables there); the exact table steps 3.1e-4
-    assert max_err(rows, ref) < 1.5e-3
-    # measured 7.1e-4 over the revolution to 0.15 s (the start transient is linear from the
-    # second revolution), 1.5e-4 to 0.35 s; the exact table steps 4.9e-4
+    # measured 4.5e-4 at 15.7° (the orbit's own error there); 1.07e-3 at the first point after
+    # the discharge start without its kink correction (derivation §6.7); the exact table steps 3.1e-4
+    assert max_err(rows, ref) < 1e-3
+    # measured 4.9e-4 over the revolution to 0.15 s (7.1e-4 without the kink correction); the
+    # exact table steps 4.9e-4
     assert summary_err(rows[-rev:], ref[-rev:]) < 1e-3
+
+
+@pytest.mark.parametrize("after", [0.05, 0.35, 0.65])
+def test_linear_response_right_after_the_discharge_kink(after):
+    """Communication points ``after`` a step past the ideal cycle's discharge start (its kink at
+    332.9°; the phases a 0.5 s run at 1e-4 s steps reaches in its revolutions 22-27, the points
+    drifting by 0.0074 step per revolution), three revolutions from the start. The linear step
+    across the kink is off by the orbit's one-step defect there, which the kink inside the
+    deviation's forcing makes hundreds of tolerance units; with it subtracted (derivation §6.7)
+    the step is the exact table step's. Measured, the largest force error at the five points
+    from two before to three after the kink: 3.3e-4, 2.4e-4, 2.0e-4, the exact steps' own
+    (the second point after the kink: the input's slope changes at its step's start), against
+    2.6e-3, 3.6e-3, 5.1e-4 without the correction (at the first point after the kink); there
+    the linear and the exact steps agree within 1.8e-5 (2.6e-3 without)."""
+    h = 1e-4
+    step = W * h
+    K = 3 * 184  # the point after the kink: the K-th
+    phi0 = CYCLE.breakpoints()[-1] + after * step - K * step
+    n = K + 2
+    _, ref = _fed(Simulator(P, "flexible", "speed", None, rtol=1e-9, backend="numba"), n, crank_angle=phi0)
+    _, ex = _fed(Simulator(P, "flexible", "speed", None, solver="periodic", input_response="exact"), n,
+                 crank_angle=phi0)
+    st, rows = _fed(Simulator(P, "flexible", "speed", None, solver="periodic"), n, crank_angle=phi0)
+    c = st.stepper.counters
+    assert c["input_linear_steps"] > n - 200 and st.stepper.lin[kernels.LN_MODE] == 1  # (the last 300 steps linear)
+    assert abs(np.degrees(rows[K - 1, OUT["crank.angle"]]) % 360 - (332.916 + after * np.degrees(step))) < 1e-3
+    scale = np.max(np.abs(ref[:, :3]))  # (max_err's scale, over the whole run)
+    near = slice(K - 3, K + 2)
+    assert np.max(np.abs(rows[near, FORCES] - ref[near, FORCES])) / scale < 5e-4
+    assert np.max(np.abs(rows[K - 1, FORCES] - ex[K - 1, FORCES])) / scale < 5e-5
+
+
+def test_kink_corrections_are_the_orbits_radau_step_defects():
+    """The tabulated defects (periodic.InputResponse._kink_defects, kernels.input_response.orbit_defects)
+    against one exact table step (kernels.table_advance: another Newton, the reference cycle as
+    the model's own pressure source) from the orbit: d = ȳ(φ + Ωh) - the step's end; large
+    within the discharge kink's window, small at its ends (where the correction stops)."""
+    h = 1e-4
+    sim = Simulator(P, "flexible", "speed", None, solver="periodic")
+    _fed(sim, 2)
+    resp = sim.periodic_solver._responses[(W, h)]
+    tab = sim.periodic_solver._step_table(W, h)
+    md = Simulator(P, "flexible", "speed", CYCLE, solver="periodic")._build_model_data(Inputs(speed=W))
+    fidx, scale = periodic.FIDX, resp._scale
+    kinks = np.mod(CYCLE.breakpoints(), 2 * math.pi)
+    assert np.allclose(resp.KPHI, np.sort(kinks))
+    b = int(np.argmin(np.abs(resp.KPHI - kinks[-1])))  # the discharge kink
+    sizes = []
+    for i in range(0, resp.KU.shape[1], 16):
+        phi = resp.KPHI[b] + resp.KU[b, i] * W * h
+        y = resp.orbit.orbit_state(phi)
+        ist, theta = np.zeros(7, dtype=np.int64), np.zeros(1)
+        assert kernels.table_advance(phi / W, 1, h, y, np.zeros((3, periodic.NF)), ist, theta, tab.table, md, scale,
+                                     1e-6, 40) == 1
+        d = (resp.orbit.orbit_state(phi + W * h) - y)[fidx]
+        # (the build's Newton stops at a correction below 2 units, contracting by ~3e-3: measured 7.2e-3)
+        assert np.max(np.abs(d - resp.KD[b, i]) / scale) < 5e-2, i
+        sizes.append(np.max(np.abs(d) / scale))
+    # measured 253 at these nodes (536 at most), 6.0 and 0.9 at the ends
+    assert max(sizes) > 100 and sizes[0] < 10 and sizes[-1] < 10, sizes
+    # the bottom dead centre's defects stay below a unit (measured 0.03): no correction there
+    bdc = int(np.argmin(np.abs(resp.KPHI - math.pi)))
+    assert np.all(resp.KD[bdc] == 0.0) and np.all(resp.KD[b] != 0.0)
+    # a start is looked up only in the table angles' intervals that reach a window (two steps
+    # wide: three of them per kink corrected)
+    assert 3 * (len(kinks) - 1) <= resp.KF.sum() <= 4 * (len(kinks) - 1)  # (measured 9)
 
 
 def test_linear_response_is_the_derivative_of_the_exact_step():
@@ -508,12 +574,12 @@ def test_linear_response_check_hands_a_large_deviation_to_the_exact_steps(fed_ex
     st, rows = _fed_scaled(Simulator(P, "flexible", "speed", None, solver="periodic"), n, shapes[shape])
     c = st.stepper.counters
     rev = int(round(T_REV / 1e-4))
-    if linear:  # measured: 1056 of the 1500 steps, 19 of 52 checks failed
+    if linear:  # measured: 1184 of the 1500 steps, 13 of 41 checks failed
         assert c["input_linear_steps"] > 0.5 * (n - rev)
     else:  # measured: no linear steps, 7 of 7 checks failed
         assert c["input_failed_checks"] > 0 and c["input_linear_steps"] < 0.1 * (n - rev)
-    assert summary_err(rows[-rev:], refs[shape][-rev:]) < 1e-3  # measured 5.2e-4 (x1.2), 6.2e-4 (x0.5)
-    assert max_err(rows, refs[shape]) < 1e-3  # measured 7.2e-4, 3.7e-4
+    assert summary_err(rows[-rev:], refs[shape][-rev:]) < 1e-3  # measured 4.6e-4 (x1.2), 6.2e-4 (x0.5)
+    assert max_err(rows, refs[shape]) < 1e-3  # measured 3.6e-4 (7.2e-4 without the kink correction), 3.7e-4
 
 
 @pytest.fixture(scope="module")
@@ -570,9 +636,10 @@ def test_linear_response_with_the_valve_models_pressure(valve_pressure):
     # measured: 2450 of 2500 (the start transient's 2 of 42 checks failed, none after; 2 of 79 with
     # every regular check 32 steps apart)
     assert c["input_linear_steps"] > 0.9 * (n - rev)
-    # measured 3.3e-4 and 6.5e-4 at 0.25 s (at 0.35 s: 3.5e-4 and 7.5e-4, the exact steps 3.5e-4 and 3.0e-4)
+    # measured 3.3e-4 and 3.4e-4 at 0.25 s (6.5e-4 without the kink correction, derivation §6.7;
+    # at 0.35 s: 3.5e-4 and 7.5e-4, the exact steps 3.5e-4 and 3.0e-4, before it)
     assert summary_err(rows[-rev:], ref[-rev:]) < 1e-3
-    assert max_err(rows[-rev:], ref[-rev:]) < 1.5e-3
+    assert max_err(rows[-rev:], ref[-rev:]) < 1e-3
 
 
 def test_linear_response_state_copies_continue_identically():
