@@ -19,7 +19,6 @@ Best of ``--repeat`` runs (the machine is shared: single runs vary by 2x).
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import tempfile
 import time

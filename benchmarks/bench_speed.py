@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import gc
 import math
-import resource
 import shutil
 import subprocess
 import sys
@@ -34,7 +33,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(REPO), str(REPO / "fmu_src")]
 
 from compressor_dynamics import gas, kernels, parameters, pinned, steady  # noqa: E402
-from compressor_dynamics.simulation import OUT, OUTPUT_NAMES, Inputs, Simulator  # noqa: E402
+from compressor_dynamics.simulation import OUTPUT_NAMES, Inputs, Simulator  # noqa: E402
 
 P = parameters.preset()
 OMEGA = P.speed

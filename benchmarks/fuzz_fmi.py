@@ -40,8 +40,7 @@ import select
 import signal
 import sys
 import time
-import zlib
-from ctypes import byref, c_char, c_double, c_int, c_size_t, c_uint, c_void_p, cast, create_string_buffer
+from ctypes import byref, c_char, c_double, c_int, c_size_t, c_uint, c_void_p, create_string_buffer
 from pathlib import Path
 
 NOT_OK = (2, 3)  # fmi2Discard, fmi2Error: a refusal

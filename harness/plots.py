@@ -18,7 +18,6 @@ films.png              journals' minimum film thickness and friction power vs cr
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np

@@ -11,7 +11,6 @@ already built FMUs to reuse them while developing).
 """
 from __future__ import annotations
 
-import ctypes
 import json
 import os
 import shutil
@@ -19,10 +18,9 @@ import subprocess
 import sys
 import textwrap
 import zipfile
-from ctypes import byref, c_char, c_double, c_int, c_uint, c_void_p
+from ctypes import byref, c_char, c_double, c_int, c_void_p
 from pathlib import Path
 
-import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException

@@ -315,7 +315,6 @@ class Radau5:
         st.counters.nstep += 1
 
     def _newton(self, fun, t, y, h, Z0, scale, st):
-        n = y.shape[0]
         m_real = _MU_REAL / h
         m_complex = _MU_COMPLEX / h
         W = _TI @ Z0
