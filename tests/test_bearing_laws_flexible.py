@@ -389,6 +389,25 @@ def test_a_film_orbit_is_accurate_between_its_grid_points(name, scale, monkeypat
 
 
 @needs_numba
+def test_a_slow_shaft_keeps_the_base_grid_where_the_refined_orbit_fails(caplog):
+    """At 60 rad/s (the journals at their walls) the refined grid's Newton from the base orbit's
+    polynomials diverges (measured: 46 of 61 steps to split); the base grid's orbit is kept,
+    said in the log, instead of losing the periodic solver (which before the refinement did
+    not converge at this speed either). It is periodic and inside the clearance."""
+    p = with_law("finite", speed=60.0)
+    with caplog.at_level("INFO", logger="compressor_dynamics.simulation"):
+        sim = Simulator(p, pressure=gas.IdealCycle(p), solver="periodic")
+        orb = sim.orbit(60.0)
+    assert "keeps its base grid" in caplog.text and orb.refine_failure
+    from compressor_dynamics.periodic import _grid
+
+    assert np.array_equal(orb.phi, _grid(sim.n_grid, gas.IdealCycle(p).breakpoints()))  # (the base grid)
+    assert np.max(np.abs(orb.Y[-1, FIDX] - orb.Y[0, FIDX]) / orb._scale) < 1.0
+    out = sim.outputs_batch(orb.states(np.linspace(0, 2 * math.pi, 181)), Inputs(speed=60.0))
+    assert all(out[:, OUT[f"bearing.{b}.eccentricity_ratio"]].max() < 1.0 for b in JOURNALS)
+
+
+@needs_numba
 def test_the_quasi_static_start_from_the_orbit_is_the_same_equilibrium():
     """With the periodic solver the film law's quasi-static Newton starts from the orbit's
     coordinates (Simulator._near_orbit, derivation §5.1): the equilibrium it finds is the one

@@ -285,7 +285,8 @@ class PeriodicOrbit:
 
     ``refine``: with ``guess``, split the grid steps whose collocation polynomials' defect
     (:meth:`_defects`, atol units) exceeds ``refine`` into up to 4 (the defect falls as the 4th
-    power of the step) and solve the orbit again on that grid from this one (derivation §6.8).
+    power of the step) and solve the orbit again on that grid from this one (derivation §6.8);
+    where that Newton fails the base grid's orbit is kept and ``refine_failure`` says why.
 
     ``start``: (Y, Z) of an orbit found before (the Simulator's disk cache of film orbits): the
     tables at Y, the orbit's Newton from it, which must converge in a few iterations with its
@@ -329,12 +330,22 @@ class PeriodicOrbit:
             self._set_grid(base)
             self.iterations = self.tables = 0
             self._from_guess(params, atol, guess, tol, max_iter, max_tables)
+            self.refine_failure = None
             if refine is not None:
                 m = np.minimum(np.ceil((self._defects() / refine) ** 0.25), 4).astype(np.int64)
                 if m.max() > 1:  # the steps whose collocation polynomials are too coarse: split
                     coarse = copy.copy(self)  # (its arrays are replaced below, not changed)
                     self._set_grid(_subdivide(self.phi, m))
-                    self._from_guess(params, atol, coarse.states, tol, max_iter, max_tables)
+                    try:
+                        self._from_guess(params, atol, coarse.states, tol, max_iter, max_tables)
+                    except OrbitDidNotConverge as exc:
+                        # (far from the paper's point, e.g. a slow shaft with the journals at their
+                        # walls: the coarse polynomials too far off for the refined grid's Newton)
+                        # the orbit of the base grid, less accurate between its grid points
+                        counts = self.iterations, self.tables
+                        self.__dict__.update(coarse.__dict__)
+                        self.iterations, self.tables = counts
+                        self.refine_failure = f"{int((m > 1).sum())} steps to split: {exc}"
             # the run's tables (those a stored orbit is given): from the Jacobians at the orbit's
             # grid points; the orbit must stay where they were made
             self.tables += 1

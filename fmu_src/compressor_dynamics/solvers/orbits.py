@@ -102,6 +102,9 @@ class PeriodicSolver(Solver):
                                         guess=guess, refine=self._refine_defect if guess is not None and source is None
                                         else None)
                     if guess is not None:
+                        if getattr(orb, "refine_failure", None):
+                            _log.info("periodic solver: the film orbit at %.6g rad/s keeps its base grid (%s): its "
+                                      "outputs between grid points are less accurate", speed, orb.refine_failure)
                         _save_orbit(cache_key, orb)
                     break
                 except OrbitDidNotConverge as exc:
