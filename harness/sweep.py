@@ -872,7 +872,7 @@ def plot_sweep(spec: Spec, records: list, folder, md=None) -> list:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.ticker import EngFormatter
+    from matplotlib.ticker import EngFormatter, LogLocator, NullFormatter
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -920,6 +920,9 @@ def plot_sweep(spec: Spec, records: list, folder, md=None) -> list:
                 ax.set_xscale("log")
             if numeric and units.get(name) and units[name] not in ("1", "rpm"):
                 ax.xaxis.set_major_formatter(EngFormatter(unit=units[name], places=None, sep=" "))
+                if axis is not None and axis.scale == "log":  # (labels at 1, 2, 5 x 10^k, all in the unit)
+                    ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+                    ax.xaxis.set_minor_formatter(NullFormatter())
                 ax.set_xlabel(name)
             else:
                 ax.set_xlabel(f"{name} [{units[name]}]" if units.get(name) else name)
