@@ -294,6 +294,8 @@ class PeriodicOrbit:
     (Y, Z, J) with the Jacobians at its grid points, (Y, Z, J, phi) with its (refined) grid.
     """
 
+    refine_failure = None  # (why the grid was not refined, where its Newton failed)
+
     def __init__(self, params, md, omega: float, atol, n_grid: int = 72, breakpoints=(), tol: float = 1.0, max_iter: int = 15,
                  guess=None, max_tables: int = 5, start=None, refine=None):
         if not (omega > 0 and math.isfinite(omega)):
@@ -330,7 +332,6 @@ class PeriodicOrbit:
             self._set_grid(base)
             self.iterations = self.tables = 0
             self._from_guess(params, atol, guess, tol, max_iter, max_tables)
-            self.refine_failure = None
             if refine is not None:
                 m = np.minimum(np.ceil((self._defects() / refine) ** 0.25), 4).astype(np.int64)
                 if m.max() > 1:  # the steps whose collocation polynomials are too coarse: split
@@ -390,8 +391,7 @@ class PeriodicOrbit:
             self.tables += 1
             self._tabulate_stages(params, atol, Yg, Z0)
             last = t == max_tables
-            it, _ = self._solve_orbit(params, tol, max_iter if last else 6, Yg.copy(), Z0.copy(), first=True,
-                                      partial=not last)
+            it = self._solve_orbit(params, tol, max_iter if last else 6, Yg.copy(), Z0.copy(), partial=not last)
             self.iterations += abs(it)
             if it > 0:
                 return

@@ -19,6 +19,7 @@ from ..stepping import _A, _C
 from .layout import (I_PHI, LI_EVERY, LI_FIDX, LI_N, LI_NF, LI_NG, LI_NO, LI_NSTATE, LI_OC, LI_OCONS, LI_OD,
                      LI_OLAG, LI_OON, LI_OPHI, LI_OS, LI_OSC, LI_OSCALE, LI_OT, LI_OY, LI_OZ, LI_IANG, NQ, SRC_CYCLE)
 from .mechanism import flex_rhs
+from .periodic_grid import _newton_update
 from .sources import _bisect, source_pressure
 from .state import LN_CHECKS, LN_FAILS, LN_LASTERR, LN_MODE, LN_SINCE, LN_STEPS
 
@@ -382,17 +383,7 @@ def orbit_defects(phis, data, meta, md, Minv, dphi_n, hs, tol, max_iter, D, ok):
             for i in range(3):
                 for a in range(nf):
                     G[i * nf + a] = Z[i, a] - hs * (a_r[i, 0] * F[0, a] + a_r[i, 1] * F[1, a] + a_r[i, 2] * F[2, a])
-            corr = 0.0
-            for r in range(3 * nf):
-                acc = 0.0
-                for q in range(3 * nf):
-                    acc -= Minv[jn, r, q] * G[q]
-                i = r // nf
-                a = r - i * nf
-                Z[i, a] += acc
-                x = abs(acc) / SCALE[a]
-                if not x <= corr:
-                    corr = x if x == x else np.inf
+            corr = _newton_update(Minv[jn], G, Z, SCALE)
             if not corr < 1e30:
                 break
             if corr < tol:

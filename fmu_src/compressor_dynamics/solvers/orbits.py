@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 
 import numpy as np
 
@@ -102,7 +103,7 @@ class PeriodicSolver(Solver):
                                         guess=guess, refine=self._refine_defect if guess is not None and source is None
                                         else None)
                     if guess is not None:
-                        if getattr(orb, "refine_failure", None):
+                        if orb.refine_failure:
                             _log.info("periodic solver: the film orbit at %.6g rad/s keeps its base grid (%s): its "
                                       "outputs between grid points are less accurate", speed, orb.refine_failure)
                         _save_orbit(cache_key, orb)
@@ -215,8 +216,6 @@ def _sources_digest() -> str:
     """A hash of the sources an orbit depends on (the kernels', the periodic solver's and the
     simulator's), taken at import: the folder the package was imported from may be gone later
     (fmpy removes an FMU's extraction; the next instance reuses the imported module)."""
-    import os
-
     from ..kernels.cache import content_key
 
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # (the package's)
@@ -232,8 +231,6 @@ ORBIT_CACHE_BYTES = 256e6
 
 
 def _orbit_path(key: str) -> str:
-    import os
-
     return os.path.join(kernels.cache_dir(), "orbits", f"orbit-{key}.npz")
 
 
@@ -241,8 +238,6 @@ def _load_orbit(key: str):
     """(Y, Z, J, phi) of a film orbit stored under ``key`` (its grid states, stage values, the
     Jacobians at its grid points its Newton matrices are built from, and its grid), or None
     (none, or unreadable)."""
-    import os
-
     path = _orbit_path(key)
     try:
         with np.load(path) as f:
@@ -259,11 +254,7 @@ def _load_orbit(key: str):
 def _save_orbit(key: str, orbit) -> None:
     """Store a film orbit's (Y, Z, J, phi) atomically (a failure to write only costs the next run the
     orbit's computation: logged, never raised)."""
-    from .._files import atomic_write
-
-    import os
-
-    from .._files import prune
+    from .._files import atomic_write, prune
 
     path = _orbit_path(key)
     try:
